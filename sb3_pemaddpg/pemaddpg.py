@@ -1,0 +1,450 @@
+"""PE-MADDPG and MADDPG as Stable-Baselines3 off-policy algorithms."""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, StopTrainingOnMaxEpisodes
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import FloatSchedule, update_learning_rate
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_pemaddpg.buffers import MultiAgentReplayBuffer, PrioritizedMultiAgentReplayBuffer
+from sb3_pemaddpg.env_adapter import is_stacked_vec_env, make_stacked_vec_env
+from sb3_pemaddpg.noise import AdaptiveGaussianNoise
+from sb3_pemaddpg.policies import AttentionPolicy, MlpPolicy, MultiAgentPolicy
+
+SelfPEMADDPG = TypeVar("SelfPEMADDPG", bound="PEMADDPG")
+
+
+def _is_parallel_env(env: Any) -> bool:
+    """PettingZoo envs (parallel or AEC) have ``possible_agents``; gymnasium envs and VecEnvs do not."""
+    return hasattr(env, "possible_agents") and not isinstance(env, VecEnv)
+
+
+class StopTrainingOnTotalEpisodes(StopTrainingOnMaxEpisodes):
+    """
+    Stop training after ``max_episodes`` episodes in total over all env copies (SB3's
+    ``StopTrainingOnMaxEpisodes`` allows ``max_episodes`` per copy).
+
+    :param max_episodes: the total number of episodes
+    :param verbose: verbosity level
+    """
+
+    def _init_callback(self) -> None:
+        self._total_max_episodes = self.max_episodes
+
+
+class PEMADDPG(OffPolicyAlgorithm):
+    """
+    PE-MADDPG (Zhang, Wang and Ma, Electronics 15(8):1632, 2026): MADDPG under centralized training and
+    decentralized execution, with three modules that can each be switched off:
+    prioritized replay of joint transitions (priorities aggregated from the agents' TD errors),
+    adaptive exploration noise (one Gaussian scale, raised after failed episodes and lowered after
+    successful ones), and a multi-head attention centralized critic (``AttentionPolicy``).
+
+    ``env`` is a PettingZoo ``ParallelEnv`` whose agents have ``Box`` spaces, or a VecEnv of stacked copies
+    made by :func:`~sb3_pemaddpg.make_stacked_vec_env`. Actions are exchanged as ``(n_agents, act_dim)``
+    arrays (or per-agent dicts in :meth:`predict`).
+
+    :param policy: ``"AttentionPolicy"`` (default), ``"MlpPolicy"`` or a policy class; the env may also be
+        passed in this position (``PEMADDPG(env)``)
+    :param env: the environment to learn from (``None`` only when loading)
+    :param learning_rate: the actors' learning rate, a float or a schedule of the progress remaining
+    :param critic_learning_rate: the critics' learning rate, a float or a schedule
+    :param buffer_size: the replay buffer's capacity in joint transitions
+    :param learning_starts: how many steps of random actions to collect before learning (one batch)
+    :param batch_size: the mini-batch size of each gradient step
+    :param tau: the soft update coefficient of the target networks
+    :param gamma: the discount factor. The failure penalty must outweigh the discounted per-step penalties
+        (``max_step_penalty / (1 - gamma)``) or ending an episode early pays; mind it when raising gamma
+    :param train_freq: update the model every ``train_freq`` steps (or ``(n, "episode")``)
+    :param gradient_steps: gradient steps per update (``-1``: as many as env steps collected)
+    :param prioritized_replay: use the prioritized multi-agent replay buffer
+    :param per_alpha: prioritization exponent
+    :param per_beta: initial importance-sampling exponent, annealed linearly to 1 over ``total_timesteps``
+    :param td_aggregation: how agents' |TD errors| make one priority: "mean", "max", "sum" or "l2"
+    :param per_epsilon: added to every priority
+    :param adaptive_noise: adapt the exploration noise scale to episode outcomes (env's ``is_success``)
+    :param noise_sigma: the (initial) Gaussian noise scale, in the normalized action space
+    :param noise_sigma_min: the lower bound of the adaptive scale
+    :param noise_sigma_max: the upper bound of the adaptive scale
+    :param noise_sigma_step: how much one episode moves the scale
+    :param noise_success_window: adapt on the success rate of this many recent episodes instead of each one
+    :param action_noise: an SB3 ``ActionNoise`` to use instead of the Gaussian noise above (then
+        ``adaptive_noise`` must be ``False``)
+    :param replay_buffer_class: a replay buffer class to use instead of the multi-agent ones
+    :param replay_buffer_kwargs: keyword arguments of the replay buffer
+    :param optimize_memory_usage: SB3's memory-efficient buffer (not with prioritized replay)
+    :param pad_spaces: pad agents' different observation/action sizes with SuperSuit
+    :param n_episodes: the episode budget of ``learn()`` called without ``total_timesteps`` (the paper: 500)
+    :param policy_kwargs: keyword arguments of the policy (``net_arch``, ``embed_dim``, ``n_heads``,
+        ``share_actor_parameters``, ``share_critic_heads``, ``weights_init_std``, ...)
+    :param stats_window_size: window of the rollout statistics
+    :param tensorboard_log: the TensorBoard log folder (``None``: no TensorBoard)
+    :param verbose: 0 none, 1 info, 2 debug
+    :param seed: the random seed
+    :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
+    :param _init_setup_model: build the networks at creation (SB3's ``load`` passes ``False``)
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "AttentionPolicy": AttentionPolicy,
+        "MlpPolicy": MlpPolicy,
+    }
+    policy: MultiAgentPolicy
+    default_policy: ClassVar[str] = "AttentionPolicy"
+
+    def __init__(
+        self,
+        policy: str | type[MultiAgentPolicy] | GymEnv | Any = None,
+        env: GymEnv | Any = None,
+        learning_rate: float | Schedule = 1e-4,
+        critic_learning_rate: float | Schedule = 2e-4,
+        buffer_size: int = 20_000,
+        learning_starts: int = 128,
+        batch_size: int = 128,
+        tau: float = 0.005,
+        gamma: float = 0.95,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        prioritized_replay: bool = True,
+        per_alpha: float = 0.6,
+        per_beta: float = 0.4,
+        td_aggregation: str = "mean",
+        per_epsilon: float = 1e-6,
+        adaptive_noise: bool = True,
+        noise_sigma: float = 0.2,
+        noise_sigma_min: float = 0.02,
+        noise_sigma_max: float = 0.5,
+        noise_sigma_step: float = 0.02,
+        noise_success_window: int | None = None,
+        action_noise: ActionNoise | None = None,
+        replay_buffer_class: type[MultiAgentReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        pad_spaces: bool = False,
+        n_episodes: int = 500,
+        policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        # `PEMADDPG(env)`: the env came in the policy's position.
+        if policy is not None and not isinstance(policy, str) and not isinstance(policy, type):
+            if env is not None:
+                raise TypeError("Got an env both as `policy` and as `env`; pass `PEMADDPG(policy, env)`.")
+            policy, env = None, policy
+        if policy is None:
+            policy = self.default_policy
+        if _is_parallel_env(env):
+            parallel_env = env
+            env = make_stacked_vec_env(lambda: parallel_env, pad_spaces=pad_spaces)
+        if prioritized_replay and optimize_memory_usage:
+            raise ValueError(
+                "optimize_memory_usage=True cannot be combined with prioritized_replay=True (the memory-efficient "
+                "buffer shares rows between transitions). Turn one of them off."
+            )
+        if action_noise is not None and adaptive_noise:
+            raise ValueError(
+                "An SB3 `action_noise` replaces the adaptive Gaussian noise; pass adaptive_noise=False with it."
+            )
+        if not 0 <= per_beta <= 1:
+            raise ValueError(f"per_beta must lie in [0, 1], got {per_beta}.")
+        if n_episodes < 1:
+            raise ValueError(f"n_episodes must be >= 1, got {n_episodes}.")
+        if replay_buffer_class is None:
+            replay_buffer_class = PrioritizedMultiAgentReplayBuffer if prioritized_replay else MultiAgentReplayBuffer
+        replay_buffer_kwargs = dict(replay_buffer_kwargs or {})
+        if issubclass(replay_buffer_class, PrioritizedMultiAgentReplayBuffer):
+            for key, value in (("alpha", per_alpha), ("beta", per_beta), ("td_aggregation", td_aggregation),
+                               ("epsilon", per_epsilon)):  # fmt: skip
+                replay_buffer_kwargs.setdefault(key, value)
+        super().__init__(
+            policy,
+            env,  # type: ignore[arg-type]
+            learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            action_noise=action_noise,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            sde_support=False,
+            support_multi_env=True,
+            supported_action_spaces=(spaces.Box,),
+        )
+        self.critic_learning_rate = critic_learning_rate
+        self.prioritized_replay = prioritized_replay
+        self.per_beta = per_beta
+        self.n_episodes = n_episodes
+        self.adaptive_noise = adaptive_noise
+        self.exploration_noise: AdaptiveGaussianNoise | None = None
+        if action_noise is None:
+            self.exploration_noise = AdaptiveGaussianNoise(
+                noise_sigma, noise_sigma_min, noise_sigma_max, noise_sigma_step, adaptive_noise, noise_success_window
+            )
+        self._warned_no_success = False
+        self.agent_ids: list[str] = []
+        if self.env is not None:
+            self._check_env(self.env)
+        if _init_setup_model:
+            self._setup_model()
+
+    @staticmethod
+    def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
+        if _is_parallel_env(env):
+            parallel_env = env
+            return make_stacked_vec_env(lambda: parallel_env)
+        return OffPolicyAlgorithm._wrap_env(env, verbose, monitor_wrapper)
+
+    def _check_env(self, env: VecEnv) -> None:
+        if not is_stacked_vec_env(env):
+            raise ValueError(
+                f"PE-MADDPG needs a PettingZoo ParallelEnv or a stacked VecEnv with observation space "
+                f"Box(n_agents, obs_dim) and action space Box(n_agents, act_dim); got {env.observation_space} and "
+                f"{env.action_space}. Build one with sb3_pemaddpg.make_stacked_vec_env(env_fn, n_envs)."
+            )
+        if self._vec_normalize_env is not None and self._vec_normalize_env.norm_reward:
+            raise ValueError(
+                "VecNormalize(norm_reward=True) is not supported: it would normalize only the team reward, not the "
+                "per-agent rewards the critics learn. Use VecNormalize(env, norm_reward=False)."
+            )
+        try:
+            self.agent_ids = list(env.get_attr("possible_agents")[0])
+        except AttributeError:
+            self.agent_ids = [f"agent_{i}" for i in range(env.action_space.shape[0])]
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        super().set_env(self._wrap_env(env, self.verbose), force_reset=force_reset)
+        self._check_env(self.env)  # type: ignore[arg-type]
+
+    def _setup_model(self) -> None:
+        self.critic_lr_schedule = FloatSchedule(self.critic_learning_rate)
+        self.policy_kwargs["critic_lr_schedule"] = self.critic_lr_schedule
+        super()._setup_model()
+        self._create_aliases()
+
+    def _create_aliases(self) -> None:
+        self.actor = self.policy.actor
+        self.actor_target = self.policy.actor_target
+        self.critic = self.policy.critic
+        self.critic_target = self.policy.critic_target
+
+    @property
+    def n_agents(self) -> int:
+        return self.action_space.shape[0]  # type: ignore[index]
+
+    def train(self, gradient_steps: int, batch_size: int = 128) -> None:
+        """
+        Algorithm 1's update: sample (prioritized) joint transitions; per-agent targets
+        ``y_i = r_i + gamma (1 - done) Q'_i(o', mu'(o'))``; importance-weighted TD loss of every critic;
+        every actor's deterministic policy gradient with its own action replaced by ``mu_i(o_i)``; soft
+        target updates; new priorities from the per-agent TD errors.
+        """
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.actor.optimizer)
+        critic_lr = self.critic_lr_schedule(self._current_progress_remaining)
+        update_learning_rate(self.critic.optimizer, critic_lr)
+        self.logger.record("train/critic_learning_rate", critic_lr)
+        prioritized = isinstance(self.replay_buffer, PrioritizedMultiAgentReplayBuffer)
+        if prioritized:
+            self.replay_buffer.beta = self.per_beta + (1.0 - self.per_beta) * (1.0 - self._current_progress_remaining)
+        actor_params = list(self.actor.parameters())
+        critic_losses, actor_losses = [], []
+        for _ in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            with th.no_grad():
+                next_actions = self.actor_target(data.next_observations)
+                next_q = self.critic_target(data.next_observations, next_actions)
+                target_q = data.rewards + self.gamma * (1.0 - data.dones) * next_q
+            td_errors = self.critic(data.observations, data.actions) - target_q  # (batch, n_agents)
+            # Sum over agents of each agent's weighted mean TD loss: every head gets its own gradient.
+            critic_loss = (data.weights * td_errors.pow(2)).mean(dim=0).sum()
+            self.critic.optimizer.zero_grad(set_to_none=True)
+            critic_loss.backward()
+            self.critic.optimizer.step()
+
+            own_actions = self.actor(data.observations)
+            actor_loss = -self.critic.q_with_own_actions(data.observations, data.actions, own_actions).mean(dim=0).sum()
+            # Gradients of the actors only: the critic's weights need none here.
+            for param, grad in zip(actor_params, th.autograd.grad(actor_loss, actor_params)):
+                param.grad = grad
+            self.actor.optimizer.step()
+            self.policy.soft_update_targets(self.tau)
+
+            if prioritized:
+                self.replay_buffer.update_priorities(data.indices, td_errors.detach())  # type: ignore[union-attr]
+            critic_losses.append(critic_loss.item() / self.n_agents)
+            actor_losses.append(actor_loss.item() / self.n_agents)
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/critic_loss", float(np.mean(critic_losses)))
+        self.logger.record("train/actor_loss", float(np.mean(actor_losses)))
+        if self.exploration_noise is not None:
+            self.logger.record("train/noise_sigma", self.exploration_noise.sigma)
+        if prioritized:
+            self.logger.record("train/per_beta", self.replay_buffer.beta)  # type: ignore[union-attr]
+            self.logger.record("train/per_weight_mean", data.weights.mean().item())
+            self.logger.record("train/per_weight_min", data.weights.min().item())
+            self.logger.record("train/per_priority_max", self.replay_buffer.max_priority)  # type: ignore[union-attr]
+            self.logger.record("train/per_priority_total", self.replay_buffer.tree.total)  # type: ignore[union-attr]
+
+    def _sample_action(
+        self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        if self.num_timesteps < learning_starts:
+            unscaled_action = np.array([self.action_space.sample() for _ in range(n_envs)])
+            scaled_action = self.policy.scale_action(unscaled_action)
+        else:
+            unscaled_action, _ = self.predict(self._last_obs, deterministic=False)  # type: ignore[arg-type]
+            scaled_action = self.policy.scale_action(unscaled_action)
+            if self.exploration_noise is not None:
+                scaled_action = np.clip(scaled_action + self.exploration_noise(scaled_action.shape), -1, 1)
+            elif action_noise is not None:
+                scaled_action = np.clip(scaled_action + action_noise(), -1, 1)
+        return self.policy.unscale_action(scaled_action), scaled_action
+
+    def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
+        super()._update_info_buffer(infos, dones)
+        # Only training rollouts reach this method (evaluation uses its own env and `predict`), so only
+        # training episodes adapt the noise.
+        if dones is None or self.exploration_noise is None or not self.exploration_noise.adaptive:
+            return
+        for info, done in zip(infos, dones):
+            if not done:
+                continue
+            success = info.get("is_success")
+            if success is None:
+                if not self._warned_no_success:
+                    warnings.warn(
+                        "The env reports no `is_success` in its last-step info: the adaptive noise keeps "
+                        f"sigma fixed at {self.exploration_noise.sigma}.",
+                        stacklevel=2,
+                    )
+                    self._warned_no_success = True
+                continue
+            self.exploration_noise.update(bool(success))
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray | dict[str, np.ndarray], tuple[np.ndarray, ...] | None]:
+        """
+        The agents' actions (the actors are deterministic; exploration noise is added only in training).
+
+        :param observation: stacked ``(n_agents, obs_dim)`` or ``(n_envs, n_agents, obs_dim)``, or a dict
+            agent -> ``(obs_dim,)`` / ``(n_envs, obs_dim)`` as PettingZoo returns it
+        :param state: unused (no recurrence)
+        :param episode_start: unused
+        :param deterministic: unused
+        :return: actions in the env's bounds, of the same form as ``observation``, and ``None``
+        """
+        if not isinstance(observation, dict):
+            return super().predict(observation, state, episode_start, deterministic)
+        if set(observation) != set(self.agent_ids):
+            raise ValueError(
+                f"The observation dict has agents {sorted(observation)}, the model was built for {self.agent_ids}."
+            )
+        stacked = np.stack([np.asarray(observation[agent]) for agent in self.agent_ids], axis=-2)
+        actions, state = super().predict(stacked, state, episode_start, deterministic)
+        return {agent: actions[..., i, :] for i, agent in enumerate(self.agent_ids)}, state
+
+    def _default_total_timesteps(self) -> int:
+        assert self.env is not None
+        lengths = self.env.get_attr("max_episode_steps")
+        if not lengths or lengths[0] is None:
+            raise ValueError(
+                "learn() without total_timesteps trains n_episodes episodes, which needs the env's episode length "
+                "(`max_steps` or `max_cycles`); this env has none. Pass total_timesteps."
+            )
+        return int(self.n_episodes * lengths[0])
+
+    def learn(
+        self: SelfPEMADDPG,
+        total_timesteps: int | None = None,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "PEMADDPG",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfPEMADDPG:
+        """
+        Train the model.
+
+        With ``total_timesteps=None`` this is the paper's protocol: ``n_episodes`` (500) episodes in total
+        over all env copies, with ``total_timesteps = n_episodes x max_steps`` for the learning-rate
+        schedules and the annealing of the PER ``beta`` (episodes that end early leave the budget unused).
+
+        :param total_timesteps: the number of env steps (over all copies); ``None`` for the episode budget
+        :param callback: SB3 callback(s) called at every step
+        :param log_interval: log every ``log_interval`` episodes
+        :param tb_log_name: the TensorBoard run name
+        :param reset_num_timesteps: restart the step counter (``False`` to continue a training)
+        :param progress_bar: show a progress bar (needs tqdm and rich)
+        :return: the trained model
+        """
+        if total_timesteps is None:
+            total_timesteps = self._default_total_timesteps()
+            stop = StopTrainingOnTotalEpisodes(self.n_episodes, verbose=self.verbose)
+            if callback is None:
+                callback = stop
+            elif isinstance(callback, list):
+                callback = CallbackList([*callback, stop])
+            else:
+                callback = CallbackList([callback, stop]) if isinstance(callback, BaseCallback) else callback
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "actor", "critic", "actor_target", "critic_target"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "actor.optimizer", "critic.optimizer"], []
+
+
+class MADDPG(PEMADDPG):
+    """
+    MADDPG (Lowe et al., 2017), the paper's baseline: PE-MADDPG with its three modules off (uniform
+    replay, fixed Gaussian noise of scale ``noise_sigma`` = 0.2, ``MlpPolicy`` critics on the joint
+    observations and actions). Each module can be switched back on for the ablation variants, e.g.
+    ``MADDPG(env, prioritized_replay=True)`` (+PER) or ``MADDPG("AttentionPolicy", env)`` (+attention).
+    Takes the same parameters as :class:`PEMADDPG`.
+    """
+
+    default_policy: ClassVar[str] = "MlpPolicy"
+
+    def __init__(self, policy: Any = None, env: Any = None, **kwargs: Any):
+        kwargs.setdefault("prioritized_replay", False)
+        kwargs.setdefault("adaptive_noise", False)
+        super().__init__(policy, env, **kwargs)
