@@ -1,0 +1,146 @@
+"""3-DOF point-mass UAV dynamics, shared by the leader and the followers.
+
+Every function works on stacked arrays (one row per UAV) so one call advances the whole swarm.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+__all__ = ["UAVLimits", "formation_slots", "integrate", "velocity", "wrap_angle"]
+
+
+@dataclass(frozen=True)
+class UAVLimits:
+    """Kinematic limits per role (defaults: the paper's table of UAV parameters).
+
+    The paper's pitch range was lost in extraction; we use +-pi/6 rad (30 deg), a common
+    limit for fixed-wing inspection UAVs, so a UAV climbs or sinks at most v/2 m/s.
+
+    :param v_max: top speed in m/s (speed is clipped to ``[0, v_max]``).
+    :param leader_accel: leader acceleration bound in m/s^2 (action 1 maps to it).
+    :param follower_accel: follower acceleration bound in m/s^2.
+    :param leader_yaw_rate: leader yaw-rate bound in rad/s.
+    :param follower_yaw_rate: follower yaw-rate bound in rad/s.
+    :param theta_max: pitch (flight-path angle) bound in rad, the same for both roles.
+    """
+
+    v_max: float = 18.0
+    leader_accel: float = 1.0
+    follower_accel: float = 1.5
+    leader_yaw_rate: float = 0.55
+    follower_yaw_rate: float = 0.6
+    theta_max: float = math.pi / 6
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"limits.{f.name} must be a positive finite number, got {value!r}")
+        if self.theta_max >= math.pi / 2:
+            raise ValueError(f"limits.theta_max must be below pi/2 rad, got {self.theta_max!r}")
+
+    @classmethod
+    def coerce(cls, value: UAVLimits | dict | None) -> UAVLimits:
+        """Accept an instance, a dict of field overrides, or None (the defaults).
+
+        :param value: what the user passed as ``limits``.
+        """
+        if value is None:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, dict):
+            unknown = set(value) - {f.name for f in fields(cls)}
+            if unknown:
+                raise ValueError(
+                    f"limits has unknown keys {sorted(unknown)}; valid keys: {sorted(asdict(cls()))}"
+                )
+            return cls(**value)
+        raise ValueError(f"limits must be a UAVLimits, a dict or None, got {type(value).__name__}")
+
+    def scales(self, n_followers: int) -> tuple[np.ndarray, np.ndarray]:
+        """Per-UAV action scales (row 0 the leader): acceleration and yaw-rate bounds.
+
+        :param n_followers: number of follower rows after the leader.
+        """
+        accel = np.array([self.leader_accel] + [self.follower_accel] * n_followers)
+        yaw = np.array([self.leader_yaw_rate] + [self.follower_yaw_rate] * n_followers)
+        return accel, yaw
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wrap angles to ``[-pi, pi)``.
+
+    :param angle: angle(s) in rad.
+    """
+    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def integrate(
+    pos: np.ndarray,
+    speed: np.ndarray,
+    heading: np.ndarray,
+    action: np.ndarray,
+    accel_scale: np.ndarray,
+    yaw_scale: np.ndarray,
+    limits: UAVLimits,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Advance every UAV by one step of ``dt`` (explicit Euler, as the paper's model).
+
+    v <- clip(v + a dt, 0, v_max); psi <- wrap(psi + omega dt); theta <- theta_cmd;
+    p <- p + v dt (cos theta cos psi, cos theta sin psi, sin theta), using the new v, psi, theta.
+
+    :param pos: positions, shape (N, 3).
+    :param speed: speeds, shape (N,).
+    :param heading: headings psi, shape (N,).
+    :param action: normalized actions in [-1, 1], shape (N, 3): (accel, yaw rate, pitch command).
+    :param accel_scale: per-UAV acceleration bound, shape (N,).
+    :param yaw_scale: per-UAV yaw-rate bound, shape (N,).
+    :param limits: the kinematic limits (v_max, theta_max).
+    :param dt: time step in s.
+    :return: new (pos, speed, heading, pitch, velocity (N, 3)).
+    """
+    # Ufunc min/max rather than np.clip: with a few rows the wrapper overhead dominates.
+    a = np.minimum(np.maximum(action, -1.0), 1.0)
+    speed = np.minimum(np.maximum(speed + a[:, 0] * accel_scale * dt, 0.0), limits.v_max)
+    heading = wrap_angle(heading + a[:, 1] * yaw_scale * dt)
+    pitch = a[:, 2] * limits.theta_max
+    vel = velocity(speed, heading, pitch)
+    return pos + vel * dt, speed, heading, pitch, vel
+
+
+def velocity(speed: np.ndarray, heading: np.ndarray, pitch: np.ndarray) -> np.ndarray:
+    """Velocity vectors v (cos theta cos psi, cos theta sin psi, sin theta), shape (N, 3).
+
+    :param speed: shape (N,).
+    :param heading: shape (N,).
+    :param pitch: shape (N,).
+    """
+    vel = np.empty((speed.shape[0], 3))
+    horizontal = speed * np.cos(pitch)
+    vel[:, 0] = horizontal * np.cos(heading)
+    vel[:, 1] = horizontal * np.sin(heading)
+    vel[:, 2] = speed * np.sin(pitch)
+    return vel
+
+
+def formation_slots(n_followers: int, distance: float) -> np.ndarray:
+    """V-formation slot offsets in the leader's heading frame (x forward, y left), shape (n, 2).
+
+    Slots lie on the ``distance`` circle around the leader: behind-left at 135 deg from the
+    heading, behind-right at -135 deg, then pairs further back (alternating left, right) spaced
+    by at most 12 deg so that 8 followers stay > 60 m apart at 300 m.
+
+    :param n_followers: number of slots.
+    :param distance: formation distance d_form.
+    """
+    pairs = (n_followers + 1) // 2
+    spacing = min(np.deg2rad(12.0), np.deg2rad(44.0) / max(pairs, 1))
+    k = np.arange(n_followers)
+    angle = np.where(k % 2 == 0, 1.0, -1.0) * (np.deg2rad(135.0) + (k // 2) * spacing)
+    return distance * np.stack((np.cos(angle), np.sin(angle)), axis=1)

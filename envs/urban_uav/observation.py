@@ -1,0 +1,52 @@
+"""Layout of the per-agent observation vector (shared by the env and the scripted planner)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["NEIGHBOR_FEATURES", "ObservationLayout"]
+
+#: Features per neighbour slot: relative position (3), relative velocity (3), mask (1).
+NEIGHBOR_FEATURES = 7
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """Index map of an agent's observation; every entry lies in [-1, 1].
+
+    Relative vectors are expressed in the agent's heading frame (x forward, y left, z up) and
+    divided by ``pos_scale`` (the larger side of the area); relative velocities by ``2 v_max``.
+
+    ====================  =====================================================================
+    ``own`` (7)           position normalized to the airspace box (3: 2 (p - low)/(high - low) - 1),
+                          speed (2 v / v_max - 1), sin psi, cos psi, pitch / theta_max
+    ``ref`` (11)          reference vector (3) and distance (1): the target for the leader, the
+                          leader for a follower; the follower's formation-slot vector (3) and
+                          distance (1) (zeros for the leader); the reference's relative velocity
+                          (3): the leader's for a follower, the followers' mean for the leader
+    ``neighbors`` (7 K)   K = ``max_neighbors`` slots, nearest first: relative position (3),
+                          relative velocity (3), mask (1 = present), zero-padded
+    ``rays`` (R)          range-sensor readings / ray range, in [0, 1] (1 = nothing within range)
+    ``walls`` (6)         distances to x_min, x_max, y_min, y_max, floor, ceiling divided by the
+                          extent of that axis
+    ``role`` (1)          1 for the leader, -1 for a follower
+    ====================  =====================================================================
+
+    :param max_neighbors: neighbour slots K.
+    :param n_rays: sensor rays R.
+    """
+
+    max_neighbors: int
+    n_rays: int
+
+    def __post_init__(self) -> None:
+        # Plain attributes, not properties: the env slices with them every step.
+        set_ = object.__setattr__
+        k, r = NEIGHBOR_FEATURES * self.max_neighbors, self.n_rays
+        set_(self, "own", slice(0, 7))
+        set_(self, "ref", slice(7, 18))
+        set_(self, "neighbors", slice(18, 18 + k))
+        set_(self, "rays", slice(18 + k, 18 + k + r))
+        set_(self, "walls", slice(18 + k + r, 24 + k + r))
+        set_(self, "role", slice(24 + k + r, 25 + k + r))
+        set_(self, "obs_dim", 25 + k + r)

@@ -1,0 +1,168 @@
+"""Per-agent reward terms of the urban inspection task and their weights."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from urban_uav.dynamics import wrap_angle
+
+__all__ = ["TERM_NAMES", "RewardWeights", "compute_rewards", "terms_dict"]
+
+#: Names of the terms in ``info["reward_terms"]``, in this order; their values sum to the reward.
+TERM_NAMES = ("time", "boundary", "obstacle", "target", "formation", "velocity", "success", "failure")
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights and magnitudes of the reward terms (each term is reported already weighted).
+
+    Per step and agent: ``time`` (``-time_penalty``), ``boundary`` (in [-1, 0], within the wall
+    margin), ``obstacle`` (in [-1, 0], closer than the safety distance to a building or UAV),
+    ``target`` (leader only: potential-based progress in [-1, 1]), ``formation`` (followers only:
+    in [-1, 0]) and ``velocity`` (speed/heading agreement, in [-1, 0]). At the end:
+    ``success_bonus`` to every agent when the leader reaches the target and ``failure_penalty``
+    subtracted from every agent on a collision or on leaving the airspace.
+
+    The bound that keeps the task meaningful: the worst step costs
+    ``B = time * time_penalty + boundary + obstacle + max(target, formation) + velocity`` (3.51 with
+    the defaults), so the discounted sum of per-step costs never exceeds ``B / (1 - gamma)``. Ending
+    an episode early by crashing never pays as long as ``B / (1 - gamma) < failure * failure_penalty``,
+    i.e. ``gamma < 1 - B / (failure * failure_penalty)`` (0.9649 with the defaults; the paper's
+    gamma 0.95 gives 70.2 < 100). If you raise gamma, raise ``failure_penalty`` or lower the
+    per-step weights accordingly; :meth:`max_gamma` gives the limit.
+
+    :param time: weight of the per-step time penalty.
+    :param boundary: weight of the wall-proximity penalty.
+    :param obstacle: weight of the obstacle-proximity penalty.
+    :param target: weight of the leader's progress term.
+    :param formation: weight of the followers' formation-distance penalty.
+    :param velocity: weight of the velocity-cooperation penalty (0.5 by default).
+    :param success: weight of the team success bonus.
+    :param failure: weight of the team failure penalty.
+    :param time_penalty: magnitude of the time penalty per step (0.01).
+    :param success_bonus: magnitude of the success bonus (100).
+    :param failure_penalty: magnitude of the failure penalty (100).
+    """
+
+    time: float = 1.0
+    boundary: float = 1.0
+    obstacle: float = 1.0
+    target: float = 1.0
+    formation: float = 1.0
+    velocity: float = 0.5
+    success: float = 1.0
+    failure: float = 1.0
+    time_penalty: float = 0.01
+    success_bonus: float = 100.0
+    failure_penalty: float = 100.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"reward_weights.{f.name} must be finite and >= 0, got {value!r}")
+
+    @classmethod
+    def coerce(cls, value: RewardWeights | dict | None) -> RewardWeights:
+        """Accept an instance, a dict of overrides, or None (the defaults).
+
+        :param value: what the user passed as ``reward_weights``.
+        """
+        if value is None:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, dict):
+            unknown = set(value) - {f.name for f in fields(cls)}
+            if unknown:
+                raise ValueError(
+                    f"reward_weights has unknown keys {sorted(unknown)}; valid keys: {sorted(asdict(cls()))}"
+                )
+            return cls(**value)
+        raise ValueError(
+            f"reward_weights must be a RewardWeights, a dict or None, got {type(value).__name__}"
+        )
+
+    def per_step_bound(self) -> float:
+        """Largest cost one step can impose on one agent (3.51 with the defaults)."""
+        return (
+            self.time * self.time_penalty
+            + self.boundary
+            + self.obstacle
+            + max(self.target, self.formation)
+            + self.velocity
+        )
+
+    def max_gamma(self) -> float:
+        """Largest discount for which crashing at once never beats surviving (see class doc)."""
+        return 1.0 - self.per_step_bound() / max(self.failure * self.failure_penalty, 1e-12)
+
+
+def compute_rewards(
+    w: RewardWeights,
+    *,
+    wall_distance: np.ndarray,
+    obstacle_distance: np.ndarray,
+    target_progress: float,
+    leader_distances: np.ndarray,
+    speed: np.ndarray,
+    heading: np.ndarray,
+    boundary_margin: float,
+    safe_distance: float,
+    formation_distance: float,
+    v_max: float,
+    dt: float,
+    success: bool,
+    failure: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rewards of every agent (row 0 the leader) and their weighted terms.
+
+    :param w: the weights.
+    :param wall_distance: distance to the nearest wall/floor/ceiling per agent, shape (N,).
+    :param obstacle_distance: distance to the nearest building surface or other UAV, shape (N,).
+    :param target_progress: the leader's ``d_prev - d_now`` to the target in m.
+    :param leader_distances: each follower's distance to the leader, shape (N - 1,).
+    :param speed: speeds, shape (N,).
+    :param heading: headings, shape (N,).
+    :param boundary_margin: the wall margin m.
+    :param safe_distance: the minimum safety distance d_safe.
+    :param formation_distance: the formation distance d_form.
+    :param v_max: top speed.
+    :param dt: time step.
+    :param success: the leader reached the target this step.
+    :param failure: a collision or an airspace exit happened this step.
+    :return: (rewards (N,), weighted terms (len(TERM_NAMES), N), rows in :data:`TERM_NAMES` order).
+    """
+    n = speed.shape[0]
+    terms = np.zeros((len(TERM_NAMES), n))
+    terms[0] = -w.time * w.time_penalty
+    # Ufunc min/max instead of np.clip: the arrays are tiny and the wrapper overhead dominates.
+    terms[1] = -w.boundary * np.minimum(np.maximum(1.0 - wall_distance / boundary_margin, 0.0), 1.0)
+    terms[2] = -w.obstacle * np.minimum(np.maximum(1.0 - obstacle_distance / safe_distance, 0.0), 1.0)
+    terms[3, 0] = w.target * min(max(target_progress / (v_max * dt), -1.0), 1.0)
+    terms[4, 1:] = -w.formation * np.minimum(
+        np.abs(leader_distances - formation_distance) * (1.0 / formation_distance), 1.0
+    )
+    # Leader: against the followers' mean speed and circular-mean heading; follower: against the leader.
+    v_ref = np.full(n, speed[0])
+    psi_ref = np.full(n, heading[0])
+    v_ref[0] = speed[1:].sum() / (n - 1)
+    psi_ref[0] = np.arctan2(np.sin(heading[1:]).sum(), np.cos(heading[1:]).sum())
+    mismatch = np.abs(speed - v_ref) * (1.0 / v_max) + np.abs(wrap_angle(heading - psi_ref)) * (1.0 / np.pi)
+    terms[5] = -0.5 * w.velocity * mismatch
+    if success:
+        terms[6] = w.success * w.success_bonus
+    if failure:
+        terms[7] = -w.failure * w.failure_penalty
+    return terms.sum(axis=0), terms
+
+
+def terms_dict(terms: np.ndarray, index: int) -> dict[str, float]:
+    """One agent's weighted terms as ``{name: value}`` (the form of ``info["reward_terms"]``).
+
+    :param terms: the array returned by :func:`compute_rewards`.
+    :param index: the agent's row (0 the leader).
+    """
+    return dict(zip(TERM_NAMES, terms[:, index].tolist()))

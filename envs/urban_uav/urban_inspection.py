@@ -1,0 +1,422 @@
+"""The urban low-altitude multi-UAV cooperative inspection task as a PettingZoo ParallelEnv."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from urban_uav.city import (
+    Airspace,
+    Scenario,
+    cast_rays,
+    generate_scenario,
+    point_box_distance,
+    ray_fan,
+    segment_hits_boxes,
+)
+from urban_uav.config import EnvConfig
+from urban_uav.dynamics import formation_slots, integrate, velocity
+from urban_uav.history import EpisodeHistory
+from urban_uav.metrics import EpisodeMetricsTracker
+from urban_uav.observation import NEIGHBOR_FEATURES, ObservationLayout
+from urban_uav.rewards import compute_rewards, terms_dict
+
+__all__ = ["STATE_FEATURES", "UrbanInspectionEnv"]
+
+#: Features per UAV in :meth:`UrbanInspectionEnv.state`.
+STATE_FEATURES = 8
+
+
+class UrbanInspectionEnv(ParallelEnv):
+    """One leader and ``n_followers`` followers inspect a target across a seeded 3-D city.
+
+    Agents ``"leader", "follower_0", ...`` act simultaneously with actions in [-1, 1]^3
+    (acceleration, yaw rate, pitch command; scaled per role, see
+    :class:`~urban_uav.dynamics.UAVLimits`). All agents share one observation space (layout in
+    :class:`~urban_uav.observation.ObservationLayout`) and end together: success (the leader within
+    ``target_radius`` of the target) or failure (a collision or leaving the airspace) terminates
+    everyone, ``max_steps`` truncates everyone. Every step's ``info[agent]["reward_terms"]`` holds
+    that agent's weighted reward terms; the final info adds ``is_success`` and ``episode_metrics``.
+
+    Besides the PettingZoo dict API, :meth:`step_arrays` takes and returns stacked arrays in
+    ``possible_agents`` order, for adapters that would stack the dicts anyway.
+
+    :param kwargs: any field of :class:`~urban_uav.config.EnvConfig`.
+    """
+
+    metadata = {"name": "urban_inspection_v0", "render_modes": ["human", "rgb_array"], "render_fps": 10,
+                "is_parallelizable": True}
+
+    def __init__(self, **kwargs) -> None:
+        cfg = EnvConfig.from_kwargs(**kwargs)
+        self.config = cfg
+        self.render_mode = cfg.render_mode
+        self.limits = cfg.limits
+        self.weights = cfg.reward_weights
+        n = cfg.n_agents
+        self.possible_agents = ["leader"] + [f"follower_{i}" for i in range(cfg.n_followers)]
+        self.agents: list[str] = []
+        self.airspace = Airspace(*cfg.area_size, *cfg.altitude_range)
+        az, el = ray_fan(cfg.n_ray_azimuths, cfg.ray_elevations)
+        self._ray_az, self._ray_cos_el, self._ray_sin_el = az, np.cos(el), np.sin(el)
+        self.obs_layout = ObservationLayout(cfg.max_neighbors, az.size)
+        dim = self.obs_layout.obs_dim
+        # Equal but distinct space objects, so per-agent seeding (PettingZoo's seed tests) works.
+        self.observation_spaces = {
+            a: spaces.Box(-1.0, 1.0, (dim,), np.float32) for a in self.possible_agents
+        }
+        self.action_spaces = {a: spaces.Box(-1.0, 1.0, (3,), np.float32) for a in self.possible_agents}
+        self.state_space = spaces.Box(-1.0, 1.0, (STATE_FEATURES * n + 3,), np.float32)
+        self._accel_scale, self._yaw_scale = self.limits.scales(cfg.n_followers)
+        self._slots = formation_slots(cfg.n_followers, cfg.formation_distance)
+        self._low, self._high = self.airspace.low, self.airspace.high
+        self._pos_scale = float(max(cfg.area_size))
+        self._vel_scale = 2.0 * self.limits.v_max
+        span = self._high - self._low
+        self._wall_scale = np.repeat(span, 2)
+        self._formation_tol = cfg.formation_tolerance * cfg.formation_distance
+        self._role = np.where(np.arange(n) == 0, 1.0, -1.0)
+        self._rows = np.arange(n)[:, None]
+        self._dirs = np.empty((n, az.size, 3))
+        self._dirs[..., 2] = self._ray_sin_el
+        self._build_obs_buffers()
+        self._rng = np.random.default_rng()
+        self._fixed: Scenario | None = None
+        self.scenario: Scenario | None = None
+        self.history: EpisodeHistory | None = None
+        self._metrics = EpisodeMetricsTracker(cfg.dt)
+        self._fig = None
+
+    # ------------------------------------------------------------------ PettingZoo API
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self.action_spaces[agent]
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Draw (or reuse, with ``layout="fixed"``) a city and spawn the formation.
+
+        :param seed: seeds the env's generator (cities, starts, targets); None keeps the stream.
+        :param options: unused, accepted for API compatibility.
+        :return: (observations, infos) keyed by agent.
+        """
+        obs = self.reset_arrays(seed)
+        return (
+            {a: obs[i] for i, a in enumerate(self.agents)},
+            {a: {} for a in self.agents},
+        )
+
+    def step(self, actions: dict[str, np.ndarray]):
+        """Advance every UAV one ``dt``.
+
+        :param actions: an action of shape (3,) in [-1, 1] for every live agent.
+        :return: observations, rewards, terminations, truncations, infos (dicts keyed by agent).
+        """
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(f"actions is missing agents {missing}; give one action per agent")
+        stacked = np.empty((len(self.agents), 3))
+        for i, a in enumerate(self.agents):
+            act = np.asarray(actions[a], dtype=float)
+            if act.shape != (3,):
+                raise ValueError(f"actions[{a!r}] must have shape (3,), got {act.shape}")
+            stacked[i] = act
+        agents = self.agents
+        obs, rewards, terminated, truncated, info = self.step_arrays(stacked)
+        terms = info["reward_terms"]
+        infos = {a: {"reward_terms": terms_dict(terms, i)} for i, a in enumerate(agents)}
+        if terminated or truncated:
+            for a in agents:
+                infos[a]["is_success"] = info["is_success"]
+                infos[a]["episode_metrics"] = dict(info["episode_metrics"])
+        return (
+            {a: obs[i] for i, a in enumerate(agents)},
+            {a: float(rewards[i]) for i, a in enumerate(agents)},
+            dict.fromkeys(agents, terminated),
+            dict.fromkeys(agents, truncated),
+            infos,
+        )
+
+    def state(self) -> np.ndarray:
+        """Global state for centralized critics (float32, in [-1, 1], shape ``state_space.shape``).
+
+        Per UAV in ``possible_agents`` order: normalized position (3), normalized speed, sin and cos
+        heading, pitch / theta_max, role flag; then the normalized target (3). The buildings are
+        left out (a critic sees them only through the agents' observations).
+        """
+        n = self.config.n_agents
+        out = np.empty((n, STATE_FEATURES))
+        self._own_raw(out)
+        out[:, :7] = out[:, :7] * self._obs_scale[:7] + self._obs_offset[:7]
+        out[:, 7] = self._role
+        target = 2.0 * (self.scenario.target - self._low) / (self._high - self._low) - 1.0
+        return np.clip(np.concatenate((out.ravel(), target)), -1.0, 1.0).astype(np.float32)
+
+    def render(self):
+        """``"rgb_array"``: an HxWx3 uint8 frame of the current episode; ``"human"``: draw it in a window."""
+        if self.render_mode is None:
+            return None
+        from urban_uav import render as _render  # matplotlib only when rendering
+
+        if self.render_mode == "rgb_array":
+            return _render.render_frame(self.history)
+        self._fig = _render.show_frame(self.history, self._fig)
+        return None
+
+    def close(self) -> None:
+        if self._fig is not None:
+            from urban_uav import render as _render
+
+            _render.close_figure(self._fig)
+            self._fig = None
+
+    # ------------------------------------------------------------------ array API
+    def reset_arrays(self, seed: int | None = None) -> np.ndarray:
+        """Like :meth:`reset` but returns the stacked observations, shape (N, obs_dim).
+
+        :param seed: see :meth:`reset`.
+        """
+        cfg = self.config
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        if cfg.layout == "fixed":
+            if self._fixed is None:
+                self._fixed = self._draw_scenario(np.random.default_rng(cfg.layout_seed))
+            self.scenario = self._fixed
+        else:
+            self.scenario = self._draw_scenario(self._rng)
+        sc = self.scenario
+        n = cfg.n_agents
+        c, s = np.cos(sc.heading), np.sin(sc.heading)
+        self._pos = np.repeat(sc.start[None, :], n, axis=0)
+        self._pos[1:, 0] += c * self._slots[:, 0] - s * self._slots[:, 1]
+        self._pos[1:, 1] += s * self._slots[:, 0] + c * self._slots[:, 1]
+        self._speed = np.full(n, cfg.start_speed)
+        self._heading = np.full(n, sc.heading)
+        self._pitch = np.zeros(n)
+        self._vel = velocity(self._speed, self._heading, self._pitch)
+        self._box_min, self._box_max = sc.city.box_min, sc.city.box_max
+        self._t = 0
+        self._target_dist = math.dist(self._pos[0], sc.target)
+        self.agents = self.possible_agents[:]
+        self._metrics.reset()
+        self.history = EpisodeHistory(
+            self.airspace, sc.city, sc.target, cfg.target_radius, cfg.formation_distance, cfg.dt,
+            self.possible_agents[:],
+        )
+        self.history.record(self._pos)
+        rel, dist = self._pairwise()
+        return self._observe(point_box_distance(self._pos, self._box_min, self._box_max), rel, dist)
+
+    def step_arrays(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool, bool, dict]:
+        """Advance one step with stacked actions.
+
+        :param action: shape (N, 3) in ``possible_agents`` order.
+        :return: observations (N, obs_dim) float32, rewards (N,), terminated, truncated, info with
+            ``reward_terms`` ({term: (N,)}) and, at the episode's end, ``is_success`` and
+            ``episode_metrics``.
+        """
+        cfg = self.config
+        action = np.asarray(action, dtype=float)
+        if action.shape != (cfg.n_agents, 3):
+            raise ValueError(f"action must have shape ({cfg.n_agents}, 3), got {action.shape}")
+        if not self.agents:
+            raise RuntimeError("step called on a finished episode; call reset() first")
+        p0 = self._pos
+        pos, speed, heading, pitch, vel = integrate(
+            p0, self._speed, self._heading, action, self._accel_scale, self._yaw_scale, self.limits, cfg.dt
+        )
+        self._pos, self._speed, self._heading, self._pitch, self._vel = pos, speed, heading, pitch, vel
+        self._t += 1
+        box_d = point_box_distance(pos, self._box_min, self._box_max)
+        seg = pos - p0
+        seg_len = np.sqrt(np.einsum("nk,nk->n", seg, seg))
+        # A segment lies within seg_len of its end point, so farther boxes cannot be hit.
+        hit_building = segment_hits_boxes(p0, pos, self._box_min, self._box_max, box_d <= seg_len[:, None])
+        rel, dist = self._pairwise()
+        # Closest approach of each pair during the step (both move linearly over the same dt).
+        rel0 = p0[None, :, :] - p0[:, None, :]
+        d_rel = rel - rel0
+        t_star = -np.einsum("ijk,ijk->ij", rel0, d_rel) / (np.einsum("ijk,ijk->ij", d_rel, d_rel) + 1e-12)
+        t_star = np.minimum(np.maximum(t_star, 0.0), 1.0)
+        closest = rel0 + t_star[..., None] * d_rel
+        approach = np.einsum("ijk,ijk->ij", closest, closest)
+        np.fill_diagonal(approach, np.inf)
+        collided = bool(hit_building.any() or (approach < cfg.collision_radius**2).any())
+        walls = self.airspace.wall_distances(pos)
+        out_of_bounds = bool((walls < 0.0).any())
+        failure = collided or out_of_bounds
+
+        target = self.scenario.target
+        d_now = math.dist(pos[0], target)
+        # Arrival along the leader's segment, so a fast pass cannot skip the sphere.
+        to_target = target - p0[0]
+        u = min(max(float(to_target @ seg[0]) / (float(seg_len[0]) ** 2 + 1e-12), 0.0), 1.0)
+        success = (not failure) and math.dist(to_target, u * seg[0]) <= cfg.target_radius
+
+        obstacle = dist.min(axis=1)
+        if box_d.shape[1]:
+            obstacle = np.minimum(obstacle, box_d.min(axis=1))
+        leader_d = dist[0, 1:]
+        rewards, terms = compute_rewards(
+            self.weights,
+            wall_distance=walls.min(axis=1),
+            obstacle_distance=obstacle,
+            target_progress=self._target_dist - d_now,
+            leader_distances=leader_d,
+            speed=speed,
+            heading=heading,
+            boundary_margin=cfg.boundary_margin,
+            safe_distance=cfg.safe_distance,
+            formation_distance=cfg.formation_distance,
+            v_max=self.limits.v_max,
+            dt=cfg.dt,
+            success=success,
+            failure=failure,
+        )
+        self._target_dist = d_now
+        clipped = np.minimum(np.maximum(action, -1.0), 1.0)
+        self._metrics.update(
+            bool((np.abs(leader_d - cfg.formation_distance) <= self._formation_tol).all()),
+            float(seg_len[0]),
+            float(np.einsum("ij,ij->", clipped, clipped)) / clipped.size,
+        )
+        self.history.record(pos)
+        terminated = failure or success
+        truncated = (not terminated) and self._t >= cfg.max_steps
+        info: dict = {"reward_terms": terms}
+        if terminated or truncated:
+            cause = (
+                "collision" if collided else "out_of_bounds" if out_of_bounds else "success" if success
+                else "timeout"
+            )
+            info["is_success"] = success
+            info["episode_metrics"] = self._metrics.result(cause)
+            self.history.end_cause = cause
+            self.agents = []
+        obs = self._observe(box_d, rel, dist)
+        return obs, rewards, terminated, truncated, info
+
+    # ------------------------------------------------------------------ internals
+    def _draw_scenario(self, rng: np.random.Generator) -> Scenario:
+        cfg = self.config
+        return generate_scenario(
+            rng,
+            self.airspace,
+            n_buildings=cfg.n_buildings,
+            footprint_range=cfg.building_footprint,
+            height_range=cfg.building_height,
+            corridor_fraction=cfg.corridor_fraction,
+            start_wall_clearance=cfg.start_wall_clearance,
+            start_altitude=cfg.start_altitude,
+            target_distance_range=cfg.target_distance,
+            target_altitude_range=cfg.target_altitude,
+            start_keepout=cfg.start_keepout,
+            target_keepout=cfg.target_keepout,
+            path_clearance=cfg.safe_distance,
+        )
+
+    def _pairwise(self) -> tuple[np.ndarray, np.ndarray]:
+        """rel[i, j] = p_j - p_i (N, N, 3) and distances with an infinite diagonal (N, N)."""
+        rel = self._pos[None, :, :] - self._pos[:, None, :]
+        dist = np.sqrt(np.einsum("ijk,ijk->ij", rel, rel))
+        np.fill_diagonal(dist, np.inf)
+        return rel, dist
+
+    def _build_obs_buffers(self) -> None:
+        """Raw-feature buffer and the affine map (scale, offset) that normalizes it to [-1, 1].
+
+        Features are written raw (metres, m/s, rad) into fixed columns and normalized with one
+        multiply-add, which keeps the per-step operation count low.
+        """
+        cfg, lay = self.config, self.obs_layout
+        n, k_max = cfg.n_agents, cfg.max_neighbors
+        self._n_nb = min(n - 1, k_max)
+        scale = np.ones(lay.obs_dim)
+        offset = np.zeros(lay.obs_dim)
+        span = self._high - self._low
+        scale[0:3], offset[0:3] = 2.0 / span, -1.0 - 2.0 * self._low / span
+        scale[3], offset[3] = 2.0 / self.limits.v_max, -1.0
+        scale[6] = 1.0 / self.limits.theta_max
+        ref = np.arange(lay.ref.start, lay.ref.stop)
+        scale[ref[:8]] = 1.0 / self._pos_scale
+        scale[ref[8:]] = 1.0 / self._vel_scale
+        nb = scale[lay.neighbors].reshape(k_max, NEIGHBOR_FEATURES)
+        nb[:, 0:3] = 1.0 / self._pos_scale
+        nb[:, 3:6] = 1.0 / self._vel_scale
+        scale[lay.neighbors] = nb.ravel()
+        scale[lay.rays] = 1.0 / cfg.ray_range
+        scale[lay.walls] = 1.0 / self._wall_scale
+        self._obs_scale, self._obs_offset = scale, offset
+        self._raw = np.zeros((n, lay.obs_dim))
+        self._raw_nb = self._raw[:, lay.neighbors].reshape(n, k_max, NEIGHBOR_FEATURES)
+        assert np.shares_memory(self._raw_nb, self._raw)  # a view, so writes land in _raw
+        self._raw_nb[:, : self._n_nb, 6] = 1.0  # neighbour masks: the count never changes
+        self._raw[:, lay.role] = self._role[:, None]
+        # Vectors rotated into the heading frame: ref, slot, ref velocity, then k positions, k velocities.
+        self._vecs = np.zeros((n, 3 + 2 * self._n_nb, 3))
+
+    def _own_raw(self, out: np.ndarray) -> None:
+        """Write position, speed, sin/cos heading and pitch (un-normalized) into ``out[:, :7]``."""
+        out[:, 0:3] = self._pos
+        out[:, 3] = self._speed
+        out[:, 4] = np.sin(self._heading)
+        out[:, 5] = np.cos(self._heading)
+        out[:, 6] = self._pitch
+
+    def _observe(self, box_d: np.ndarray, rel: np.ndarray, dist: np.ndarray) -> np.ndarray:
+        cfg, lay = self.config, self.obs_layout
+        raw, vecs, k = self._raw, self._vecs, self._n_nb
+        pos, vel, n = self._pos, self._vel, cfg.n_agents
+        self._own_raw(raw)
+        s, c = raw[:, 4:5], raw[:, 5:6]
+
+        # Reference vectors in the world frame: (target | leader), formation slot, relative velocity.
+        vecs[0, 0] = self.scenario.target - pos[0]
+        vecs[1:, 0] = rel[1:, 0]
+        c0, s0 = c[0, 0], s[0, 0]
+        sx, sy = self._slots[:, 0], self._slots[:, 1]
+        vecs[1:, 1, 0] = pos[0, 0] + c0 * sx - s0 * sy - pos[1:, 0]
+        vecs[1:, 1, 1] = pos[0, 1] + s0 * sx + c0 * sy - pos[1:, 1]
+        vecs[1:, 1, 2] = rel[1:, 0, 2]
+        vecs[0, 2] = vel[1:].sum(axis=0) / (n - 1) - vel[0]
+        vecs[1:, 2] = vel[0] - vel[1:]
+        # Neighbours, nearest first (the infinite diagonal sorts the agent itself last).
+        order = np.argsort(dist, axis=1)[:, :k]
+        vecs[:, 3 : 3 + k] = rel[self._rows, order]
+        vecs[:, 3 + k :] = vel[order] - vel[:, None]
+
+        ref = raw[:, lay.ref]
+        ref[:, [3, 7]] = np.sqrt(np.einsum("nvk,nvk->nv", vecs[:, :2], vecs[:, :2]))
+        x, y = vecs[..., 0], vecs[..., 1]
+        rotated = np.empty_like(vecs)
+        rotated[..., 0] = c * x + s * y
+        rotated[..., 1] = c * y - s * x
+        rotated[..., 2] = vecs[..., 2]
+        ref[:, 0:3] = rotated[:, 0]
+        ref[:, 4:7] = rotated[:, 1]
+        ref[:, 8:11] = rotated[:, 2]
+        nb = self._raw_nb
+        nb[:, :k, 0:3] = rotated[:, 3 : 3 + k]
+        nb[:, :k, 3:6] = rotated[:, 3 + k :]
+
+        # Range sensor: the fan turns with the heading (a yaw-stabilized sensor).
+        world_az = self._ray_az + self._heading[:, None]
+        dirs = self._dirs
+        dirs[..., 0] = self._ray_cos_el * np.cos(world_az)
+        dirs[..., 1] = self._ray_cos_el * np.sin(world_az)
+        raw[:, lay.rays] = cast_rays(
+            pos, dirs, self._box_min, self._box_max, box_d < cfg.ray_range,
+            self.airspace.z_min, self.airspace.z_max, cfg.ray_range,
+        )
+        raw[:, lay.walls] = self.airspace.wall_distances(pos)
+        obs = raw * self._obs_scale
+        obs += self._obs_offset
+        np.minimum(np.maximum(obs, -1.0, out=obs), 1.0, out=obs)
+        return obs.astype(np.float32)
