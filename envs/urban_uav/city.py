@@ -18,6 +18,7 @@ __all__ = [
     "City",
     "Scenario",
     "cast_rays",
+    "closest_approach_sq",
     "free_path_exists",
     "generate_scenario",
     "point_box_distance",
@@ -198,12 +199,42 @@ def cast_rays(
     return ranges
 
 
+def closest_approach_sq(p0: np.ndarray, rel1: np.ndarray) -> np.ndarray:
+    """Squared minimum distance of every UAV pair during a step, both moving linearly. Shape (N, N).
+
+    Both segments are traversed over the same ``dt``, so the relevant distance is that of the
+    relative motion ``r(t) = r0 + t (r1 - r0)``, t in [0, 1]: two UAVs that cross each other
+    between two steps are caught, two that cross the same point at different times are not.
+    The diagonal is infinite.
+
+    :param p0: positions at the step's start, shape (N, 3).
+    :param rel1: ``rel1[i, j] = p1_j - p1_i`` at the step's end, shape (N, N, 3).
+    """
+    rel0 = p0[None, :, :] - p0[:, None, :]
+    d_rel = rel1 - rel0
+    t_star = -np.einsum("ijk,ijk->ij", rel0, d_rel) / (np.einsum("ijk,ijk->ij", d_rel, d_rel) + 1e-12)
+    t_star = np.minimum(np.maximum(t_star, 0.0), 1.0)
+    closest = rel0 + t_star[..., None] * d_rel
+    approach = np.einsum("ijk,ijk->ij", closest, closest)
+    np.fill_diagonal(approach, np.inf)
+    return approach
+
+
 def _rect_disk_overlap(
     lo: np.ndarray, hi: np.ndarray, centers: np.ndarray, radii: np.ndarray
 ) -> bool:
     """Whether the rectangle [lo, hi] (2-D) comes within ``radii`` of any of ``centers``."""
     gap = np.maximum(np.maximum(lo - centers, centers - hi), 0.0)
     return bool(np.any(np.einsum("ij,ij->i", gap, gap) < radii**2))
+
+
+def _rects_closer(lo: np.ndarray, hi: np.ndarray, others_lo: np.ndarray, others_hi: np.ndarray,
+                  gap: float) -> bool:
+    """Whether rectangle [lo, hi] comes closer than ``gap`` to (or overlaps) any of the others (2-D)."""
+    if others_lo.shape[0] == 0:
+        return False
+    sep = np.maximum(np.maximum(others_lo - hi, lo - others_hi), 0.0)
+    return bool(np.any(np.einsum("ij,ij->i", sep, sep) < gap**2) or np.any(np.all(sep == 0.0, axis=1)))
 
 
 def free_path_exists(
@@ -274,6 +305,7 @@ def generate_scenario(
     start_keepout: float,
     target_keepout: float,
     path_clearance: float,
+    street_width: float = 0.0,
     max_redraws: int = 50,
 ) -> Scenario:
     """Draw a start, a target and a city with a guaranteed free path between them.
@@ -299,6 +331,7 @@ def generate_scenario(
     :param start_keepout: building-free radius around the start.
     :param target_keepout: building-free radius around the target.
     :param path_clearance: clearance the free-path check demands.
+    :param street_width: minimum gap between two buildings' footprints (they never overlap).
     :param max_redraws: cities drawn before giving up.
     :raises ValueError: when the buildings cannot be placed or no city with a free path is found.
     """
@@ -337,7 +370,9 @@ def generate_scenario(
                     center = rng.uniform(side / 2, size - side / 2)
                 lo, hi = center - side / 2, center + side / 2
                 inside = np.all(lo >= 0.0) and np.all(hi <= size)
-                if inside and not _rect_disk_overlap(lo, hi, centers, radii):
+                if inside and not _rect_disk_overlap(lo, hi, centers, radii) and not _rects_closer(
+                    lo, hi, box_min[:b, :2], box_max[:b, :2], street_width
+                ):
                     break
             else:
                 raise ValueError(

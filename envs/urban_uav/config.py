@@ -40,6 +40,7 @@ class EnvConfig:
     :param building_footprint: (min, max) footprint side.
     :param building_height: (min, max) building height; heights above the ceiling must be flown around.
     :param corridor_fraction: share of buildings placed along the start-target route.
+    :param street_width: minimum gap between buildings (they never overlap).
     :param start_wall_clearance: leader's minimum start distance from the side walls.
     :param start_altitude: start altitude of every UAV.
     :param start_speed: start speed of every UAV.
@@ -72,6 +73,7 @@ class EnvConfig:
     building_footprint: tuple[float, float] = (80.0, 250.0)
     building_height: tuple[float, float] = (40.0, 300.0)
     corridor_fraction: float = 0.5
+    street_width: float = 60.0
     start_wall_clearance: float = 400.0
     start_altitude: float = 100.0
     start_speed: float = 10.0
@@ -129,6 +131,8 @@ class EnvConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        if not (math.isfinite(self.street_width) and self.street_width >= 0.0):
+            raise ValueError(f"street_width must be a finite number >= 0, got {self.street_width!r}")
         if not 0.0 <= self.corridor_fraction <= 1.0:
             raise ValueError(f"corridor_fraction must lie in [0, 1], got {self.corridor_fraction!r}")
         if not 0.0 <= self.start_speed <= limits.v_max:

@@ -3,6 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from urban_uav.config import EnvConfig
 
 __all__ = ["NEIGHBOR_FEATURES", "ObservationLayout"]
 
@@ -50,3 +56,37 @@ class ObservationLayout:
         set_(self, "walls", slice(18 + k + r, 24 + k + r))
         set_(self, "role", slice(24 + k + r, 25 + k + r))
         set_(self, "obs_dim", 25 + k + r)
+
+    @staticmethod
+    def for_config(cfg: EnvConfig) -> ObservationLayout:
+        """The layout of an env with these settings.
+
+        :param cfg: the env settings.
+        """
+        return ObservationLayout(cfg.max_neighbors, cfg.n_ray_azimuths * len(cfg.ray_elevations))
+
+    def normalization(self, cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
+        """Affine map from raw features (m, m/s, rad) to the observation: ``obs = raw * scale + offset``.
+
+        The env applies it (then clips to [-1, 1]); the scripted planner inverts it.
+
+        :param cfg: the env settings.
+        :return: (scale, offset), each of shape (obs_dim,).
+        """
+        low = np.array([0.0, 0.0, cfg.altitude_range[0]])
+        span = np.array([cfg.area_size[0], cfg.area_size[1], cfg.altitude_range[1]]) - low
+        pos_scale, vel_scale = float(max(cfg.area_size)), 2.0 * cfg.limits.v_max
+        scale, offset = np.ones(self.obs_dim), np.zeros(self.obs_dim)
+        scale[0:3], offset[0:3] = 2.0 / span, -1.0 - 2.0 * low / span
+        scale[3], offset[3] = 2.0 / cfg.limits.v_max, -1.0
+        scale[6] = 1.0 / cfg.limits.theta_max
+        ref = np.arange(self.ref.start, self.ref.stop)
+        scale[ref[:8]] = 1.0 / pos_scale
+        scale[ref[8:]] = 1.0 / vel_scale
+        nb = scale[self.neighbors].reshape(self.max_neighbors, NEIGHBOR_FEATURES)
+        nb[:, 0:3] = 1.0 / pos_scale
+        nb[:, 3:6] = 1.0 / vel_scale
+        scale[self.neighbors] = nb.ravel()
+        scale[self.rays] = 1.0 / cfg.ray_range
+        scale[self.walls] = 1.0 / np.repeat(span, 2)
+        return scale, offset

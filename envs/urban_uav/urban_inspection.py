@@ -12,6 +12,7 @@ from urban_uav.city import (
     Airspace,
     Scenario,
     cast_rays,
+    closest_approach_sq,
     generate_scenario,
     point_box_distance,
     ray_fan,
@@ -62,7 +63,7 @@ class UrbanInspectionEnv(ParallelEnv):
         self.airspace = Airspace(*cfg.area_size, *cfg.altitude_range)
         az, el = ray_fan(cfg.n_ray_azimuths, cfg.ray_elevations)
         self._ray_az, self._ray_cos_el, self._ray_sin_el = az, np.cos(el), np.sin(el)
-        self.obs_layout = ObservationLayout(cfg.max_neighbors, az.size)
+        self.obs_layout = ObservationLayout.for_config(cfg)
         dim = self.obs_layout.obs_dim
         # Equal but distinct space objects, so per-agent seeding (PettingZoo's seed tests) works.
         self.observation_spaces = {
@@ -73,10 +74,6 @@ class UrbanInspectionEnv(ParallelEnv):
         self._accel_scale, self._yaw_scale = self.limits.scales(cfg.n_followers)
         self._slots = formation_slots(cfg.n_followers, cfg.formation_distance)
         self._low, self._high = self.airspace.low, self.airspace.high
-        self._pos_scale = float(max(cfg.area_size))
-        self._vel_scale = 2.0 * self.limits.v_max
-        span = self._high - self._low
-        self._wall_scale = np.repeat(span, 2)
         self._formation_tol = cfg.formation_tolerance * cfg.formation_distance
         self._role = np.where(np.arange(n) == 0, 1.0, -1.0)
         self._rows = np.arange(n)[:, None]
@@ -101,10 +98,11 @@ class UrbanInspectionEnv(ParallelEnv):
         """Draw (or reuse, with ``layout="fixed"``) a city and spawn the formation.
 
         :param seed: seeds the env's generator (cities, starts, targets); None keeps the stream.
-        :param options: unused, accepted for API compatibility.
+        :param options: ``{"scenario": Scenario}`` flies a given city, start and target (custom
+            layouts, tests); other keys are ignored.
         :return: (observations, infos) keyed by agent.
         """
-        obs = self.reset_arrays(seed)
+        obs = self.reset_arrays(seed, (options or {}).get("scenario"))
         return (
             {a: obs[i] for i, a in enumerate(self.agents)},
             {a: {} for a in self.agents},
@@ -155,7 +153,7 @@ class UrbanInspectionEnv(ParallelEnv):
         self._own_raw(out)
         out[:, :7] = out[:, :7] * self._obs_scale[:7] + self._obs_offset[:7]
         out[:, 7] = self._role
-        target = 2.0 * (self.scenario.target - self._low) / (self._high - self._low) - 1.0
+        target = self.scenario.target * self._obs_scale[:3] + self._obs_offset[:3]
         return np.clip(np.concatenate((out.ravel(), target)), -1.0, 1.0).astype(np.float32)
 
     def render(self):
@@ -177,15 +175,20 @@ class UrbanInspectionEnv(ParallelEnv):
             self._fig = None
 
     # ------------------------------------------------------------------ array API
-    def reset_arrays(self, seed: int | None = None) -> np.ndarray:
+    def reset_arrays(self, seed: int | None = None, scenario: Scenario | None = None) -> np.ndarray:
         """Like :meth:`reset` but returns the stacked observations, shape (N, obs_dim).
 
         :param seed: see :meth:`reset`.
+        :param scenario: a given city, start and target instead of a drawn one.
         """
         cfg = self.config
         if seed is not None:
             self._rng = np.random.default_rng(seed)
-        if cfg.layout == "fixed":
+        if scenario is not None:
+            if not isinstance(scenario, Scenario):
+                raise ValueError(f"options['scenario'] must be a Scenario, got {type(scenario).__name__}")
+            self.scenario = scenario
+        elif cfg.layout == "fixed":
             if self._fixed is None:
                 self._fixed = self._draw_scenario(np.random.default_rng(cfg.layout_seed))
             self.scenario = self._fixed
@@ -240,14 +243,7 @@ class UrbanInspectionEnv(ParallelEnv):
         # A segment lies within seg_len of its end point, so farther boxes cannot be hit.
         hit_building = segment_hits_boxes(p0, pos, self._box_min, self._box_max, box_d <= seg_len[:, None])
         rel, dist = self._pairwise()
-        # Closest approach of each pair during the step (both move linearly over the same dt).
-        rel0 = p0[None, :, :] - p0[:, None, :]
-        d_rel = rel - rel0
-        t_star = -np.einsum("ijk,ijk->ij", rel0, d_rel) / (np.einsum("ijk,ijk->ij", d_rel, d_rel) + 1e-12)
-        t_star = np.minimum(np.maximum(t_star, 0.0), 1.0)
-        closest = rel0 + t_star[..., None] * d_rel
-        approach = np.einsum("ijk,ijk->ij", closest, closest)
-        np.fill_diagonal(approach, np.inf)
+        approach = closest_approach_sq(p0, rel)
         collided = bool(hit_building.any() or (approach < cfg.collision_radius**2).any())
         walls = self.airspace.wall_distances(pos)
         out_of_bounds = bool((walls < 0.0).any())
@@ -320,6 +316,7 @@ class UrbanInspectionEnv(ParallelEnv):
             start_keepout=cfg.start_keepout,
             target_keepout=cfg.target_keepout,
             path_clearance=cfg.safe_distance,
+            street_width=cfg.street_width,
         )
 
     def _pairwise(self) -> tuple[np.ndarray, np.ndarray]:
@@ -338,21 +335,7 @@ class UrbanInspectionEnv(ParallelEnv):
         cfg, lay = self.config, self.obs_layout
         n, k_max = cfg.n_agents, cfg.max_neighbors
         self._n_nb = min(n - 1, k_max)
-        scale = np.ones(lay.obs_dim)
-        offset = np.zeros(lay.obs_dim)
-        span = self._high - self._low
-        scale[0:3], offset[0:3] = 2.0 / span, -1.0 - 2.0 * self._low / span
-        scale[3], offset[3] = 2.0 / self.limits.v_max, -1.0
-        scale[6] = 1.0 / self.limits.theta_max
-        ref = np.arange(lay.ref.start, lay.ref.stop)
-        scale[ref[:8]] = 1.0 / self._pos_scale
-        scale[ref[8:]] = 1.0 / self._vel_scale
-        nb = scale[lay.neighbors].reshape(k_max, NEIGHBOR_FEATURES)
-        nb[:, 0:3] = 1.0 / self._pos_scale
-        nb[:, 3:6] = 1.0 / self._vel_scale
-        scale[lay.neighbors] = nb.ravel()
-        scale[lay.rays] = 1.0 / cfg.ray_range
-        scale[lay.walls] = 1.0 / self._wall_scale
+        scale, offset = lay.normalization(cfg)
         self._obs_scale, self._obs_offset = scale, offset
         self._raw = np.zeros((n, lay.obs_dim))
         self._raw_nb = self._raw[:, lay.neighbors].reshape(n, k_max, NEIGHBOR_FEATURES)
