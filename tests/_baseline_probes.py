@@ -62,7 +62,7 @@ class CountingProbeEnv(ParallelEnv):
 
     Episodes are truncated after ``max_steps`` steps, or terminated at step ``terminate_at`` when given;
     with ``stagger=True`` the first agent terminates one step before the others (not allowed). The noise
-    is drawn from the reset seed, so seeding is observable. ``state()`` is ``[t, 100 + t]``.
+    is drawn from the reset seed, so seeding is observable. ``state()`` is ``[-t, t / 2]``.
 
     :param n_agents: number of agents
     :param max_steps: the time limit (a truncation)
@@ -99,7 +99,7 @@ class CountingProbeEnv(ParallelEnv):
         }
 
     def state(self) -> np.ndarray:
-        return np.array([self.t, 100 + self.t], dtype=np.float32)
+        return np.array([-self.t, self.t / 2], dtype=np.float32)
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None or not hasattr(self, "_rng"):

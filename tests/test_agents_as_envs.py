@@ -32,9 +32,9 @@ def test_agent_id_and_state_appended():
     assert env.observation_space.shape == (3 + 3 + 2,) and env.actor_obs_dim == 6 and env.state_dim == 2
     obs = env.reset()
     np.testing.assert_array_equal(obs[:, 3:6], np.tile(np.eye(3), (2, 1)))
-    np.testing.assert_array_equal(obs[:, 6:], np.tile([0, 100], (6, 1)))
+    np.testing.assert_array_equal(obs[:, 6:], np.tile([0, 0], (6, 1)))
     obs, *_ = env.step(_zero_actions(env))
-    np.testing.assert_array_equal(obs[:, 6:], np.tile([1, 101], (6, 1)))
+    np.testing.assert_array_equal(obs[:, 6:], np.tile([-1, 0.5], (6, 1)))
     # The local observation stays in front.
     np.testing.assert_array_equal(obs[:, :2], np.tile([[0, 1], [1, 1], [2, 1]], (2, 1)))
 
@@ -79,11 +79,11 @@ def test_truncation_termination_terminal_observation_and_auto_reset(terminate_at
         assert info["TimeLimit.truncated"] == (terminate_at is None)
         # The terminal observation is the one of the last step, the returned one is after the reset.
         np.testing.assert_array_equal(info["terminal_observation"][:2], [i % 3, last_step])
-        np.testing.assert_array_equal(info["terminal_observation"][3:], [last_step, 100 + last_step])
+        np.testing.assert_array_equal(info["terminal_observation"][3:], [-last_step, last_step / 2])
         assert info["is_success"] == (terminate_at is not None)
         assert info["episode_metrics"] == {"t": last_step}
     np.testing.assert_array_equal(obs[:, 1], 0)
-    np.testing.assert_array_equal(obs[:, 3:], np.tile([0, 100], (6, 1)))
+    np.testing.assert_array_equal(obs[:, 3:], np.tile([0, 0], (6, 1)))
     assert env.get_attr("n_resets") == [2] * 6
 
 
@@ -135,7 +135,7 @@ def test_env_method_get_attr_set_attr():
     assert env.env_method("reset", indices=[0, 1])[0][0]["agent_0"][1] == 0
     assert env.get_attr("n_resets") == [2, 2, 2, 1, 1, 1]
     states = env.env_method("state", indices=[3])
-    np.testing.assert_array_equal(states[0], [0, 100])
+    np.testing.assert_array_equal(states[0], [0, 0])
     # Attributes under PettingZoo wrappers (mpe2's aec_to_parallel) are found too.
     assert make_agents_vec_env(simple_spread).get_attr("max_cycles") == [25] * 3
 
