@@ -306,7 +306,7 @@ class PrioritizedMultiAgentReplayBuffer(MultiAgentReplayBuffer):
         if isinstance(td_errors, th.Tensor):
             td_errors = td_errors.detach().cpu().numpy()
         td_errors = np.abs(np.asarray(td_errors, dtype=np.float64))
-        if td_errors.ndim != 2 or td_errors.shape[0] != len(indices):
+        if td_errors.shape != (len(indices), self.n_agents):
             raise ValueError(
                 f"td_errors must have shape (batch, n_agents) = ({len(indices)}, {self.n_agents}), got {td_errors.shape}."
             )

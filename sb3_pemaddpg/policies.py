@@ -12,11 +12,12 @@ import math
 from typing import Any
 
 import torch as th
-import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
+
+_FUSED_ADAM_ON_CPU = tuple(int(part) for part in th.__version__.split(".")[:2]) >= (2, 4)
 
 
 class EnsembleLinear(nn.Module):
@@ -264,21 +265,32 @@ class AttentionCentralCritic(nn.Module):
         """
         return self.embed(th.cat([obs, actions], dim=-1))
 
-    def attend(self, embeddings: th.Tensor) -> th.Tensor:
-        """
-        :param embeddings: shape ``(batch, n_agents, embed_dim)``
-        :return: each agent's context over the other agents, shape ``(batch, n_agents, embed_dim)``
-        """
+    def _keys_values(self, embeddings: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        batch = embeddings.shape[0]
+        head_dim = self.embed_dim // self.n_heads
+        kv = self.key_value(embeddings).view(batch, 1, self.n_agents, 2, self.n_heads, head_dim)
+        return kv[:, :, :, 0], kv[:, :, :, 1]
+
+    def _attend(self, embeddings: th.Tensor, key: th.Tensor, value: th.Tensor) -> th.Tensor:
         batch = embeddings.shape[0]
         if self.n_agents == 1:  # nobody to attend to
             return th.zeros_like(embeddings)
         head_dim = self.embed_dim // self.n_heads
-        query = self.query(embeddings).view(batch, self.n_agents, self.n_heads, head_dim).transpose(1, 2)
-        key, value = (
-            self.key_value(embeddings).view(batch, self.n_agents, 2, self.n_heads, head_dim).permute(2, 0, 3, 1, 4)
-        )
-        context = F.scaled_dot_product_attention(query, key, value, attn_mask=self.others_mask)
-        return self.attention_out(context.transpose(1, 2).reshape(batch, self.n_agents, self.embed_dim))
+        query = self.query(embeddings).view(batch, self.n_agents, 1, self.n_heads, head_dim)
+        # With a handful of agents, broadcast products beat batched matmuls of 3x3 tiles (and SDPA).
+        scores = (query * key).sum(-1) * head_dim**-0.5  # (batch, agent i, agent j, heads)
+        weights = th.softmax(scores.masked_fill(~self.others_mask[:, :, None], float("-inf")), dim=2)
+        context = (weights.unsqueeze(-1) * value).sum(2)  # (batch, agent i, heads, head_dim)
+        return self.attention_out(context.reshape(batch, self.n_agents, self.embed_dim))
+
+    def attend(self, embeddings: th.Tensor, key_embeddings: th.Tensor | None = None) -> th.Tensor:
+        """
+        :param embeddings: the queries' embeddings ``e_i``, shape ``(batch, n_agents, embed_dim)``
+        :param key_embeddings: the embeddings the keys and values come from (default: ``embeddings``)
+        :return: each agent's context over the other agents, shape ``(batch, n_agents, embed_dim)``
+        """
+        keys_from = embeddings if key_embeddings is None else key_embeddings
+        return self._attend(embeddings, *self._keys_values(keys_from))
 
     def _heads(self, embeddings: th.Tensor, context: th.Tensor) -> th.Tensor:
         features = th.cat([embeddings, context], dim=-1).transpose(0, 1)  # (n_agents, batch, 2 embed)
@@ -296,8 +308,9 @@ class AttentionCentralCritic(nn.Module):
     def q_with_own_actions(self, obs: th.Tensor, actions: th.Tensor, own_actions: th.Tensor) -> th.Tensor:
         """
         ``Q_i`` with agent i's action replaced by ``own_actions[:, i]`` and the others' kept. Since agent i
-        does not attend to itself, its context does not depend on its own action: only its embedding is
-        recomputed, and no gradient flows through the context.
+        does not attend to itself, the keys and values it sees (the other agents' embeddings) do not depend
+        on its own action: they are computed once from the stored actions, without gradient, and only the
+        agents' own embeddings (and so their queries) are recomputed.
 
         :param obs: shape ``(batch, n_agents, obs_dim)``
         :param actions: the stored actions, shape ``(batch, n_agents, act_dim)``
@@ -305,8 +318,9 @@ class AttentionCentralCritic(nn.Module):
         :return: shape ``(batch, n_agents)``
         """
         with th.no_grad():
-            context = self.attend(self.embed_agents(obs, actions))
-        return self._heads(self.embed_agents(obs, own_actions), context)
+            key, value = self._keys_values(self.embed_agents(obs, actions))
+        own = self.embed_agents(obs, own_actions)
+        return self._heads(own, self._attend(own, key, value))
 
 
 class MultiAgentPolicy(BasePolicy):
@@ -351,9 +365,10 @@ class MultiAgentPolicy(BasePolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
     ):
         optimizer_kwargs = dict(optimizer_kwargs or {})
-        if optimizer_class in (th.optim.Adam, th.optim.AdamW):
-            # One fused kernel per parameter group instead of one per tensor.
-            optimizer_kwargs.setdefault("foreach", True)
+        if optimizer_class in (th.optim.Adam, th.optim.AdamW) and not {"foreach", "fused"} & set(optimizer_kwargs):
+            # Fused Adam (one kernel for all tensors; on CPU since torch 2.4) measured 3x faster than
+            # foreach on these networks; older torch falls back to foreach.
+            optimizer_kwargs["fused" if _FUSED_ADAM_ON_CPU else "foreach"] = True
         super().__init__(
             observation_space,
             action_space,

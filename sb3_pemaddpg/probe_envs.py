@@ -1,0 +1,149 @@
+"""Tiny multi-agent PettingZoo probe environments with known optimal values (after AgileRL's probe envs).
+
+Each probe isolates one thing a learner must get right; a learner that does not learn cannot pass.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+
+class ProbeParallelEnv(ParallelEnv):
+    """
+    Base of the probes: ``n_agents`` agents with ``Box(-1, 1, (obs_dim,))`` observations and
+    ``Box(-1, 1, (act_dim,))`` actions, episodes of ``episode_length`` steps ending in termination.
+
+    :param n_agents: the number of agents
+    :param obs_dim: the observation width
+    :param act_dim: the action width
+    :param episode_length: the steps per episode
+    :param truncate: end episodes by truncation instead of termination
+    """
+
+    metadata = {"name": "probe_v0", "render_modes": []}
+
+    def __init__(self, n_agents: int = 2, obs_dim: int = 3, act_dim: int = 1, episode_length: int = 1,
+                 truncate: bool = False):
+        self.possible_agents = [f"agent_{i}" for i in range(n_agents)]
+        self.agents = []
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.episode_length = self.max_cycles = episode_length
+        self.truncate = truncate
+        self._rng = np.random.default_rng()
+        self._t = 0
+
+    @functools.lru_cache(maxsize=None)  # noqa: B019 (PettingZoo's own idiom)
+    def observation_space(self, agent: str) -> spaces.Box:
+        return spaces.Box(-1.0, 1.0, (self.obs_dim,), np.float32)
+
+    @functools.lru_cache(maxsize=None)  # noqa: B019
+    def action_space(self, agent: str) -> spaces.Box:
+        return spaces.Box(-1.0, 1.0, (self.act_dim,), np.float32)
+
+    def _observations(self) -> dict[str, np.ndarray]:
+        return {agent: self._obs[i] for i, agent in enumerate(self.possible_agents)}
+
+    def _new_observations(self) -> np.ndarray:
+        n = len(self.possible_agents)
+        return self._rng.uniform(-1, 1, (n, self.obs_dim)).astype(np.float32)
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        self.agents = list(self.possible_agents)
+        self._t = 0
+        self._obs = self._new_observations()
+        return self._observations(), {agent: {} for agent in self.agents}
+
+    def state(self) -> np.ndarray:
+        return self._obs.reshape(-1)
+
+    def rewards(self, actions: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Per-agent rewards of the stacked actions, and whether the step counts as a success."""
+        raise NotImplementedError
+
+    def step(self, actions: dict[str, np.ndarray]):
+        stacked = np.stack([np.asarray(actions[agent], dtype=np.float32) for agent in self.possible_agents])
+        rewards, success = self.rewards(stacked)
+        self._t += 1
+        done = self._t >= self.episode_length
+        self._obs = self._new_observations()
+        terminations = {agent: done and not self.truncate for agent in self.agents}
+        truncations = {agent: done and self.truncate for agent in self.agents}
+        infos = {agent: ({"is_success": bool(success)} if done else {}) for agent in self.agents}
+        observations = self._observations()
+        reward_dict = {agent: float(rewards[i]) for i, agent in enumerate(self.agents)}
+        if done:
+            self.agents = []
+        return observations, reward_dict, terminations, truncations, infos
+
+
+class TargetActionProbe(ProbeParallelEnv):
+    """
+    One-step episodes; agent i's reward is ``-(a_i - t_i(o_i))^2`` with ``t_i = 0.5 * o_i[0]`` for agent 0
+    and ``-0.5 * o_i[0]`` for the others. Known values: ``Q_i(o, a) = -(a_i - t_i)^2``, optimum ``a_i = t_i``.
+    """
+
+    def targets(self, obs: np.ndarray) -> np.ndarray:
+        signs = np.where(np.arange(len(obs)) == 0, 0.5, -0.5)
+        return (signs * obs[:, 0])[:, None]
+
+    def rewards(self, actions: np.ndarray) -> tuple[np.ndarray, bool]:
+        errors = ((actions - self.targets(self._obs)) ** 2).sum(axis=1)
+        return -errors, bool(errors.max() < 0.05)
+
+
+class CooperativeProbe(ProbeParallelEnv):
+    """
+    One-step episodes with a shared reward ``-(a_0 + a_1 - 0.5)^2`` for both agents: a critic can only
+    predict it from both agents' actions. Known values ``Q_i(o, a) = -(a_0 + a_1 - 0.5)^2``.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__(n_agents=2, **kwargs)
+
+    def rewards(self, actions: np.ndarray) -> tuple[np.ndarray, bool]:
+        reward = -float((actions[:, 0].sum() - 0.5) ** 2)
+        return np.full(2, reward), reward > -0.01
+
+
+class DiscountProbe(ProbeParallelEnv):
+    """
+    Two-step episodes, the observation tells the step (``o[0] = -1`` then ``+1``), reward 1 on the last step
+    only, actions ignored. Known values ``Q(first step) = gamma``, ``Q(last step) = 1``.
+    """
+
+    def __init__(self, **kwargs):
+        kwargs.setdefault("episode_length", 2)
+        super().__init__(**kwargs)
+
+    def _new_observations(self) -> np.ndarray:
+        obs = np.zeros((len(self.possible_agents), self.obs_dim), dtype=np.float32)
+        obs[:, 0] = -1.0 if self._t == 0 else 1.0
+        return obs
+
+    def rewards(self, actions: np.ndarray) -> tuple[np.ndarray, bool]:
+        return np.full(len(self.possible_agents), 1.0 if self._t == self.episode_length - 1 else 0.0), True
+
+
+class FixedOutcomeProbe(ProbeParallelEnv):
+    """Episodes of ``episode_length`` steps that always succeed (or always fail): drives the adaptive noise."""
+
+    def __init__(self, success: bool = True, report_success: bool = True, **kwargs):
+        kwargs.setdefault("episode_length", 5)
+        super().__init__(**kwargs)
+        self.success, self.report_success = success, report_success
+
+    def rewards(self, actions: np.ndarray) -> tuple[np.ndarray, bool]:
+        return np.zeros(len(self.possible_agents)), self.success
+
+    def step(self, actions):
+        result = super().step(actions)
+        if not self.report_success:
+            for info in result[4].values():
+                info.pop("is_success", None)
+        return result

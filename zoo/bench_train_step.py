@@ -1,0 +1,153 @@
+"""Benchmark: milliseconds per PE-MADDPG gradient step, batched agents vs a Python loop over agents.
+
+Prints, for 3, 5 and 9 agents, batch 128, the attention and the MLP critic, at 1 and 2 torch threads:
+the time of one ``PEMADDPG.train`` gradient step (all agents in one batched call), the time of the same
+update written the usual way with a Python loop over per-agent networks, and their ratio, measured in
+the same run (interleaved) since shared machines are noisy. The load average is printed beside them.
+
+    python zoo/bench_train_step.py                 # the full table
+    python zoo/bench_train_step.py --agents 3 --threads 1 --steps 50
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.logger import configure
+from torch import nn
+
+from sb3_pemaddpg import PEMADDPG
+from sb3_pemaddpg.buffers import MultiAgentReplayBuffer
+
+
+def build_model(n_agents: int, obs_dim: int, act_dim: int, critic: str, batch_size: int) -> PEMADDPG:
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from sb3_pemaddpg.env_adapter import ParallelEnvToGymEnv
+    from sb3_pemaddpg.probe_envs import TargetActionProbe
+
+    env = DummyVecEnv([lambda: ParallelEnvToGymEnv(TargetActionProbe(n_agents=n_agents, obs_dim=obs_dim, act_dim=act_dim))])
+    policy = "AttentionPolicy" if critic == "attention" else "MlpPolicy"
+    model = PEMADDPG(policy, env, batch_size=batch_size, buffer_size=10_000, seed=0, device="cpu")
+    model.set_logger(configure(None, []))
+    fill_buffer(model.replay_buffer, n_agents, obs_dim, act_dim, 5_000)
+    return model
+
+
+def fill_buffer(buffer: MultiAgentReplayBuffer, n_agents: int, obs_dim: int, act_dim: int, n: int) -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(n):
+        obs = rng.uniform(-1, 1, (1, n_agents, obs_dim)).astype(np.float32)
+        buffer.add(obs, obs, rng.uniform(-1, 1, (1, n_agents, act_dim)), np.zeros(1), np.zeros(1),
+                   [{"agent_rewards": rng.normal(size=n_agents).astype(np.float32)}])  # fmt: skip
+
+
+def _mlp(in_dim: int, out_dim: int, hidden: int = 256, out_act: type[nn.Module] | None = None) -> nn.Sequential:
+    layers = [nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, out_dim)]
+    return nn.Sequential(*layers, *([out_act()] if out_act else []))
+
+
+class LoopMADDPG:
+    """The textbook update: one actor, critic and target pair per agent, a Python loop over agents."""
+
+    def __init__(self, n_agents: int, obs_dim: int, act_dim: int, critic: str, embed_dim: int = 128, n_heads: int = 4):
+        self.n, self.critic_type = n_agents, critic
+        self.actors = [_mlp(obs_dim, act_dim, out_act=nn.Tanh) for _ in range(n_agents)]
+        if critic == "attention":
+            self.embed = nn.Sequential(nn.Linear(obs_dim + act_dim, embed_dim), nn.ReLU())
+            self.attention = nn.MultiheadAttention(embed_dim, n_heads, batch_first=True)
+            self.critics = [_mlp(2 * embed_dim, 1) for _ in range(n_agents)]
+            shared = [*self.embed.parameters(), *self.attention.parameters()]
+        else:
+            self.critics = [_mlp(n_agents * (obs_dim + act_dim), 1) for _ in range(n_agents)]
+            shared = []
+        import copy
+
+        self.target_actors = [copy.deepcopy(a) for a in self.actors]
+        self.target_critics = copy.deepcopy((self.critics, getattr(self, "embed", None), getattr(self, "attention", None)))
+        self.actor_opts = [th.optim.Adam(a.parameters(), lr=1e-4) for a in self.actors]
+        self.critic_opts = [th.optim.Adam([*c.parameters(), *shared], lr=2e-4) for c in self.critics]
+
+    def q(self, critics, embed, attention, i: int, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        if self.critic_type == "mlp":
+            return critics[i](th.cat([obs.flatten(1), actions.flatten(1)], dim=1))
+        e = embed(th.cat([obs, actions], dim=-1))
+        others = [j for j in range(self.n) if j != i]
+        context, _ = attention(e[:, i : i + 1], e[:, others], e[:, others])
+        return critics[i](th.cat([e[:, i], context[:, 0]], dim=-1))
+
+    def train_step(self, obs, actions, rewards, next_obs, dones, tau=0.005, gamma=0.95) -> None:
+        target_critics, target_embed, target_attention = self.target_critics
+        with th.no_grad():
+            next_actions = th.stack([self.target_actors[j](next_obs[:, j]) for j in range(self.n)], dim=1)
+        for i in range(self.n):
+            with th.no_grad():
+                q_next = self.q(target_critics, target_embed, target_attention, i, next_obs, next_actions)
+                y = rewards[:, i : i + 1] + gamma * (1 - dones) * q_next
+            loss = ((self.q(self.critics, getattr(self, "embed", None), getattr(self, "attention", None), i, obs, actions)
+                     - y) ** 2).mean()  # fmt: skip
+            self.critic_opts[i].zero_grad()
+            loss.backward()
+            self.critic_opts[i].step()
+            replaced = actions.clone()
+            replaced[:, i] = self.actors[i](obs[:, i])
+            actor_loss = -self.q(self.critics, getattr(self, "embed", None), getattr(self, "attention", None), i, obs,
+                                 replaced).mean()  # fmt: skip
+            self.actor_opts[i].zero_grad()
+            actor_loss.backward()
+            self.actor_opts[i].step()
+        with th.no_grad():
+            for online, target in zip(self.actors, self.target_actors):
+                for p, tp in zip(online.parameters(), target.parameters()):
+                    tp.lerp_(p, tau)
+            for online, target in zip(self.critics, target_critics):
+                for p, tp in zip(online.parameters(), target.parameters()):
+                    tp.lerp_(p, tau)
+
+
+def time_ms(fn, steps: int) -> float:
+    fn()  # warm-up
+    start = time.perf_counter()
+    for _ in range(steps):
+        fn()
+    return 1000 * (time.perf_counter() - start) / steps
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--agents", type=int, nargs="+", default=[3, 5, 9])
+    parser.add_argument("--critics", nargs="+", default=["attention", "mlp"], choices=["attention", "mlp"])
+    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--obs-dim", type=int, default=80, help="one agent's observation width")
+    parser.add_argument("--batch-size", type=int, default=128)
+    parser.add_argument("--steps", type=int, default=30, help="timed gradient steps per measurement")
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved repeats; the median is reported")
+    args = parser.parse_args()
+    act_dim = 3
+    print(f"load average (1, 5, 15 min): {os.getloadavg()}; torch {th.__version__}; cpus {os.cpu_count()}")
+    print(f"{'threads':>7} {'agents':>6} {'critic':>9} {'batched ms':>10} {'loop ms':>8} {'loop/batched':>12}")
+    for threads in args.threads:
+        th.set_num_threads(threads)
+        for n_agents in args.agents:
+            for critic in args.critics:
+                model = build_model(n_agents, args.obs_dim, act_dim, critic, args.batch_size)
+                loop = LoopMADDPG(n_agents, args.obs_dim, act_dim, critic)
+                data = model.replay_buffer.sample(args.batch_size)
+                batch = (data.observations, data.actions, data.rewards, data.next_observations, data.dones)
+                batched, looped = [], []
+                for _ in range(args.repeats):
+                    batched.append(time_ms(lambda m=model: m.train(gradient_steps=1, batch_size=args.batch_size),
+                                           args.steps))  # fmt: skip
+                    looped.append(time_ms(lambda b=batch, lp=loop: lp.train_step(*b), args.steps))
+                b, lp = float(np.median(batched)), float(np.median(looped))
+                print(f"{threads:>7} {n_agents:>6} {critic:>9} {b:>10.2f} {lp:>8.2f} {lp / b:>12.2f}", flush=True)
+    print(f"load average after: {os.getloadavg()}")
+
+
+if __name__ == "__main__":
+    main()
