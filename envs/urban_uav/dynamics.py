@@ -134,7 +134,7 @@ def formation_slots(n_followers: int, distance: float) -> np.ndarray:
 
     Slots lie on the ``distance`` circle around the leader: behind-left at 135 deg from the
     heading, behind-right at -135 deg, then pairs further back (alternating left, right) spaced
-    by at most 12 deg so that 8 followers stay > 60 m apart at 300 m.
+    by at most 12 deg (11 deg for 8 followers, > 55 m apart at 300 m).
 
     :param n_followers: number of slots.
     :param distance: formation distance d_form.

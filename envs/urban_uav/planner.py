@@ -150,8 +150,8 @@ class ScriptedPlanner:
         # Close UAVs.
         nb = raw[:, lay.neighbors].reshape(raw.shape[0], -1, NEIGHBOR_FEATURES)
         d_nb = np.linalg.norm(nb[..., :2], axis=-1)
-        close = (nb[..., 6] > 0.5) & (d_nb < 3.0 * cfg.safe_distance)
-        k = np.where(close, (3.0 * cfg.safe_distance - d_nb) / (3.0 * cfg.safe_distance), 0.0)
+        close = (nb[..., 6] > 0.5) & (d_nb < 1.5 * cfg.safe_distance)
+        k = np.where(close, (1.5 * cfg.safe_distance - d_nb) / (1.5 * cfg.safe_distance), 0.0)
         rep -= np.einsum("mk,mkj->mj", k / np.maximum(d_nb, 1e-6), nb[..., :2])
 
         # Vortex: slide along the obstacle, on the side closer to the desired direction.
