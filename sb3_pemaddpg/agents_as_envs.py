@@ -28,10 +28,9 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from sb3_pemaddpg.env_adapter import ParallelEnvToGymEnv
+from sb3_pemaddpg.env_adapter import EPISODE_END_KEYS, ParallelEnvToGymEnv
 
 #: Per-episode keys of the stacked adapter's info that every agent receives on the last step.
-_EPISODE_END_KEYS = ("is_success", "episode_metrics")
 
 
 class AgentsVecEnv(VecEnv):
@@ -180,7 +179,7 @@ class AgentsVecEnv(VecEnv):
                 agent_info["TimeLimit.truncated"] = truncated and not terminated
                 if done:
                     agent_info["terminal_observation"] = agent_obs[agent_idx].copy()
-                    for key in _EPISODE_END_KEYS:
+                    for key in EPISODE_END_KEYS:
                         if key in info:
                             agent_info[key] = info[key]
                 infos.append(agent_info)

@@ -271,7 +271,7 @@ class PrioritizedMultiAgentReplayBuffer(MultiAgentReplayBuffer):
         # One leaf per stored transition, keyed pos * n_envs + env.
         self.tree = SumTree(self.buffer_size * self.n_envs)
 
-    def add(self, obs, next_obs, action, reward, done, infos) -> None:  # noqa: D102 (same as the parent)
+    def add(self, obs, next_obs, action, reward, done, infos) -> None:
         leaves = self.pos * self.n_envs + np.arange(self.n_envs)
         super().add(obs, next_obs, action, reward, done, infos)
         self.tree.update(leaves, np.full(self.n_envs, self.max_priority**self.alpha))
@@ -308,7 +308,8 @@ class PrioritizedMultiAgentReplayBuffer(MultiAgentReplayBuffer):
         td_errors = np.abs(np.asarray(td_errors, dtype=np.float64))
         if td_errors.shape != (len(indices), self.n_agents):
             raise ValueError(
-                f"td_errors must have shape (batch, n_agents) = ({len(indices)}, {self.n_agents}), got {td_errors.shape}."
+                f"td_errors must have shape (batch, n_agents) = ({len(indices)}, {self.n_agents}), "
+                f"got {td_errors.shape}."
             )
         priorities = TD_AGGREGATIONS[self.td_aggregation](td_errors) + self.epsilon
         self.max_priority = max(self.max_priority, float(priorities.max()))

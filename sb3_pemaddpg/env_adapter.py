@@ -22,12 +22,19 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 #: Attribute names under which PettingZoo envs commonly expose their episode length.
 _EPISODE_LENGTH_ATTRIBUTES = ("max_steps", "max_cycles", "max_episode_steps")
+#: Per-agent info keys lifted to the stacked info on an episode's last step.
+EPISODE_END_KEYS = ("is_success", "episode_metrics")
 
 
-def _check_parallel_env(env: Any) -> None:
+def check_parallel_env(env: Any) -> None:
+    """
+    Refuse anything but a PettingZoo ``ParallelEnv``, with the fix in the message.
+
+    :param env: the env to check
+    """
     if isinstance(env, AECEnv):
         raise TypeError(
-            "Got a PettingZoo AEC env; PE-MADDPG needs a ParallelEnv. Convert it with "
+            "Got a PettingZoo AEC env; the multi-agent algorithms need a ParallelEnv. Convert it with "
             "`pettingzoo.utils.conversions.aec_to_parallel(env)` or use the module's `parallel_env()`."
         )
     if not isinstance(env, ParallelEnv) and not (hasattr(env, "possible_agents") and hasattr(env, "step")):
@@ -65,7 +72,7 @@ class ParallelEnvToGymEnv(gym.Env):
     metadata = {"render_modes": ["human", "rgb_array"]}
 
     def __init__(self, env: ParallelEnv, pad_spaces: bool = False):
-        _check_parallel_env(env)
+        check_parallel_env(env)
         if pad_spaces:
             env = pad_parallel_env(env)
         self.parallel_env = env
@@ -78,7 +85,8 @@ class ParallelEnvToGymEnv(gym.Env):
             for agent, space in zip(self.possible_agents, agent_spaces):
                 if not isinstance(space, spaces.Box) or len(space.shape) != 1:
                     raise TypeError(
-                        f"Agent {agent!r} has a {kind} space {space}; PE-MADDPG needs 1-D Box {kind} spaces "
+                        f"Agent {agent!r} has a {kind} space {space}; the multi-agent algorithms need 1-D Box "
+                        f"{kind} spaces "
                         "(continuous control). Discrete actions are not supported."
                     )
             shapes = {space.shape for space in agent_spaces}
@@ -165,12 +173,17 @@ class ParallelEnvToGymEnv(gym.Env):
         # A timeout of any agent is a truncation (bootstrapped), not a terminal state.
         terminated = all(ended) and not any(truncations[agent] for agent in self.possible_agents)
         truncated = all(ended) and not terminated
-        info: dict[str, Any] = {"agent_rewards": agent_rewards, "agent_infos": agent_infos}
+        info: dict[str, Any] = {
+            "agent_rewards": agent_rewards,
+            "agent_infos": agent_infos,
+            "agent_terminations": terminations,
+            "agent_truncations": truncations,
+        }
         state = self._global_state()
         if state is not None:
             info["state"] = state
         if terminated or truncated:
-            for key in ("is_success", "episode_metrics"):
+            for key in EPISODE_END_KEYS:
                 for agent in self.possible_agents:
                     if key in agent_infos.get(agent, {}):
                         info[key] = agent_infos[agent][key]

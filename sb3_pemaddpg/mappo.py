@@ -28,7 +28,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
 from sb3_pemaddpg.agents_as_envs import make_agents_vec_env, unwrap_agents_vec_env
-from sb3_pemaddpg.env_adapter import _check_parallel_env
+from sb3_pemaddpg.env_adapter import check_parallel_env
 
 
 class ValueNormalizer(nn.Module):
@@ -301,7 +301,7 @@ class MAPPO(PPO):
                 )
             return env
         if isinstance(env, (ParallelEnv, AECEnv)) or hasattr(env, "possible_agents"):
-            _check_parallel_env(env)
+            check_parallel_env(env)
             return make_agents_vec_env(lambda: env, agent_id=True, global_state=True)
         raise TypeError(
             f"MAPPO is multi-agent: expected a PettingZoo ParallelEnv or an agents-as-envs VecEnv, got "

@@ -382,7 +382,9 @@ class PEMADDPG(OffPolicyAlgorithm):
                 "learn() without total_timesteps trains n_episodes episodes, which needs the env's episode length "
                 "(`max_steps` or `max_cycles`); this env has none. Pass total_timesteps."
             )
-        return int(self.n_episodes * lengths[0])
+        # Enough steps for every copy to play its share of the episodes at full length.
+        rounds = -(-self.n_episodes // self.n_envs)
+        return int(rounds * self.n_envs * lengths[0])
 
     def learn(
         self: SelfPEMADDPG,
@@ -397,8 +399,9 @@ class PEMADDPG(OffPolicyAlgorithm):
         Train the model.
 
         With ``total_timesteps=None`` this is the paper's protocol: ``n_episodes`` (500) episodes in total
-        over all env copies, with ``total_timesteps = n_episodes x max_steps`` for the learning-rate
-        schedules and the annealing of the PER ``beta`` (episodes that end early leave the budget unused).
+        over all env copies, with ``total_timesteps = n_episodes x max_steps`` (rounded up to whole rounds
+        of the env copies) for the learning-rate schedules and the annealing of the PER ``beta``; episodes
+        that end early leave part of that budget unused, so beta may stop short of 1.
 
         :param total_timesteps: the number of env steps (over all copies); ``None`` for the episode budget
         :param callback: SB3 callback(s) called at every step

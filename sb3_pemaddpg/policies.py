@@ -177,7 +177,8 @@ class MlpCentralCritic(nn.Module):
     def _q_values(self, obs: th.Tensor, joint_actions: th.Tensor) -> th.Tensor:
         """
         :param obs: shape ``(batch, n_agents, obs_dim)``
-        :param joint_actions: the joint action each critic is evaluated on, shape ``(n_agents, batch, n_agents * act_dim)``
+        :param joint_actions: the joint action each critic is evaluated on,
+            shape ``(n_agents, batch, n_agents * act_dim)``
         :return: shape ``(batch, n_agents)``
         """
         batch = obs.shape[0]
@@ -404,8 +405,9 @@ class MultiAgentPolicy(BasePolicy):
         self.critic_lr_schedule = critic_lr_schedule or lr_schedule
 
         self.actor = MultiAgentActor(
-            self.n_agents, self.obs_dim, self.action_dim, actor_arch, activation_fn, share_actor_parameters, weights_init_std
-        )
+            self.n_agents, self.obs_dim, self.action_dim, actor_arch, activation_fn, share_actor_parameters,
+            weights_init_std,
+        )  # fmt: skip
         if critic_type == "attention":
             self.critic: MlpCentralCritic | AttentionCentralCritic = AttentionCentralCritic(
                 self.n_agents, self.obs_dim, self.action_dim, critic_arch, activation_fn,

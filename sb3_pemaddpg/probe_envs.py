@@ -36,11 +36,11 @@ class ProbeParallelEnv(ParallelEnv):
         self._rng = np.random.default_rng()
         self._t = 0
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019 (PettingZoo's own idiom)
+    @functools.cache  # noqa: B019 (PettingZoo's own idiom)
     def observation_space(self, agent: str) -> spaces.Box:
         return spaces.Box(-1.0, 1.0, (self.obs_dim,), np.float32)
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
+    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Box:
         return spaces.Box(-1.0, 1.0, (self.act_dim,), np.float32)
 

@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator
-
 import numpy as np
-import torch as th
 from gymnasium import spaces
 from pettingzoo.utils.env import ParallelEnv
 
@@ -141,15 +137,3 @@ def simple_spread(max_cycles: int = 25) -> ParallelEnv:
     from mpe2 import simple_spread_v3
 
     return simple_spread_v3.parallel_env(continuous_actions=True, N=3, max_cycles=max_cycles)
-
-
-@contextlib.contextmanager
-def one_torch_thread() -> Iterator[None]:
-    """Train on one torch thread: small networks gain nothing from more, and on a shared, busy CPU the
-    extra threads' spinning makes short training runs many times slower."""
-    n_threads = th.get_num_threads()
-    th.set_num_threads(1)
-    try:
-        yield
-    finally:
-        th.set_num_threads(n_threads)

@@ -1,17 +1,10 @@
 import numpy as np
-import pytest
 import torch as th
-from _baseline_probes import TargetProbeEnv, one_torch_thread, simple_spread
+from _baseline_probes import TargetProbeEnv, simple_spread
 from stable_baselines3 import DDPG
 from stable_baselines3.common.noise import NormalActionNoise
 
 from sb3_pemaddpg.agents_as_envs import AgentsVecEnv, make_agents_vec_env, make_ddpg_baseline
-
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    with one_torch_thread():
-        yield
 
 
 def test_ddpg_baseline_defaults_and_overrides():

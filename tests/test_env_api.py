@@ -5,8 +5,9 @@ import sys
 
 import numpy as np
 import pytest
-import urban_uav
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
+
+import urban_uav
 from urban_uav import END_CAUSES, TERM_NAMES, RewardWeights, UAVLimits, urban_inspection_v0
 
 

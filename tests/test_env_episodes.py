@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+
 from urban_uav import City, RewardWeights, Scenario, ScriptedPlanner, urban_inspection_v0
 
 STRAIGHT = np.array([0.0, 0.0, 0.0], np.float32)

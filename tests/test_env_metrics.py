@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+
 from urban_uav import aggregate_metrics
 from urban_uav.metrics import EpisodeMetricsTracker
 

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from urban_uav import EnvConfig, ScriptedPlanner, aggregate_metrics, urban_inspection_v0
 
 

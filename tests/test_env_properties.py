@@ -3,6 +3,7 @@
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
 from urban_uav import urban_inspection_v0
 
 ENV = urban_inspection_v0.parallel_env(n_followers=3)

@@ -2,17 +2,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from _baseline_probes import CountingProbeEnv, TargetProbeEnv, one_torch_thread, simple_spread
+from _baseline_probes import CountingProbeEnv, TargetProbeEnv, simple_spread
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from sb3_pemaddpg.agents_as_envs import make_agents_vec_env
 from sb3_pemaddpg.mappo import MAPPO, MAPPOPolicy, ValueNormalizer
-
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    with one_torch_thread():
-        yield
 
 
 def _counting_env(**kwargs):

@@ -17,6 +17,7 @@ import os
 import time
 
 import numpy as np
+
 from urban_uav import ScriptedPlanner, aggregate_metrics, urban_inspection_v0
 
 

@@ -17,7 +17,6 @@ import time
 
 import numpy as np
 import torch as th
-from gymnasium import spaces
 from stable_baselines3.common.logger import configure
 from torch import nn
 
@@ -31,7 +30,8 @@ def build_model(n_agents: int, obs_dim: int, act_dim: int, critic: str, batch_si
     from sb3_pemaddpg.env_adapter import ParallelEnvToGymEnv
     from sb3_pemaddpg.probe_envs import TargetActionProbe
 
-    env = DummyVecEnv([lambda: ParallelEnvToGymEnv(TargetActionProbe(n_agents=n_agents, obs_dim=obs_dim, act_dim=act_dim))])
+    probe = TargetActionProbe(n_agents=n_agents, obs_dim=obs_dim, act_dim=act_dim)
+    env = DummyVecEnv([lambda: ParallelEnvToGymEnv(probe)])
     policy = "AttentionPolicy" if critic == "attention" else "MlpPolicy"
     model = PEMADDPG(policy, env, batch_size=batch_size, buffer_size=10_000, seed=0, device="cpu")
     model.set_logger(configure(None, []))
@@ -64,12 +64,13 @@ class LoopMADDPG:
             self.critics = [_mlp(2 * embed_dim, 1) for _ in range(n_agents)]
             shared = [*self.embed.parameters(), *self.attention.parameters()]
         else:
+            self.embed = self.attention = None
             self.critics = [_mlp(n_agents * (obs_dim + act_dim), 1) for _ in range(n_agents)]
             shared = []
         import copy
 
         self.target_actors = [copy.deepcopy(a) for a in self.actors]
-        self.target_critics = copy.deepcopy((self.critics, getattr(self, "embed", None), getattr(self, "attention", None)))
+        self.target_critics = copy.deepcopy((self.critics, self.embed, self.attention))
         self.actor_opts = [th.optim.Adam(a.parameters(), lr=1e-4) for a in self.actors]
         self.critic_opts = [th.optim.Adam([*c.parameters(), *shared], lr=2e-4) for c in self.critics]
 
@@ -89,15 +90,13 @@ class LoopMADDPG:
             with th.no_grad():
                 q_next = self.q(target_critics, target_embed, target_attention, i, next_obs, next_actions)
                 y = rewards[:, i : i + 1] + gamma * (1 - dones) * q_next
-            loss = ((self.q(self.critics, getattr(self, "embed", None), getattr(self, "attention", None), i, obs, actions)
-                     - y) ** 2).mean()  # fmt: skip
+            loss = ((self.q(self.critics, self.embed, self.attention, i, obs, actions) - y) ** 2).mean()
             self.critic_opts[i].zero_grad()
             loss.backward()
             self.critic_opts[i].step()
             replaced = actions.clone()
             replaced[:, i] = self.actors[i](obs[:, i])
-            actor_loss = -self.q(self.critics, getattr(self, "embed", None), getattr(self, "attention", None), i, obs,
-                                 replaced).mean()  # fmt: skip
+            actor_loss = -self.q(self.critics, self.embed, self.attention, i, obs, replaced).mean()
             self.actor_opts[i].zero_grad()
             actor_loss.backward()
             self.actor_opts[i].step()

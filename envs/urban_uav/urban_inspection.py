@@ -87,6 +87,11 @@ class UrbanInspectionEnv(ParallelEnv):
         self._metrics = EpisodeMetricsTracker(cfg.dt)
         self._fig = None
 
+    @property
+    def max_steps(self) -> int:
+        """The episode length at which every agent is truncated (learners read it for episode budgets)."""
+        return self.config.max_steps
+
     # ------------------------------------------------------------------ PettingZoo API
     def observation_space(self, agent: str) -> spaces.Box:
         return self.observation_spaces[agent]
