@@ -6,9 +6,11 @@ Every function works on stacked arrays (one row per UAV) so one call advances th
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
+
+from urban_uav.settings import coerce_settings
 
 __all__ = ["UAVLimits", "formation_slots", "integrate", "velocity", "wrap_angle"]
 
@@ -49,18 +51,7 @@ class UAVLimits:
 
         :param value: what the user passed as ``limits``.
         """
-        if value is None:
-            return cls()
-        if isinstance(value, cls):
-            return value
-        if isinstance(value, dict):
-            unknown = set(value) - {f.name for f in fields(cls)}
-            if unknown:
-                raise ValueError(
-                    f"limits has unknown keys {sorted(unknown)}; valid keys: {sorted(asdict(cls()))}"
-                )
-            return cls(**value)
-        raise ValueError(f"limits must be a UAVLimits, a dict or None, got {type(value).__name__}")
+        return coerce_settings(cls, value, "limits")
 
     def scales(self, n_followers: int) -> tuple[np.ndarray, np.ndarray]:
         """Per-UAV action scales (row 0 the leader): acceleration and yaw-rate bounds.

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from urban_uav.dynamics import wrap_angle
+from urban_uav.settings import coerce_settings
 
 __all__ = ["TERM_NAMES", "RewardWeights", "compute_rewards", "terms_dict"]
 
@@ -70,20 +71,7 @@ class RewardWeights:
 
         :param value: what the user passed as ``reward_weights``.
         """
-        if value is None:
-            return cls()
-        if isinstance(value, cls):
-            return value
-        if isinstance(value, dict):
-            unknown = set(value) - {f.name for f in fields(cls)}
-            if unknown:
-                raise ValueError(
-                    f"reward_weights has unknown keys {sorted(unknown)}; valid keys: {sorted(asdict(cls()))}"
-                )
-            return cls(**value)
-        raise ValueError(
-            f"reward_weights must be a RewardWeights, a dict or None, got {type(value).__name__}"
-        )
+        return coerce_settings(cls, value, "reward_weights")
 
     def per_step_bound(self) -> float:
         """Largest cost one step can impose on one agent (3.51 with the defaults)."""
