@@ -326,3 +326,29 @@ def test_dummy_vec_env_of_stacked_copies_is_accepted():
     env = DummyVecEnv([lambda: __import__("sb3_pemaddpg").ParallelEnvToGymEnv(TargetActionProbe())] * 2)
     model = PEMADDPG(env, **{**FAST, "learning_starts": 16}).learn(64)
     assert model.n_envs == 2 and model.agent_ids == ["agent_0", "agent_1"]
+
+
+def test_subprocess_env_copies_train():
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    env = make_stacked_vec_env(lambda: TargetActionProbe(n_agents=2), n_envs=2, seed=0, vec_env_cls=SubprocVecEnv,
+                               vec_env_kwargs={"start_method": "fork"})  # fmt: skip
+    try:
+        model = PEMADDPG(env, seed=0, **{**FAST, "learning_starts": 16}).learn(100)
+        assert model.num_timesteps == 100 and model.agent_ids == ["agent_0", "agent_1"]
+    finally:
+        env.close()
+
+
+def test_trains_on_the_urban_task_and_reports_its_outcomes():
+    from urban_uav import urban_inspection_v0
+
+    env = urban_inspection_v0.parallel_env(max_steps=60)
+    model = PEMADDPG(env, seed=0, **{**FAST, "learning_starts": 64})
+    model.learn(240)
+    assert model.agent_ids == ["leader", "follower_0", "follower_1"]
+    assert len(model.ep_success_buffer) >= 4  # every episode end reported is_success
+    assert model.exploration_noise.sigma != 0.2  # and the noise adapted to it
+    obs, _ = env.reset(seed=5)
+    actions, _ = model.predict(obs, deterministic=True)
+    assert set(actions) == set(env.possible_agents) and all(a.shape == (3,) for a in actions.values())
