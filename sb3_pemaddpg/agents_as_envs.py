@@ -30,8 +30,6 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvO
 
 from sb3_pemaddpg.env_adapter import EPISODE_END_KEYS, ParallelEnvToGymEnv
 
-#: Per-episode keys of the stacked adapter's info that every agent receives on the last step.
-
 
 class AgentsVecEnv(VecEnv):
     """
