@@ -1,0 +1,281 @@
+"""Tests of zoo/compare.py and zoo/report.py: statistics, the resumable grid, tables and figures.
+
+Most tests replace ``train.py`` / ``evaluate.py`` by a fake runner that writes the files they would
+write, so the grid logic and the report are checked in milliseconds; one end-to-end test runs a tiny
+grid through the real scripts.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pytest
+from compare import ENV_ID, REPO_ROOT, ZOO_DIR, build_grid, main, parse_args
+from report import convergence_episode, mean_std, moving_average
+
+# ------------------------------------------------------------------------------------------ statistics
+
+
+def test_moving_average_grows_then_slides():
+    ma = moving_average(np.array([2.0, 4.0, 6.0, 8.0]), window=2)
+    np.testing.assert_allclose(ma, [2.0, 3.0, 5.0, 7.0])
+    with pytest.raises(ValueError, match="window"):
+        moving_average(np.ones(3), window=0)
+
+
+def test_convergence_episode_of_a_step_curve():
+    # 100 episodes at 0, then 200 at 100: the full-window moving average reaches the band (5 % of
+    # the range 0..100 around 100) once its window holds >= 48 of the new values, at episode 148
+    rewards = np.concatenate([np.zeros(100), np.full(200, 100.0)])
+    assert convergence_episode(rewards) == 148
+
+
+def test_convergence_needs_a_window_of_stability_and_enough_episodes():
+    rising = np.linspace(0.0, 100.0, 300)  # still moving at the end: never stays in the band
+    assert convergence_episode(rising) is None
+    assert convergence_episode(np.ones(99)) is None  # fewer than two windows
+    assert convergence_episode(np.ones(100)) == 50  # flat: converged as soon as the window is full
+
+
+def test_mean_std_is_over_finite_per_seed_values():
+    mean, std, n = mean_std([80.0, 90.0, 100.0, math.nan])
+    assert (mean, n) == (90.0, 3)
+    assert std == pytest.approx(10.0)  # sample std (ddof=1)
+    assert math.isnan(mean_std([5.0])[1])
+    assert mean_std([math.nan])[2] == 0
+
+
+# ------------------------------------------------------------------------------------ fake train/eval
+
+
+def _flag(cmd: Sequence[str], flag: str) -> str:
+    return cmd[list(cmd).index(flag) + 1]
+
+
+class FakeRunner:
+    """Writes what train.py / evaluate.py would write; MCR depends on the algo, FKR on the seed."""
+
+    MCR = {"ddpg": 40.0, "mappo": 60.0, "maddpg": 70.0, "pemaddpg": 90.0, "scripted": 100.0}
+
+    def __init__(self, fail: Sequence[str] = ()) -> None:
+        self.calls: list[list[str]] = []
+        self.fail = set(fail)
+
+    def __call__(self, cmd: Sequence[str], log: Path) -> int:
+        self.calls.append(list(cmd))
+        algo = _flag(cmd, "--algo")
+        if algo in self.fail:
+            return 1
+        if cmd[1].endswith("train.py"):
+            seed = int(_flag(cmd, "--seed"))
+            run = Path(_flag(cmd, "-f")) / algo / f"{ENV_ID}_1"
+            run.mkdir(parents=True)
+            rewards = np.full(120, 10.0 * (seed + 1)) + (100.0 if algo == "pemaddpg" else 0.0)
+            with open(run / "episodes.csv", "w", newline="") as f:
+                writer = csv.writer(f)
+                writer.writerow(["episode", "timesteps", "team_reward"])
+                writer.writerows([i + 1, 10 * (i + 1), r] for i, r in enumerate(rewards))
+            done = {"num_timesteps": int(_flag(cmd, "-n")), "wall_time_s": 2.0, "algo": algo, "seed": seed}
+            (run / "training_complete.json").write_text(json.dumps(done))
+            return 0
+        out = Path(_flag(cmd, "--output-dir"))
+        out.mkdir(parents=True, exist_ok=True)
+        seed = int(Path(out).parent.name.split("_")[-1]) if algo != "scripted" else 0
+        no_success = self.MCR.get(algo, 50.0) == 0
+        aggregate = {
+            "MCR": self.MCR.get(algo, 50.0),
+            "OAR": 100.0,
+            "FKR": 10.0 * seed,
+            "FT": None if no_success else 300.0 + seed,
+            "FD": float("nan") if no_success else 900.0,
+            "EP": None if no_success else 4.0,
+            "n_success": 0 if no_success else 1,
+        }
+        ev = {"aggregate": aggregate, "episodes": [], "algo": algo, "env": ENV_ID, "n_episodes": 5}
+        (out / "eval_metrics.json").write_text(json.dumps(ev))
+        return 0
+
+
+def _argv(out: Path, *extra: str) -> list[str]:
+    return ["--output-dir", str(out), "-n", "500", "--eval-episodes", "5", "--seeds", "0", "1", "2", *extra]
+
+
+def test_grid_runs_everything_then_skips_it_on_rerun(tmp_path):
+    runner = FakeRunner()
+    assert main(_argv(tmp_path, "--scripted"), runner=runner) == 0
+    # 4 algos x 3 seeds (train + eval) + the scripted planner (eval only)
+    assert len(runner.calls) == 4 * 3 * 2 + 1
+    for name in ("comparison.md", "comparison.csv", "training.md", "training_curves.png", "report.md", "summary.json"):
+        assert (tmp_path / name).is_file(), name
+    table = (tmp_path / "comparison.md").read_text()
+    assert "500 environment steps per training run" in table and "{0, 1, 2}" in table
+    rows = {line.split("|")[1].strip(): line for line in table.splitlines() if line.startswith("| ")}
+    assert set(rows) >= {"DDPG", "MAPPO", "MADDPG", "PE-MADDPG", "Scripted planner"}
+    # FKR per seed is 0, 10, 20: mean +- sample std over seeds, not over episodes
+    assert "| 10.0 ± 10.0 |" in rows["MADDPG"]
+    assert "± " not in rows["Scripted planner"]  # one untrained run: no spread to show
+
+    rerun = FakeRunner()
+    assert main(_argv(tmp_path, "--scripted"), runner=rerun) == 0
+    assert rerun.calls == []
+
+
+def test_failed_run_is_reported_and_retried(tmp_path, capsys):
+    assert main(_argv(tmp_path), runner=FakeRunner(fail=["mappo"])) == 1
+    assert "FAILED mappo seed 0" in capsys.readouterr().err
+    report = (tmp_path / "report.md").read_text()
+    assert "mappo seed 1 [base]: no result" in report
+    assert "| MAPPO |" not in (tmp_path / "comparison.md").read_text()
+    assert "| PE-MADDPG |" in (tmp_path / "comparison.md").read_text()
+
+    retry = FakeRunner()
+    assert main(_argv(tmp_path), runner=retry) == 0
+    assert {_flag(c, "--algo") for c in retry.calls} == {"mappo"}
+    assert "| MAPPO |" in (tmp_path / "comparison.md").read_text()
+
+
+def test_partial_training_run_is_trained_again(tmp_path):
+    args = parse_args(_argv(tmp_path, "--algos", "maddpg", "--seeds", "0"))
+    (job,) = build_grid(args).jobs
+    partial = job.log_folder / "maddpg" / f"{ENV_ID}_1"
+    partial.mkdir(parents=True)
+    (partial / "episodes.csv").write_text("episode,timesteps,team_reward\n")
+    runner = FakeRunner()
+    assert main(_argv(tmp_path, "--algos", "maddpg", "--seeds", "0"), runner=runner) == 0
+    assert job.run_dir() == partial  # same exp folder: the partial one was removed, not kept beside
+    assert len(runner.calls) == 2
+
+
+def test_trained_but_not_evaluated_run_is_only_evaluated(tmp_path):
+    argv = _argv(tmp_path, "--algos", "pemaddpg", "--seeds", "0")
+    main(argv, runner=FakeRunner())
+    (job,) = build_grid(parse_args(argv)).jobs
+    (job.eval_dir / "eval_metrics.json").unlink()
+    runner = FakeRunner()
+    assert main(argv, runner=runner) == 0
+    assert [Path(c[1]).name for c in runner.calls] == ["evaluate.py"]
+    assert _flag(runner.calls[0], "--run-dir") == str(job.run_dir())
+
+
+def test_ablation_and_training_tables(tmp_path):
+    assert main(_argv(tmp_path, "--ablation"), runner=FakeRunner()) == 0
+    ablation = (tmp_path / "ablation.md").read_text()
+    variants = [line.split("|")[1].strip() for line in ablation.splitlines() if line.startswith("| ")][1:]
+    assert variants == ["MADDPG-Baseline", "MADDPG-Noise", "MADDPG-PER", "MADDPG-Attention", "PE-MADDPG"]
+    assert "Entropy" not in ablation.split("\n\n", 2)[-1].split("|", 1)[-1]  # named only in the note
+    # FT/FD/EP: no seed of a variant without success contributes; here all have one
+    records = {r["algo"]: r for r in csv.DictReader(open(tmp_path / "training.csv"))}
+    # rewards 10, 20, 30 per seed (+100 for PE-MADDPG): improvement (120 - 20) / 20
+    assert float(records["maddpg"]["avg_reward_last50"]) == pytest.approx(20.0)
+    assert float(records["pemaddpg"]["improvement_vs_baseline"]) == pytest.approx(5.0)
+    assert float(records["maddpg"]["improvement_vs_baseline"]) == 0.0
+    training = (tmp_path / "training.md").read_text()
+    assert "+500.00%" in training and "50 ± 0 (3/3)" in training  # flat curves converge at once
+    # each seed trained once even though MADDPG and PE-MADDPG are in both tables
+    assert len(build_grid(parse_args(_argv(tmp_path, "--ablation"))).jobs) == 7 * 3
+
+
+def test_missing_success_metrics_are_dashes(tmp_path):
+    runner = FakeRunner()
+    runner.MCR = {**FakeRunner.MCR, "ddpg": 0.0}
+    assert main(_argv(tmp_path, "--algos", "ddpg"), runner=runner) == 0
+    row = next(line for line in (tmp_path / "comparison.md").read_text().splitlines() if line.startswith("| DDPG"))
+    assert row.count("| — ") == 3 and row.endswith("| 3 (0) |")
+    summary = json.loads((tmp_path / "summary.json").read_text())  # strict JSON: NaN written as null
+    assert summary["comparison"][0]["FT"] is None
+
+
+def test_scalability_shares_the_base_setting_and_reports_wall_time(tmp_path):
+    argv = _argv(tmp_path, "--algos", "maddpg", "--scalability", "2", "4", "--scalability-seeds", "0")
+    grid = build_grid(parse_args(argv))
+    settings = sorted({(j.algo, j.seed, j.setting) for j in grid.jobs})
+    # n_followers 2 is the env default, so its runs are the base setting's seed-0 runs
+    assert ("pemaddpg", 0, "base") in settings and ("pemaddpg", 0, "n_followers_4") in settings
+    assert not any(j.setting == "n_followers_2" for j in grid.jobs)
+    runner = FakeRunner()
+    assert main(argv, runner=runner) == 0
+    four = [c for c in runner.calls if "n_followers:4" in c]
+    assert len(four) == 4  # maddpg and pemaddpg, each train + eval, with the setting passed to both
+    table = (tmp_path / "scalability.md").read_text()
+    assert "| 4 | PE-MADDPG |" in table and "| 4.0 |" in table  # 2 s per 500 steps = 4 s per 1000
+    assert (tmp_path / "scalability.png").stat().st_size > 0
+    assert "![" in (tmp_path / "report.md").read_text()
+
+
+def test_report_only_runs_nothing(tmp_path):
+    main(_argv(tmp_path, "--algos", "maddpg"), runner=FakeRunner())
+    (tmp_path / "comparison.md").unlink()
+    never = FakeRunner(fail=["maddpg"])
+    assert main([*_argv(tmp_path, "--algos", "maddpg", "pemaddpg"), "--report-only"], runner=never) == 0
+    assert never.calls == []
+    assert "| MADDPG |" in (tmp_path / "comparison.md").read_text()
+    assert "pemaddpg seed 0 [base]: no result" in (tmp_path / "report.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--algos", "sac"], "unknown algo"),
+        (["--env-kwargs", "n_followers=4"], "key:value"),
+        (["-params", "batch_size"], "key:value"),
+        (["--seeds", "0", "0"], "duplicates"),
+        (["-n", "0"], "must be > 0"),
+    ],
+)
+def test_bad_input_fails_before_running(tmp_path, capsys, extra, message):
+    with pytest.raises(SystemExit):
+        main(["--output-dir", str(tmp_path), *extra], runner=FakeRunner())
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()
+
+
+def test_unreadable_eval_file_is_named(tmp_path):
+    argv = _argv(tmp_path, "--algos", "maddpg", "--seeds", "0")
+    main(argv, runner=FakeRunner())
+    (job,) = build_grid(parse_args(argv)).jobs
+    (job.eval_dir / "eval_metrics.json").write_text(json.dumps({"aggregate": {"MCR": 1.0}}))
+    main([*argv, "--report-only"])
+    assert "unreadable" in (tmp_path / "report.md").read_text() and "lacks" in (tmp_path / "report.md").read_text()
+
+
+# ------------------------------------------------------------------------------------------ end to end
+
+
+@pytest.mark.skipif(
+    not (ZOO_DIR / "train.py").is_file() or not (ZOO_DIR / "evaluate.py").is_file(),
+    reason="needs zoo/train.py and zoo/evaluate.py",
+)
+def test_tiny_grid_through_the_real_scripts(tmp_path):
+    argv = [
+        sys.executable,
+        str(ZOO_DIR / "compare.py"),
+        *_argv(tmp_path, "--algos", "maddpg", "pemaddpg", "--seeds", "0", "--scripted"),
+        "-n",
+        "300",
+        "--eval-episodes",
+        "2",
+        "--n-jobs",
+        "2",
+        "--env-kwargs",
+        "max_steps:100",
+        "-params",
+        "learning_starts:100",
+        "batch_size:32",
+        "policy_kwargs:dict(net_arch=[16, 16])",
+    ]
+    first = subprocess.run(argv, cwd=REPO_ROOT, capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stdout + first.stderr
+    assert "3 runs, 0 already complete" in first.stdout
+    table = (tmp_path / "comparison.md").read_text()
+    assert "| MADDPG |" in table and "| PE-MADDPG |" in table and "| Scripted planner |" in table
+    assert (tmp_path / "training_curves.png").is_file()
+    again = subprocess.run(argv, cwd=REPO_ROOT, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert "3 runs, 3 already complete" in again.stdout and again.stdout.count(": skipped") == 3

@@ -1,0 +1,401 @@
+"""Run the paper's comparisons (sections 5.1, 5.3, 5.4, 5.6) as a resumable grid and report them.
+
+Usage::
+
+    # DDPG / MAPPO / MADDPG / PE-MADDPG x 3 seeds, plus the scripted planner
+    python zoo/compare.py --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget
+    # ... plus the ablation variants and the scalability study (2, 4, 6, 8 followers)
+    python zoo/compare.py --ablation --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget \
+        --scalability 2 4 6 8
+    # rebuild the tables and figures from what exists (same arguments, nothing is run)
+    python zoo/compare.py --ablation --scripted -n 30000 --output-dir results/short_budget \
+        --scalability 2 4 6 8 --report-only
+
+Every run is ``train.py`` then ``evaluate.py`` in its own subprocess with one torch thread, under
+``<output-dir>/runs/<setting>/<algo>/seed_<seed>/`` (``setting`` is ``base`` or ``n_followers_<k>``).
+A run counts as complete when its ``training_complete.json`` and its ``eval/eval_metrics.json`` exist;
+complete runs are skipped, so rerunning the same command resumes an interrupted study. A run that
+trained but was not evaluated is only evaluated; a partial training run is deleted and trained again.
+A failed run is reported and left out of the tables; the others go on. Tables and figures are
+written by :mod:`report`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+from report import BASELINE, Budget, RunResult, Study, display_name, load_run, write_report
+
+from urban_uav import EnvConfig
+
+ZOO_DIR = Path(__file__).resolve().parent
+REPO_ROOT = ZOO_DIR.parent
+ENV_ID = "urban_inspection_v0"
+#: The comparison table's algorithms (paper section 5.3).
+MAIN_ALGOS = ("ddpg", "mappo", BASELINE, "pemaddpg")
+#: The ablation table's rows in the paper's order (section 5.6).
+ABLATION_ALGOS = (BASELINE, "maddpg_noise", "maddpg_per", "maddpg_attention", "pemaddpg")
+#: Algorithms ``train.py`` trains.
+LEARNED_ALGOS = ("ddpg", "mappo", "maddpg", "pemaddpg", "maddpg_per", "maddpg_noise", "maddpg_attention")
+SCRIPTED = "scripted"
+EVAL_FILE = "eval_metrics.json"
+DONE_FILE = "training_complete.json"
+
+#: Runs a command, writing its output to a log file; returns the exit status.
+Runner = Callable[[Sequence[str], Path], int]
+
+
+@dataclass(frozen=True)
+class Job:
+    """One run of the grid: train (unless scripted) and evaluate one algorithm on one setting.
+
+    :param algo: ``--algo`` id or ``"scripted"``.
+    :param seed: training seed (None for the scripted planner).
+    :param setting: folder name of the env setting (``base`` or ``n_followers_<k>``).
+    :param env_kwargs: ``key:value`` env settings of this run.
+    :param root: the study's ``runs`` folder.
+    """
+
+    algo: str
+    seed: int | None
+    setting: str
+    env_kwargs: tuple[str, ...]
+    root: Path
+
+    @property
+    def log_folder(self) -> Path:
+        """The ``-f`` folder of ``train.py`` (and ``evaluate.py`` for the scripted planner)."""
+        leaf = self.log_root / self.algo
+        return leaf if self.seed is None else leaf / f"seed_{self.seed}"
+
+    @property
+    def log_root(self) -> Path:
+        return self.root / self.setting
+
+    @property
+    def eval_dir(self) -> Path:
+        return self.log_folder / "eval"
+
+    @property
+    def trained(self) -> bool:
+        return self.algo != SCRIPTED
+
+    def run_dir(self) -> Path | None:
+        """The newest run folder whose training finished normally, or None."""
+        done = sorted((self.log_folder / self.algo).glob(f"{ENV_ID}_*/{DONE_FILE}"), key=lambda p: _exp_id(p.parent))
+        return done[-1].parent if done else None
+
+    def is_complete(self) -> bool:
+        """Trained (when it needs training) and evaluated."""
+        return (self.eval_dir / EVAL_FILE).is_file() and (not self.trained or self.run_dir() is not None)
+
+    def describe(self) -> str:
+        seed = "" if self.seed is None else f" seed {self.seed}"
+        return f"{self.algo}{seed} [{self.setting}]"
+
+
+def _exp_id(run_dir: Path) -> int:
+    suffix = run_dir.name.rsplit("_", 1)[-1]
+    return int(suffix) if suffix.isdigit() else -1
+
+
+def _kwarg_key(item: str) -> str:
+    if ":" not in item:
+        raise ValueError(f"--env-kwargs items must be key:value, got {item!r}")
+    return item.split(":", 1)[0]
+
+
+def _setting_kwargs(env_kwargs: Sequence[str], n_followers: int | None) -> tuple[str, tuple[str, ...]]:
+    """Folder name and env kwargs of the base setting (None) or of a scalability setting.
+
+    The scalability setting with the base setting's follower count is the base setting itself, so
+    its runs are shared rather than trained twice.
+    """
+    base = {_kwarg_key(item): item for item in env_kwargs}
+    base_followers = int(base["n_followers"].split(":", 1)[1]) if "n_followers" in base else EnvConfig.n_followers
+    if n_followers is None or n_followers == base_followers:
+        return "base", tuple(env_kwargs)
+    kwargs = {**base, "n_followers": f"n_followers:{n_followers}"}
+    return f"n_followers_{n_followers}", tuple(kwargs.values())
+
+
+@dataclass(frozen=True)
+class Grid:
+    """The study's runs, and which of them each table uses."""
+
+    jobs: tuple[Job, ...]
+    main: dict[str, tuple[Job, ...]]
+    ablation: dict[str, tuple[Job, ...]] | None
+    scalability: dict[int, dict[str, tuple[Job, ...]]] | None
+
+
+def build_grid(args: argparse.Namespace) -> Grid:
+    """All jobs of the study, deduplicated (MADDPG and PE-MADDPG serve both tables, for example).
+
+    :param args: parsed command line.
+    """
+    root = Path(args.output_dir).resolve() / "runs"
+    jobs: dict[tuple, Job] = {}
+
+    def job(algo: str, seed: int | None, n_followers: int | None = None) -> Job:
+        setting, kwargs = _setting_kwargs(args.env_kwargs, n_followers)
+        return jobs.setdefault((algo, seed, setting), Job(algo, seed, setting, kwargs, root))
+
+    def group(algos: Sequence[str], seeds: Sequence[int], n_followers: int | None = None) -> dict:
+        out = {algo: tuple(job(algo, s, n_followers) for s in seeds) for algo in algos}
+        if args.scripted:
+            out[SCRIPTED] = (job(SCRIPTED, None, n_followers),)
+        return out
+
+    main = group(args.algos, args.seeds)
+    ablation = None
+    if args.ablation:
+        ablation = {a: tuple(job(a, s) for s in args.seeds) for a in ABLATION_ALGOS}
+    scalability = None
+    if args.scalability:
+        scalability = {n: group(args.scalability_algos, args.scalability_seeds, n) for n in args.scalability}
+    return Grid(tuple(jobs.values()), main, ablation, scalability)
+
+
+def _train_command(job: Job, args: argparse.Namespace) -> list[str]:
+    cmd = [sys.executable, str(ZOO_DIR / "train.py"), "--algo", job.algo, "--env", ENV_ID]
+    cmd += ["-n", str(args.n_timesteps), "--seed", str(job.seed), "-f", str(job.log_folder), "--num-threads", "1"]
+    if job.env_kwargs:
+        cmd += ["--env-kwargs", *job.env_kwargs]
+    if args.hyperparams:
+        cmd += ["-params", *args.hyperparams]
+    if args.train_eval_freq is not None:
+        cmd += ["--eval-freq", str(args.train_eval_freq)]
+    return cmd
+
+
+def _eval_command(job: Job, args: argparse.Namespace, run_dir: Path | None) -> list[str]:
+    cmd = [sys.executable, str(ZOO_DIR / "evaluate.py"), "--algo", job.algo, "--env", ENV_ID]
+    cmd += ["--run-dir", str(run_dir)] if run_dir is not None else ["-f", str(job.log_folder)]
+    cmd += ["-n", str(args.eval_episodes), "--output-dir", str(job.eval_dir), "--num-threads", "1"]
+    if job.env_kwargs:
+        cmd += ["--env-kwargs", *job.env_kwargs]
+    return cmd
+
+
+def subprocess_runner(cmd: Sequence[str], log: Path, timeout: float | None = None) -> int:
+    """Run ``cmd`` from the repository root with one BLAS/OpenMP thread, its output to ``log``.
+
+    :return: the exit status (-9 when it ran past ``timeout``).
+    """
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "a") as f:
+        f.write(f"$ {shlex.join(cmd)}\n")
+        f.flush()
+        try:
+            return subprocess.run(
+                cmd, stdout=f, stderr=subprocess.STDOUT, cwd=REPO_ROOT, env=env, timeout=timeout
+            ).returncode
+        except subprocess.TimeoutExpired:
+            f.write(f"\n*** killed after {timeout} s\n")
+            return -9
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """How one job went: ``skipped`` (already complete), ``done`` or ``failed``."""
+
+    job: Job
+    status: str
+    seconds: float = 0.0
+    message: str = ""
+
+
+def run_job(job: Job, args: argparse.Namespace, runner: Runner) -> Outcome:
+    """Train (if needed) and evaluate one job; never raises for a failed subprocess.
+
+    :param job: the run.
+    :param args: parsed command line.
+    :param runner: runs one command (see :func:`subprocess_runner`).
+    """
+    if job.is_complete():
+        return Outcome(job, "skipped")
+    start = time.perf_counter()
+    run_dir = job.run_dir() if job.trained else None
+    if job.trained and run_dir is None:
+        # a partial run of an interrupted study: train.py would open a new exp folder beside it
+        shutil.rmtree(job.log_folder / job.algo, ignore_errors=True)
+        log = job.log_folder / "train.log"
+        rc = runner(_train_command(job, args), log)
+        run_dir = job.run_dir()
+        if rc != 0 or run_dir is None:
+            return Outcome(job, "failed", time.perf_counter() - start, f"train.py exit {rc}, see {log}")
+    log = job.log_folder / "eval.log"
+    rc = runner(_eval_command(job, args, run_dir), log)
+    if rc != 0 or not (job.eval_dir / EVAL_FILE).is_file():
+        return Outcome(job, "failed", time.perf_counter() - start, f"evaluate.py exit {rc}, see {log}")
+    return Outcome(job, "done", time.perf_counter() - start)
+
+
+def _cost(job: Job) -> tuple[int, int]:
+    # longest first (more followers, then trained before scripted) so the last job to start is short
+    followers = int(next((kw.split(":", 1)[1] for kw in job.env_kwargs if kw.startswith("n_followers:")), 0))
+    return -int(job.trained), -followers
+
+
+def run_grid(jobs: Sequence[Job], args: argparse.Namespace, runner: Runner | None = None) -> list[Outcome]:
+    """Run the jobs, ``args.n_jobs`` at a time, printing one line per finished job.
+
+    :param jobs: the grid.
+    :param args: parsed command line.
+    :param runner: command runner (default: subprocesses with ``args.run_timeout``).
+    :return: the outcomes, in completion order.
+    """
+    if runner is None:
+
+        def runner(cmd: Sequence[str], log: Path) -> int:
+            return subprocess_runner(cmd, log, args.run_timeout)
+
+    todo = sorted(jobs, key=_cost)
+    outcomes: list[Outcome] = []
+    with ThreadPoolExecutor(max_workers=args.n_jobs) as pool:  # threads only wait on subprocesses
+        futures = {pool.submit(run_job, job, args, runner): job for job in todo}
+        for i, future in enumerate(as_completed(futures), 1):
+            try:
+                outcome = future.result()
+            except Exception as err:  # one broken run (a full disk, say) must not stop the others
+                outcome = Outcome(futures[future], "failed", message=f"{type(err).__name__}: {err}")
+            outcomes.append(outcome)
+            note = f" in {outcome.seconds:.0f} s" if outcome.status != "skipped" else ""
+            extra = f": {outcome.message}" if outcome.message else ""
+            print(f"[{i}/{len(todo)}] {outcome.job.describe()}: {outcome.status}{note}{extra}", flush=True)
+    return outcomes
+
+
+def collect(grid: Grid, args: argparse.Namespace) -> Study:
+    """Load every complete run into a :class:`~report.Study`; incomplete ones are listed as missing.
+
+    :param grid: the study's runs.
+    :param args: parsed command line.
+    """
+    loaded: dict[Job, RunResult] = {}
+    missing: list[str] = []
+    for job in grid.jobs:
+        if not job.is_complete():
+            missing.append(f"{job.describe()}: no result")
+            continue
+        try:
+            loaded[job] = load_run(job.eval_dir / EVAL_FILE, job.run_dir(), job.seed)
+        except (OSError, ValueError, KeyError) as err:
+            missing.append(f"{job.describe()}: unreadable ({err})")
+
+    def results(group: dict[str, tuple[Job, ...]]) -> dict[str, list[RunResult]]:
+        return {algo: [loaded[j] for j in jobs if j in loaded] for algo, jobs in group.items()}
+
+    budget = Budget(
+        n_timesteps=args.n_timesteps,
+        seeds=tuple(args.seeds),
+        eval_episodes=args.eval_episodes,
+        scalability_seeds=tuple(args.scalability_seeds) if args.scalability else (),
+        env_kwargs=tuple(args.env_kwargs),
+        hyperparams=tuple(args.hyperparams),
+    )
+    return Study(
+        budget=budget,
+        main=results(grid.main),
+        ablation=results(grid.ablation) if grid.ablation else None,
+        scalability={n: results(g) for n, g in grid.scalability.items()} if grid.scalability else None,
+        missing=missing,
+    )
+
+
+def _positive(kind: type) -> Callable[[str], int | float]:
+    def parse(text: str) -> int | float:
+        value = kind(text)
+        if value <= 0:
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+        return value
+
+    return parse
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """Parse and check the command line (bad input fails here, before anything runs).
+
+    :param argv: arguments (default: ``sys.argv[1:]``).
+    """
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter
+    )
+    parser.add_argument("--algos", nargs="+", default=list(MAIN_ALGOS), help="algorithms of the comparison table")
+    parser.add_argument("--ablation", action="store_true", help="also train the ablation variants; ablation table")
+    parser.add_argument("--scripted", action="store_true", help="also evaluate the scripted planner")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="training seeds")
+    parser.add_argument("-n", "--n-timesteps", type=_positive(int), default=30_000, help="env steps per training run")
+    parser.add_argument("--n-jobs", type=_positive(int), default=1, help="runs at a time (one torch thread each)")
+    parser.add_argument("--output-dir", default="results/compare", help="where runs, tables and figures go")
+    parser.add_argument("--env-kwargs", nargs="+", default=[], metavar="KEY:VALUE", help="env settings of every run")
+    parser.add_argument(
+        "-params", "--hyperparams", nargs="+", default=[], metavar="KEY:VALUE", help="hyperparameters of every run"
+    )
+    parser.add_argument("--eval-episodes", type=_positive(int), default=100, help="evaluation episodes per run")
+    parser.add_argument(
+        "--train-eval-freq", type=int, default=None, help="passed to train.py as --eval-freq (default: its own)"
+    )
+    parser.add_argument("--scalability", nargs="+", type=_positive(int), default=[], metavar="N_FOLLOWERS")
+    parser.add_argument("--scalability-algos", nargs="+", default=[BASELINE, "pemaddpg"])
+    parser.add_argument("--scalability-seeds", nargs="+", type=int, default=[0])
+    parser.add_argument("--run-timeout", type=_positive(float), default=None, help="seconds before a run is killed")
+    parser.add_argument("--report-only", action="store_true", help="rebuild tables and figures; run nothing")
+    args = parser.parse_args(argv)
+    for option in ("algos", "scalability_algos"):
+        unknown = [a for a in getattr(args, option) if a not in LEARNED_ALGOS]
+        if unknown:
+            parser.error(f"--{option.replace('_', '-')}: unknown algo(s) {unknown}; choose from {list(LEARNED_ALGOS)}")
+    for option in ("algos", "seeds", "scalability", "scalability_algos", "scalability_seeds"):
+        values = getattr(args, option)
+        if len(set(values)) != len(values):
+            parser.error(f"--{option.replace('_', '-')} has duplicates: {values}")
+    try:
+        for item in args.env_kwargs:
+            _kwarg_key(item)
+        for item in args.hyperparams:
+            if ":" not in item:
+                raise ValueError(f"-params items must be key:value, got {item!r}")
+    except ValueError as err:
+        parser.error(str(err))
+    return args
+
+
+def main(argv: Sequence[str] | None = None, runner: Runner | None = None) -> int:
+    """Run the study (unless ``--report-only``) and write its report.
+
+    :param argv: command-line arguments.
+    :param runner: command runner, for tests (default: subprocesses).
+    :return: 0, or 1 when a run failed.
+    """
+    args = parse_args(argv)
+    grid = build_grid(args)
+    failed: list[Outcome] = []
+    if not args.report_only:
+        todo = sum(not j.is_complete() for j in grid.jobs)
+        print(f"{len(grid.jobs)} runs, {len(grid.jobs) - todo} already complete, {args.n_jobs} at a time", flush=True)
+        start = time.perf_counter()
+        failed = [o for o in run_grid(grid.jobs, args, runner) if o.status == "failed"]
+        print(f"grid finished in {time.perf_counter() - start:.0f} s", flush=True)
+    study = collect(grid, args)
+    written = write_report(Path(args.output_dir), study)
+    print(f"report: {Path(args.output_dir) / 'report.md'} ({len(written)} files)")
+    for outcome in failed:
+        print(f"FAILED {outcome.job.describe()} ({display_name(outcome.job.algo)}): {outcome.message}", file=sys.stderr)
+    return int(bool(failed))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
