@@ -1,0 +1,34 @@
+# Independent DDPG learners with shared parameters on the agents-as-envs VecEnv (each agent one sub-env; the
+# role flag of the observation tells the agents apart). The paper's networks; SB3's DDPG has one learning
+# rate for actor and critic: the paper's actor rate 1e-4. Gaussian noise sigma 0.2.
+# Counts in agent transitions (SB3's view of this VecEnv): buffer_size 60 000 and learning_starts 384 are
+# the MADDPG buffer's 20 000 and 128 joint steps with the default 3 agents.
+urban_inspection_v0:
+  n_timesteps: 500000
+  policy: MlpPolicy
+  policy_kwargs: "dict(net_arch=[256, 256])"
+  n_envs: 1
+  env_kwargs:
+    max_steps: 1000
+  learning_rate: 1.0e-4
+  buffer_size: 60000
+  batch_size: 128
+  learning_starts: 384
+  tau: 0.005
+  gamma: 0.95
+  noise_type: normal
+  noise_std: 0.2
+
+default:
+  n_timesteps: 100000
+  policy: MlpPolicy
+  policy_kwargs: "dict(net_arch=[256, 256])"
+  n_envs: 1
+  learning_rate: 1.0e-4
+  buffer_size: 60000
+  batch_size: 128
+  learning_starts: 384
+  tau: 0.005
+  gamma: 0.95
+  noise_type: normal
+  noise_std: 0.2

@@ -1,0 +1,37 @@
+# Ablation: MADDPG + adaptive noise (the algo fixes adaptive_noise=True; sigma 0.2 adapted in [0.02, 0.5]
+# by steps of 0.02). Otherwise maddpg.yml.
+urban_inspection_v0:
+  n_timesteps: 500000
+  policy: MlpPolicy
+  policy_kwargs: "dict(net_arch=[256, 256])"
+  n_envs: 1
+  env_kwargs:
+    max_steps: 1000
+  learning_rate: 1.0e-4
+  critic_learning_rate: 2.0e-4
+  buffer_size: 20000
+  batch_size: 128
+  learning_starts: 128
+  tau: 0.005
+  gamma: 0.95
+  noise_sigma: 0.2
+  noise_sigma_min: 0.02
+  noise_sigma_max: 0.5
+  noise_sigma_step: 0.02
+
+default:
+  n_timesteps: 100000
+  policy: MlpPolicy
+  policy_kwargs: "dict(net_arch=[256, 256])"
+  n_envs: 1
+  learning_rate: 1.0e-4
+  critic_learning_rate: 2.0e-4
+  buffer_size: 20000
+  batch_size: 128
+  learning_starts: 128
+  tau: 0.005
+  gamma: 0.95
+  noise_sigma: 0.2
+  noise_sigma_min: 0.02
+  noise_sigma_max: 0.5
+  noise_sigma_step: 0.02

@@ -1,0 +1,36 @@
+# MAPPO (Yu et al. 2022) on the agents-as-envs VecEnv with agent ids and the global state: the MAPPO paper's
+# main settings (value normalization, GAE 0.95, clip 0.2, entropy 0.01, lr 5e-4, ReLU [64, 64], 5 epochs,
+# 2 minibatches, gradient clip 10). n_steps counts environment steps per rollout and env copy.
+urban_inspection_v0:
+  n_timesteps: 500000
+  policy: MlpPolicy
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]))"
+  n_envs: 1
+  env_kwargs:
+    max_steps: 1000
+  learning_rate: 5.0e-4
+  n_steps: 400
+  n_epochs: 5
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  clip_range_vf: 0.2
+  ent_coef: 0.01
+  max_grad_norm: 10.0
+  normalize_value: true
+
+default:
+  n_timesteps: 100000
+  policy: MlpPolicy
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]))"
+  n_envs: 1
+  learning_rate: 5.0e-4
+  n_steps: 400
+  n_epochs: 5
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  clip_range_vf: 0.2
+  ent_coef: 0.01
+  max_grad_norm: 10.0
+  normalize_value: true

@@ -1,0 +1,40 @@
+# PE-MADDPG (prioritized replay, adaptive noise, attention critic), rl-baselines3-zoo format.
+# The urban task's entry holds the paper's settings: actor lr 1e-4, critic lr 2e-4, tau 0.005, gamma 0.95,
+# batch 128, buffer 20 000, hidden layers [256, 256], noise sigma 0.2 adapted in [0.02, 0.5] by steps of
+# 0.02, 500 episodes (= 500 000 steps at max_steps 1000).
+urban_inspection_v0:
+  n_timesteps: 500000
+  policy: AttentionPolicy
+  policy_kwargs: "dict(net_arch=[256, 256])"
+  n_envs: 1
+  env_kwargs:
+    max_steps: 1000
+  learning_rate: 1.0e-4
+  critic_learning_rate: 2.0e-4
+  buffer_size: 20000
+  batch_size: 128
+  learning_starts: 128
+  tau: 0.005
+  gamma: 0.95
+  noise_sigma: 0.2
+  noise_sigma_min: 0.02
+  noise_sigma_max: 0.5
+  noise_sigma_step: 0.02
+
+# Any other PettingZoo parallel env (module:factory): the same settings, shorter budget, no env kwargs.
+default:
+  n_timesteps: 100000
+  policy: AttentionPolicy
+  policy_kwargs: "dict(net_arch=[256, 256])"
+  n_envs: 1
+  learning_rate: 1.0e-4
+  critic_learning_rate: 2.0e-4
+  buffer_size: 20000
+  batch_size: 128
+  learning_starts: 128
+  tau: 0.005
+  gamma: 0.95
+  noise_sigma: 0.2
+  noise_sigma_min: 0.02
+  noise_sigma_max: 0.5
+  noise_sigma_step: 0.02
