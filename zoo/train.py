@@ -17,6 +17,7 @@ hyperparameters, :func:`train` runs a whole training from parsed arguments (see 
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import inspect
 import json
@@ -218,7 +219,8 @@ def model_kwargs(algo: str, hyperparams: dict[str, Any], env: VecEnv) -> dict[st
                 raise ValueError(f"Invalid {key} {kwargs[key]!r}: use a number or 'lin_<initial value>'.") from error
     for key in ("policy_kwargs", "replay_buffer_kwargs"):
         if key in kwargs:
-            kwargs[key] = _eval_kwargs(key, kwargs[key])
+            # A copy: SB3 algorithms add entries to their policy_kwargs, which must not reach config.yml.
+            kwargs[key] = copy.deepcopy(_eval_kwargs(key, kwargs[key]))
     if isinstance(kwargs.get("train_freq"), list):
         kwargs["train_freq"] = tuple(kwargs["train_freq"])
     if isinstance(kwargs.get("policy"), str) and "." in kwargs["policy"]:
