@@ -464,7 +464,8 @@ def train(args: argparse.Namespace) -> TrainResult:
             except EOFError:
                 pass
 
-    model.save(run_dir / env_name(args.env))
+    # An explicit suffix: SB3 adds none to names with a dot (module:factory env ids).
+    model.save(run_dir / f"{env_name(args.env)}.zip")
     if args.save_replay_buffer and hasattr(model, "save_replay_buffer"):
         model.save_replay_buffer(run_dir / "replay_buffer.pkl")
     if args.verbose > 0:

@@ -1,0 +1,165 @@
+"""zoo/train.py: every algo trains and writes the run folder contract; resume, Ctrl-C and bad input."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import train
+import zoo_utils
+
+#: Tiny networks and short episodes: a few hundred steps run in seconds.
+ENV_KWARGS = ["--env-kwargs", "max_steps:50"]
+OFF_POLICY = ["policy_kwargs:dict(net_arch=[8])", "buffer_size:1000", "batch_size:16", "learning_starts:20"]
+TINY_PARAMS = {
+    "mappo": ["policy_kwargs:dict(net_arch=[8])", "n_steps:50", "batch_size:50", "n_epochs:1"],
+    **{algo: OFF_POLICY for algo in ("pemaddpg", "maddpg", "maddpg_per", "maddpg_noise", "maddpg_attention", "ddpg")},
+}
+assert set(TINY_PARAMS) == set(zoo_utils.ALGOS)
+
+
+def tiny_args(algo: str, log_folder, n_timesteps: int = 200, *extra: str) -> list[str]:
+    common = ["-f", str(log_folder), "--seed", "0", "--verbose", "0", "--eval-freq", "100", "--eval-episodes", "1"]
+    return ["--algo", algo, "-n", str(n_timesteps), *common, *ENV_KWARGS, "-params", *TINY_PARAMS[algo], *extra]
+
+
+def read_csv(path):
+    with open(path, newline="") as file:
+        return list(csv.DictReader(file))
+
+
+@pytest.mark.parametrize("algo", sorted(zoo_utils.ALGOS))
+def test_each_algo_writes_the_run_folder(algo, tmp_path, capsys):
+    result = train.main(tiny_args(algo, tmp_path))
+    run_dir = tmp_path / algo / "urban_inspection_v0_1"
+    assert result.completed and result.run_dir == run_dir
+    for name in ("urban_inspection_v0.zip", "best_model.zip", "config.yml", "evaluations.npz", "eval_metrics.csv",
+                 "episodes.csv", "training_complete.json"):  # fmt: skip
+        assert (run_dir / name).is_file(), name
+    assert list(run_dir.glob("*.monitor.csv"))
+
+    done = json.loads((run_dir / "training_complete.json").read_text())
+    assert set(done) == {"num_timesteps", "wall_time_s", "steps_per_second", "algo", "env", "seed"}
+    # Environment steps for every algo, also when each agent is a sub-env (ddpg, mappo).
+    assert done["num_timesteps"] == 200 and done["algo"] == algo and done["seed"] == 0
+
+    episodes = read_csv(run_dir / "episodes.csv")
+    assert list(episodes[0]) == list(zoo_utils.EPISODE_COLUMNS)
+    # One row per team episode (max_steps 50: at least 4 in 200 steps), not one per agent.
+    assert len(episodes) >= 4 and [int(row["episode"]) for row in episodes] == list(range(len(episodes)))
+    assert all(int(row["timesteps"]) <= 200 for row in episodes)
+    assert {row["end_cause"] for row in episodes} <= {"success", "collision", "out_of_bounds", "timeout"}
+
+    evals = read_csv(run_dir / "eval_metrics.csv")
+    assert [int(row["timesteps"]) for row in evals] == [100, 200]
+    assert np.load(run_dir / "evaluations.npz")["timesteps"].tolist() == [100, 200]
+    out = capsys.readouterr().out
+    for metric in zoo_utils.METRIC_KEYS:
+        assert metric in out
+
+
+def test_resume_continues_the_step_counter_and_the_episodes(tmp_path):
+    first = train.main(tiny_args("maddpg", tmp_path, 150, "--save-replay-buffer"))
+    assert (first.run_dir / "replay_buffer.pkl").is_file()
+    resumed = train.main(tiny_args("maddpg", tmp_path, 100, "-i", str(first.run_dir / "urban_inspection_v0.zip")))
+    assert resumed.run_dir.name == "urban_inspection_v0_2"
+    assert resumed.model.num_timesteps == 250
+    assert json.loads((resumed.run_dir / "training_complete.json").read_text())["num_timesteps"] == 250
+    # The replay buffer was loaded: it holds the steps of both runs.
+    assert resumed.model.replay_buffer.size() == 250
+    before = read_csv(first.run_dir / "episodes.csv")
+    after = read_csv(resumed.run_dir / "episodes.csv")
+    assert after[: len(before)] == before and len(after) > len(before)
+    assert [int(row["episode"]) for row in after] == list(range(len(after)))
+    assert int(after[-1]["timesteps"]) > 150
+
+
+def test_ctrl_c_saves_the_model_without_training_complete(tmp_path, monkeypatch):
+    def interrupt(self):
+        if self.num_timesteps >= 60:
+            raise KeyboardInterrupt
+        return True
+
+    monkeypatch.setattr(zoo_utils.EpisodeLogCallback, "_on_step", interrupt)
+    result = train.main(tiny_args("pemaddpg", tmp_path, 200, "--save-replay-buffer"))
+    assert not result.completed
+    for name in ("urban_inspection_v0.zip", "replay_buffer.pkl", "config.yml"):
+        assert (result.run_dir / name).is_file()
+    assert not (result.run_dir / "training_complete.json").exists()
+    monkeypatch.undo()
+    resumed = train.main(tiny_args("pemaddpg", tmp_path, 40, "--eval-freq", "-1", "-i",
+                                   str(result.run_dir / "urban_inspection_v0.zip")))  # fmt: skip
+    assert resumed.completed and resumed.model.num_timesteps == 60 + 40
+
+
+def test_hyperparams_resolution_uses_the_paper_settings():
+    hyperparams, _ = train.resolve_hyperparams("pemaddpg", "urban_inspection_v0")
+    assert hyperparams["learning_rate"] == 1e-4 and hyperparams["critic_learning_rate"] == 2e-4
+    assert (hyperparams["tau"], hyperparams["gamma"], hyperparams["batch_size"]) == (0.005, 0.95, 128)
+    assert hyperparams["buffer_size"] == 20_000 and hyperparams["n_timesteps"] == 500_000
+    assert hyperparams["env_kwargs"] == {"max_steps": 1000}
+    # --env-kwargs is merged over the YAML's, schedules use rl-zoo's format.
+    hyperparams, _ = train.resolve_hyperparams("maddpg", "urban_inspection_v0", overrides={"learning_rate": "lin_1e-3"},
+                                               env_kwargs={"n_followers": 3})  # fmt: skip
+    assert hyperparams["env_kwargs"] == {"max_steps": 1000, "n_followers": 3}
+    for algo in zoo_utils.ALGOS:  # every YAML entry is valid for its algo
+        for env_id in ("urban_inspection_v0", "mpe2.simple_spread_v3:parallel_env"):
+            train.resolve_hyperparams(algo, env_id)
+
+
+def _write_yaml(tmp_path, **entry) -> str:
+    import yaml
+
+    path = tmp_path / "bad.yml"
+    path.write_text(yaml.safe_dump({"urban_inspection_v0": {"n_timesteps": 100, "policy": "MlpPolicy", **entry}}))
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    "case, match",
+    [
+        ("unknown_key", "Unknown hyperparameter 'learning_rat'"),
+        ("unknown_algo", "Unknown algo 'maddpg_entropy'"),
+        ("unknown_env", "Unknown env id 'urban_inspection_v9'"),
+        ("bad_module", "cannot import module 'no_such_module'"),
+        ("malformed_policy_kwargs", "Malformed policy_kwargs"),
+        ("policy_kwargs_not_a_dict", "Malformed policy_kwargs"),
+        ("fixed_setting", "fixes prioritized_replay=True"),
+    ],
+)
+def test_bad_input_fails_early_naming_it(case, match, tmp_path):
+    args = ["--algo", "maddpg", "-f", str(tmp_path / "logs"), "--verbose", "0"]
+    if case == "unknown_key":
+        args += ["-conf", _write_yaml(tmp_path, learning_rat=1e-3)]
+    elif case == "unknown_algo":
+        args[1] = "maddpg_entropy"
+    elif case == "unknown_env":
+        args += ["--env", "urban_inspection_v9"]
+    elif case == "bad_module":
+        args += ["--env", "no_such_module:parallel_env"]
+    elif case == "malformed_policy_kwargs":
+        args += ["-conf", _write_yaml(tmp_path, policy_kwargs="dict(net_arch=[64, 64]")]
+    elif case == "policy_kwargs_not_a_dict":
+        args += ["-conf", _write_yaml(tmp_path, policy_kwargs="[64, 64]")]
+    else:
+        args = ["--algo", "maddpg_per", "-f", str(tmp_path / "logs"), "-params", "prioritized_replay:False"]
+    with pytest.raises(ValueError, match=match):
+        train.main(args)
+    assert not (tmp_path / "logs").exists()  # nothing was written
+
+
+def test_malformed_command_line_value_names_it(capsys):
+    with pytest.raises(SystemExit):
+        train.parse_args(["-params", "policy_kwargs:dict(net_arch=[64"])
+    assert "policy_kwargs" in capsys.readouterr().err
+
+
+def test_third_party_env_by_module_factory(tmp_path):
+    result = train.main(["--algo", "maddpg", "--env", "mpe2.simple_spread_v3:parallel_env", "-n", "60",
+                         "-f", str(tmp_path), "--seed", "1", "--verbose", "0", "--eval-freq", "-1",
+                         "--eval-episodes", "1", "--env-kwargs", "max_cycles:20", "continuous_actions:True",
+                         "-params", *OFF_POLICY])  # fmt: skip
+    assert result.run_dir.name == "mpe2.simple_spread_v3-parallel_env_1"
+    assert (result.run_dir / "mpe2.simple_spread_v3-parallel_env.zip").is_file()
+    assert np.isnan(result.metrics["MCR"])  # no urban metrics, but a team reward
+    assert np.isfinite(result.metrics["mean_reward"])
