@@ -176,6 +176,8 @@ def _train_command(job: Job, args: argparse.Namespace) -> list[str]:
         cmd += ["-params", *args.hyperparams]
     if args.train_eval_freq is not None:
         cmd += ["--eval-freq", str(args.train_eval_freq)]
+    if args.train_eval_episodes is not None:
+        cmd += ["--eval-episodes", str(args.train_eval_episodes)]
     return cmd
 
 
@@ -347,6 +349,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--eval-episodes", type=_positive(int), default=100, help="evaluation episodes per run")
     parser.add_argument(
         "--train-eval-freq", type=int, default=None, help="passed to train.py as --eval-freq (default: its own)"
+    )
+    parser.add_argument(
+        "--train-eval-episodes",
+        type=_positive(int),
+        default=None,
+        help="passed to train.py as --eval-episodes (default: its own); the tables use --eval-episodes",
     )
     parser.add_argument("--scalability", nargs="+", type=_positive(int), default=[], metavar="N_FOLLOWERS")
     parser.add_argument("--scalability-algos", nargs="+", default=[BASELINE, "pemaddpg"])
