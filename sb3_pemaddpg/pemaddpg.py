@@ -150,6 +150,8 @@ class PEMADDPG(OffPolicyAlgorithm):
         if _is_parallel_env(env):
             parallel_env = env
             env = make_stacked_vec_env(lambda: parallel_env, pad_spaces=pad_spaces)
+        # A copy: the critic's schedule is added to it in `_setup_model`, the caller's dict stays as it was.
+        policy_kwargs = dict(policy_kwargs or {})
         if prioritized_replay and optimize_memory_usage:
             raise ValueError(
                 "optimize_memory_usage=True cannot be combined with prioritized_replay=True (the memory-efficient "

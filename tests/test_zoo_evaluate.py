@@ -3,8 +3,9 @@
 import csv
 import json
 
-import evaluate
 import pytest
+
+import evaluate
 import train
 import zoo_utils
 

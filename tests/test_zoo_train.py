@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+
 import train
 import zoo_utils
 

@@ -25,6 +25,7 @@ from typing import Any
 
 import torch as th
 import yaml
+
 import zoo_utils
 from train import StoreDict
 from zoo_utils import EVAL_SEEDS, aggregate, env_name, find_run_dir, format_metrics, get_algo, make_env_fn

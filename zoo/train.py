@@ -34,7 +34,6 @@ from typing import Any
 import numpy as np
 import torch as th
 import yaml
-import zoo_utils
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.utils import StoreDict as _ZooStoreDict
 from rl_zoo3.utils import get_class_by_name
@@ -43,6 +42,8 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback,
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from torch import nn
+
+import zoo_utils
 from zoo_utils import (
     MAX_TRAIN_SEED,
     VALIDATION_SEED,
