@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from compare import ENV_ID, REPO_ROOT, ZOO_DIR, build_grid, main, parse_args
 from report import convergence_episode, mean_std, moving_average
 
@@ -217,6 +218,14 @@ def test_report_only_runs_nothing(tmp_path):
     assert never.calls == []
     assert "| MADDPG |" in (tmp_path / "comparison.md").read_text()
     assert "pemaddpg seed 0 [base]: no result" in (tmp_path / "report.md").read_text()
+
+
+def test_runs_of_another_budget_are_refused(tmp_path):
+    main(_argv(tmp_path, "--algos", "maddpg", "--seeds", "0"), runner=FakeRunner())
+    runner = FakeRunner()
+    with pytest.raises(SystemExit, match="was trained with"):
+        main([*_argv(tmp_path, "--algos", "maddpg", "--seeds", "0"), "-n", "900"], runner=runner)
+    assert runner.calls == []
 
 
 @pytest.mark.parametrize(

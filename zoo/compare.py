@@ -23,6 +23,7 @@ written by :mod:`report`.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shlex
 import shutil
@@ -35,7 +36,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from report import BASELINE, Budget, RunResult, Study, display_name, load_run, write_report
-
 from urban_uav import EnvConfig
 
 ZOO_DIR = Path(__file__).resolve().parent
@@ -50,6 +50,8 @@ LEARNED_ALGOS = ("ddpg", "mappo", "maddpg", "pemaddpg", "maddpg_per", "maddpg_no
 SCRIPTED = "scripted"
 EVAL_FILE = "eval_metrics.json"
 DONE_FILE = "training_complete.json"
+#: compare.py's own record of the budget a run was trained with.
+BUDGET_FILE = "compare_budget.json"
 
 #: Runs a command, writing its output to a log file; returns the exit status.
 Runner = Callable[[Sequence[str], Path], int]
@@ -233,6 +235,8 @@ def run_job(job: Job, args: argparse.Namespace, runner: Runner) -> Outcome:
     if job.trained and run_dir is None:
         # a partial run of an interrupted study: train.py would open a new exp folder beside it
         shutil.rmtree(job.log_folder / job.algo, ignore_errors=True)
+        job.log_folder.mkdir(parents=True, exist_ok=True)
+        (job.log_folder / BUDGET_FILE).write_text(json.dumps(_job_budget(job, args)))
         log = job.log_folder / "train.log"
         rc = runner(_train_command(job, args), log)
         run_dir = job.run_dir()
@@ -243,6 +247,27 @@ def run_job(job: Job, args: argparse.Namespace, runner: Runner) -> Outcome:
     if rc != 0 or not (job.eval_dir / EVAL_FILE).is_file():
         return Outcome(job, "failed", time.perf_counter() - start, f"evaluate.py exit {rc}, see {log}")
     return Outcome(job, "done", time.perf_counter() - start)
+
+
+def _job_budget(job: Job, args: argparse.Namespace) -> dict:
+    """What a trained run was asked for; a rerun must ask for the same to reuse it."""
+    return {"n_timesteps": args.n_timesteps, "env_kwargs": list(job.env_kwargs), "hyperparams": list(args.hyperparams)}
+
+
+def check_budgets(jobs: Sequence[Job], args: argparse.Namespace) -> None:
+    """Refuse to mix budgets: runs already trained in the output folder must match this command line.
+
+    :raises SystemExit: naming the first mismatching run.
+    """
+    for job in jobs:
+        path = job.log_folder / BUDGET_FILE
+        if job.trained and path.is_file():
+            old, new = json.loads(path.read_text()), _job_budget(job, args)
+            if old != new:
+                raise SystemExit(
+                    f"{job.describe()} in {job.log_folder} was trained with {old}, this command asks for {new}: "
+                    "use another --output-dir (or the same arguments to resume)"
+                )
 
 
 def _cost(job: Job) -> tuple[int, int]:
@@ -390,6 +415,7 @@ def main(argv: Sequence[str] | None = None, runner: Runner | None = None) -> int
     """
     args = parse_args(argv)
     grid = build_grid(args)
+    check_budgets(grid.jobs, args)
     failed: list[Outcome] = []
     if not args.report_only:
         todo = sum(not j.is_complete() for j in grid.jobs)
