@@ -27,9 +27,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import hyperparams_opt
 import numpy as np
 import optuna
+import sqlalchemy.exc
+import torch as th
 import yaml
 from optuna.pruners import BasePruner, MedianPruner, NopPruner, SuccessiveHalvingPruner
 from optuna.samplers import BaseSampler, GridSampler, QMCSampler, RandomSampler, TPESampler
@@ -38,6 +39,8 @@ from optuna.study import MaxTrialsCallback
 from optuna.trial import FrozenTrial, TrialState
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
+
+import hyperparams_opt
 from zoo_utils import MetricsEvalCallback
 
 SAMPLERS = ("tpe", "random", "qmc", "grid")
@@ -101,15 +104,24 @@ def make_storage(
     else:
         # Servers drop idle connections (a trial can train for hours between two queries).
         engine_kwargs["pool_pre_ping"] = True
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        return RDBStorage(
-            url,
-            engine_kwargs=engine_kwargs,
-            heartbeat_interval=heartbeat_interval,
-            grace_period=grace_period,
-            heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=max_retry),
-        )
+    for attempt in range(3):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                return RDBStorage(
+                    url,
+                    engine_kwargs=engine_kwargs,
+                    heartbeat_interval=heartbeat_interval,
+                    grace_period=grace_period,
+                    heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=max_retry),
+                )
+        except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError):
+            # Workers started together on a new database race to create Optuna's tables; the loser finds
+            # them made on its next try.
+            if attempt == 2:
+                raise
+            time.sleep(0.5 + attempt)
+    raise AssertionError("unreachable")
 
 
 def make_sampler(name: str, seed: int | None = None, n_startup_trials: int = 10,
@@ -414,6 +426,10 @@ def run_study(
     if max_total_trials is not None:
         if max_total_trials < 1:
             raise ValueError(f"--max-total-trials must be >= 1, got {max_total_trials}.")
+        # A dead worker's stale trial would count as running and could end the study before it is retried.
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            optuna.storages.fail_stale_trials(study)
         counted = len(study.get_trials(deepcopy=False, states=COUNTED_STATES))
         if counted >= max_total_trials:
             print(f"Study {study.study_name!r} already has {counted} trials >= --max-total-trials {max_total_trials}.")
@@ -687,8 +703,12 @@ def hyperparameters_optimization(args: argparse.Namespace) -> optuna.Study:
     :return: the study
     """
     config = OptunaConfig.from_args(args)
+    if getattr(args, "trained_agent", ""):
+        raise ValueError("-optimize builds every trial's model from scratch; it does not go with -i/--trained-agent.")
+    if getattr(args, "num_threads", -1) > 0:
+        th.set_num_threads(args.num_threads)
     task = ZooTask.from_args(args)
-    n_evaluations = config.n_evaluations or max(2, task.n_timesteps // 100_000)
+    n_evaluations = config.n_evaluations if config.n_evaluations is not None else max(2, task.n_timesteps // 100_000)
     if n_evaluations < 1 or task.n_timesteps < n_evaluations:
         raise ValueError(f"--n-evaluations must lie in [1, n_timesteps={task.n_timesteps}], got {n_evaluations}.")
     if config.n_startup_trials < 0:
@@ -710,7 +730,8 @@ def hyperparameters_optimization(args: argparse.Namespace) -> optuna.Study:
                        make_sampler(config.sampler, seed, config.n_startup_trials, grid),
                        make_pruner(config.pruner, config.n_startup_trials, n_evaluations))  # fmt: skip
     if args.verbose:
-        print(f"Study {study_name!r} in {_redact(study._storage.url)}: {len(study.trials)} trials so far; "  # type: ignore[attr-defined]
+        url = config.storage or default_storage_url(args.log_folder)
+        print(f"Study {study_name!r} in {_redact(url)}: {len(study.trials)} trials so far; "
               f"sampler {config.sampler}, pruner {config.pruner}, {n_evaluations} evaluations of "
               f"{args.eval_episodes} episodes per trial.", flush=True)  # fmt: skip
     objective = Objective(sampled_setup(args.algo, task.base, seed, grid), task.builder(), task.n_timesteps,
@@ -732,9 +753,13 @@ def load_trial_hyperparams(args: argparse.Namespace, base: dict[str, Any]) -> di
     sampler (or grid) that made them.
 
     :param args: ``train.py``'s parsed command line (``--storage --study-name --trial-id --log-folder``)
-    :param base: the resolved hyperparameters (``policy_kwargs`` a dict)
+    :param base: the resolved hyperparameters (``policy_kwargs`` a dict or the YAML's string)
     :return: the trial's hyperparameters
     """
+    import train
+
+    if "policy_kwargs" in base:
+        base = {**base, "policy_kwargs": train._eval_kwargs("policy_kwargs", base["policy_kwargs"])}
     if args.study_name is None:
         raise ValueError("--trial-id needs --study-name (and --storage if the study is not in the log folder).")
     url = args.storage if args.storage is not None else default_storage_url(args.log_folder)

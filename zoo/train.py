@@ -365,6 +365,11 @@ def train(args: argparse.Namespace) -> TrainResult:
     hyperparams, source = resolve_hyperparams(
         args.algo, args.env, args.conf_file, args.hyperparams, args.env_kwargs, base=base
     )
+    if args.trial_id is not None:
+        import optimize
+
+        hyperparams = optimize.load_trial_hyperparams(args, hyperparams)
+        source += f" with trial {args.trial_id} of study {args.study_name!r}"
     if args.n_envs is not None:
         hyperparams["n_envs"] = args.n_envs
     n_envs = int(hyperparams.get("n_envs", 1))
@@ -531,11 +536,20 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="hyperparameter YAML (default: hyperparams/<algo>.yml)")
     parser.add_argument("-P", "--progress", action="store_true", help="show a progress bar (tqdm, rich)")
     parser.add_argument("--verbose", type=int, default=1, help="0: quiet, 1: info, 2: debug")
+    import optimize  # here, not at the top: optimize imports this module
+
+    optimize.add_optuna_arguments(parser)
     return parser.parse_args(argv)
 
 
-def main(argv: list[str] | None = None) -> TrainResult:
-    return train(parse_args(argv))
+def main(argv: list[str] | None = None) -> TrainResult | Any:
+    """One training, or with ``-optimize`` a hyperparameter search (then the ``optuna.Study``)."""
+    args = parse_args(argv)
+    if args.optimize_hyperparameters:
+        import optimize
+
+        return optimize.hyperparameters_optimization(args)
+    return train(args)
 
 
 if __name__ == "__main__":

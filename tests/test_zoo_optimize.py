@@ -1,0 +1,287 @@
+"""``train.py -optimize``: search spaces, pruning, resumable studies, failing trials, several workers.
+
+Trials are tiny: MADDPG/PE-MADDPG on a one-step probe env for a few hundred steps. The worker tests run
+real processes against SQLite and, when ``SB3_PEMADDPG_TEST_POSTGRES_URL`` is set (``.ci/postgres.sh``
+prints one), against PostgreSQL; with ``CI=true`` a missing server is an error, not a skip.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import optuna
+import pytest
+from optuna.trial import TrialState
+
+import hyperparams_opt
+import optimize
+import train
+from sb3_pemaddpg.probe_envs import TargetActionProbe
+
+REPO = Path(__file__).resolve().parent.parent
+PROBE = "sb3_pemaddpg.probe_envs:TargetActionProbe"
+POSTGRES_ENV = "SB3_PEMADDPG_TEST_POSTGRES_URL"
+
+optuna.logging.set_verbosity(optuna.logging.WARNING)
+
+
+def search_argv(log_folder: Path, *extra: str, algo: str = "maddpg", env: str = PROBE, steps: int = 200) -> list[str]:
+    return ["--algo", algo, "--env", env, "-n", str(steps), "-f", str(log_folder), "-optimize", "--eval-episodes", "2",
+            "--verbose", "0", "--no-optim-plots", *extra]  # fmt: skip
+
+
+def load(log_folder: Path, name: str) -> optuna.Study:
+    return optuna.load_study(study_name=name, storage=optimize.default_storage_url(str(log_folder)))
+
+
+# ----------------------------------------------------------------------------------------- samplers
+@pytest.mark.parametrize("algo", sorted(hyperparams_opt.HYPERPARAMS_SAMPLER))
+def test_every_algo_has_a_space_the_algo_accepts(algo):
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    for _ in range(20):
+        trial = study.ask()
+        params = hyperparams_opt.get_sampler(algo)(trial)
+        train.check_hyperparams(algo, {k: v for k, v in params.items() if k != "policy_kwargs"})
+        # Stored params give back the same hyperparameters (what --trial-id relies on).
+        assert hyperparams_opt.hyperparams_of_params(algo, trial.params) == params
+        study.tell(trial, 0.0)
+
+
+def test_pemaddpg_space_keeps_noise_order_and_heads_divide_embedding():
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1))
+    for _ in range(200):
+        trial = study.ask()
+        p = hyperparams_opt.sample_pemaddpg_params(trial)
+        assert p["noise_sigma_min"] < p["noise_sigma"] < p["noise_sigma_max"]
+        assert p["policy_kwargs"]["embed_dim"] % p["policy_kwargs"]["n_heads"] == 0
+        assert p["td_aggregation"] in hyperparams_opt.TD_AGGREGATIONS
+        study.tell(trial, 0.0)
+    # The corners of the space too, where a careless derivation would break the order.
+    for fraction in (0.05, 0.95):
+        corner = {"noise_sigma_min": 0.1, "noise_sigma_max": 0.2, "noise_sigma_fraction": fraction}
+        fixed = {**study.trials[0].params, **corner}
+        p = hyperparams_opt.hyperparams_of_params("pemaddpg", fixed)
+        assert p["noise_sigma_min"] < p["noise_sigma"] < p["noise_sigma_max"]
+
+
+def test_sampled_net_arch_keeps_the_yaml_policy_kwargs():
+    merged = hyperparams_opt.merge_hyperparams({"policy_kwargs": {"net_arch": [256], "n_heads": 4}, "tau": 0.1},
+                                               {"policy_kwargs": {"net_arch": [64, 64]}, "tau": 0.01})  # fmt: skip
+    assert merged == {"policy_kwargs": {"net_arch": [64, 64], "n_heads": 4}, "tau": 0.01}
+
+
+# ------------------------------------------------------------------------------------------- input
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--optimization-metric", "mcr"], "fewer than 20 episodes"),
+        (["--storage", "study.log"], "not a database URL"),
+        (["--grid", "learning_rate=1e-4,1e-3"], "pass --sampler grid"),
+        (["--sampler", "grid", "--grid", "learning_rat=1e-4,1e-3"], "Unknown hyperparameter 'learning_rat'"),
+        (["--heartbeat-interval", "5", "--heartbeat-grace-period", "5"], "must exceed"),
+        (["--n-evaluations", "0"], "--n-evaluations"),
+    ],
+)
+def test_bad_search_flags_fail_before_any_trial(tmp_path, extra, message):
+    with pytest.raises(ValueError, match=message):
+        train.main(search_argv(tmp_path, *extra))
+    assert not (tmp_path / "study.db").exists()
+
+
+def test_mcr_without_pruning_only_warns(tmp_path):
+    with pytest.warns(UserWarning, match="too coarse"):
+        optimize.check_metric("mcr", "none", 5)
+    optimize.check_metric("mcr", "median", optimize.MIN_MCR_EPISODES)  # enough episodes: no error
+
+
+def test_continuing_a_study_with_other_settings_is_refused(tmp_path):
+    train.main(search_argv(tmp_path, "--study-name", "s", "--n-trials", "1", "--pruner", "none"))
+    with pytest.raises(ValueError, match="n_timesteps: study has 200, this run 300"):
+        train.main(search_argv(tmp_path, "--study-name", "s", "--n-trials", "1", steps=300))
+
+
+# ------------------------------------------------------------------------------------------ search
+def test_tiny_search_with_pruning_finishes_in_sqlite_and_a_rerun_continues(tmp_path):
+    # Few gradient steps (learning starts late): the sampled networks can be large.
+    argv = search_argv(tmp_path, "--study-name", "tiny", "--n-trials", "8", "--n-evaluations", "4",
+                       "--n-startup-trials", "2", "--pruner", "median", "--sampler", "tpe", "--seed", "0",
+                       "-params", "learning_starts:250", steps=300)  # fmt: skip
+    argv.remove("--no-optim-plots")
+    train.main(argv)
+    assert (tmp_path / "study.db").is_file()
+    study = load(tmp_path, "tiny")
+    states = [t.state for t in study.trials]
+    assert len(states) == 8 and set(states) <= {TrialState.COMPLETE, TrialState.PRUNED}
+    assert TrialState.PRUNED in states, "the median pruner stopped no trial"
+    pruned = [t for t in study.trials if t.state == TrialState.PRUNED]
+    assert all(max(t.intermediate_values) < 4 for t in pruned)  # stopped before their last evaluation
+    complete = [t for t in study.trials if t.state == TrialState.COMPLETE]
+    assert all(sorted(t.intermediate_values) == [1, 2, 3, 4] for t in complete)
+    report = tmp_path / "maddpg" / "optuna_tiny"
+    assert {"report.md", "trials.csv", "best_hyperparams.yml", "optimization_history.png"} <= set(os.listdir(report))
+    assert len((report / "trials.csv").read_text().splitlines()) == 9
+
+    # Same --study-name: the study goes on from trial 8 (with the TPE model of the first 8).
+    train.main(search_argv(tmp_path, "--study-name", "tiny", "--n-trials", "2", "--n-evaluations", "4",
+                           "--n-startup-trials", "2", "--seed", "0", "-params", "learning_starts:250",
+                           steps=300))  # fmt: skip
+    study = load(tmp_path, "tiny")
+    assert [t.number for t in study.trials] == list(range(10))
+    assert len(optuna.get_all_study_names(optimize.default_storage_url(str(tmp_path)))) == 1
+
+    # --trial-id trains with a stored trial's hyperparameters.
+    best = study.best_trial
+    result = train.main(["--algo", "maddpg", "--env", PROBE, "-n", "150", "-f", str(tmp_path / "runs"), "--verbose",
+                         "0", "--eval-freq", "-1", "--eval-episodes", "2", "--study-name", "tiny", "--storage",
+                         optimize.default_storage_url(str(tmp_path)), "--trial-id", str(best.number)])  # fmt: skip
+    assert result.model.lr_schedule(1.0) == pytest.approx(best.params["learning_rate"])
+    assert result.model.tau == pytest.approx(best.params["tau"])
+
+
+def test_a_trial_that_raises_is_fail_and_the_next_one_runs(tmp_path, monkeypatch):
+    sampler = hyperparams_opt.HYPERPARAMS_SAMPLER["maddpg"]
+
+    def broken_first(trial):
+        params = sampler(trial)
+        # ValueError: what rl_zoo3 would call "pruned"; here it must be a failure.
+        return {**params, "per_beta": 2.0} if trial.number == 0 else params
+
+    monkeypatch.setitem(hyperparams_opt.HYPERPARAMS_SAMPLER, "maddpg", broken_first)
+    train.main(search_argv(tmp_path, "--study-name", "f", "--n-trials", "2", "--pruner", "median"))
+    first, second = load(tmp_path, "f").trials
+    assert first.state == TrialState.FAIL and "per_beta" in str(first.user_attrs["hyperparams"])
+    assert second.state == TrialState.COMPLETE
+
+
+class NanRewardProbe(TargetActionProbe):
+    """Rewards of NaN: every evaluation's mean reward is NaN."""
+
+    def rewards(self, actions: np.ndarray) -> tuple[np.ndarray, bool]:
+        rewards, success = super().rewards(actions)
+        return np.full_like(rewards, np.nan), success
+
+
+def test_a_nan_metric_is_fail_not_pruned(tmp_path):
+    train.main(search_argv(tmp_path, "--study-name", "nan", "--n-trials", "2", env=f"{__name__}:NanRewardProbe"))
+    assert [t.state for t in load(tmp_path, "nan").trials] == [TrialState.FAIL, TrialState.FAIL]
+
+
+def test_grid_sampler_runs_its_grid_and_stops(tmp_path):
+    train.main(search_argv(tmp_path, "--study-name", "g", "--sampler", "grid", "--grid", "tau=0.01,0.02",
+                           "batch_size=32,64", "--n-trials", "10", "--pruner", "none"))  # fmt: skip
+    trials = load(tmp_path, "g").trials
+    assert sorted((t.params["tau"], t.params["batch_size"]) for t in trials) == [
+        (0.01, 32), (0.01, 64), (0.02, 32), (0.02, 64)]  # fmt: skip
+    assert all(t.user_attrs["hyperparams"]["tau"] == t.params["tau"] for t in trials)
+
+
+def test_max_total_trials_counts_the_whole_study(tmp_path):
+    argv = search_argv(tmp_path, "--study-name", "m", "--max-total-trials", "2", "--pruner", "none")
+    train.main(argv)
+    train.main(argv)  # already full: no trial more
+    assert len(load(tmp_path, "m").trials) == 2
+
+
+# ----------------------------------------------------------------------------------------- workers
+@pytest.fixture(params=["sqlite", "postgresql"])
+def storage_url(request, tmp_path):
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path / 'shared.db'}"
+        return
+    url = os.environ.get(POSTGRES_ENV)
+    if not url:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"CI=true but {POSTGRES_ENV} is unset: .ci/run must start PostgreSQL with .ci/postgres.sh.")
+        pytest.skip(f"No PostgreSQL server: set {POSTGRES_ENV} (e.g. {POSTGRES_ENV}=\"$(.ci/postgres.sh)\").")
+    yield url  # an unreachable server fails the test below, it is not skipped
+
+
+def worker(storage: str, study: str, log_folder: Path, total: int, steps: int = 300) -> subprocess.Popen:
+    # A grid far larger than the budget: tiny networks for every trial, and never exhausted.
+    taus = ",".join(f"{0.001 * (i + 1):.3f}" for i in range(50))
+    argv = search_argv(log_folder, "--storage", storage, "--study-name", study, "--max-total-trials", str(total),
+                       "--sampler", "grid", "--grid", f"tau={taus}", "--pruner", "none", "--n-evaluations", "1",
+                       "--num-threads", "1", "--heartbeat-interval", "1", "--heartbeat-grace-period", "4",
+                       "-params", "policy_kwargs:dict(net_arch=[16])", "batch_size:32", steps=steps)  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(REPO / "zoo"), "MPLBACKEND": "Agg"}
+    return subprocess.Popen([sys.executable, str(REPO / "zoo" / "train.py"), *argv], env=env, cwd=log_folder,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
+
+
+def finish(process: subprocess.Popen, timeout: float = 60) -> None:
+    out, _ = process.communicate(timeout=timeout)
+    assert process.returncode == 0, out[-3000:]
+
+
+def unique_numbers(study: optuna.Study) -> list[int]:
+    numbers = [t.number for t in study.get_trials(deepcopy=False)]
+    assert sorted(numbers) == list(range(len(numbers))), numbers
+    return numbers
+
+
+def test_two_worker_processes_share_one_study(storage_url, tmp_path):
+    name = f"two_{uuid.uuid4().hex[:8]}"
+    workers = [worker(storage_url, name, tmp_path, total=6) for _ in range(2)]
+    try:
+        for process in workers:
+            finish(process)
+        study = optuna.load_study(study_name=name, storage=storage_url)
+        unique_numbers(study)
+        done = [t for t in study.trials if t.state == TrialState.COMPLETE]
+        # rl-zoo's --max-total-trials: workers that check the count at the same instant may each add one.
+        assert 6 <= len(done) == len(study.trials) <= 7
+        assert {t.user_attrs["worker"].split(":")[1] for t in done} == {str(p.pid) for p in workers}
+    finally:
+        for process in workers:
+            process.kill()
+        if storage_url.startswith("postgresql"):
+            optuna.delete_study(study_name=name, storage=storage_url)
+
+
+def test_a_worker_killed_mid_trial_leaves_the_study_usable(storage_url, tmp_path):
+    name = f"kill_{uuid.uuid4().hex[:8]}"
+    total = 5
+    victim, survivor = (worker(storage_url, name, tmp_path, total, steps=1000) for _ in range(2))
+    rejoined = None
+    try:
+        deadline, running = time.monotonic() + 40, None
+        while running is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+            try:
+                trials = optuna.load_study(study_name=name, storage=storage_url).get_trials(deepcopy=False)
+            except KeyError:  # the study is not created yet
+                continue
+            running = next((t for t in trials if t.state == TrialState.RUNNING
+                            and t.user_attrs.get("worker", "").endswith(f":{victim.pid}")), None)  # fmt: skip
+        assert running is not None, "the victim never started a trial"
+        time.sleep(0.5)  # mid-trial: its training has begun
+        victim.send_signal(signal.SIGKILL)
+        victim.wait(timeout=10)
+        rejoined = worker(storage_url, name, tmp_path, total, steps=1000)
+        finish(survivor, timeout=90)
+        finish(rejoined, timeout=90)
+
+        study = optuna.load_study(study_name=name, storage=storage_url)
+        trials = {t.number: t for t in study.get_trials(deepcopy=False)}
+        unique_numbers(study)
+        assert trials[running.number].state == TrialState.FAIL  # failed through the heartbeat
+        retries = [t for t in trials.values() if t.system_attrs.get("failed_trial") == running.number]
+        assert len(retries) == 1 and retries[0].state == TrialState.COMPLETE
+        assert retries[0].params == running.params  # the same trial, run again
+        complete = [t for t in trials.values() if t.state == TrialState.COMPLETE]
+        assert total <= len(complete) <= total + 1
+        assert not [t for t in trials.values() if t.state == TrialState.RUNNING]
+        assert any(t.user_attrs["worker"].endswith(f":{rejoined.pid}") for t in complete), "the restart ran nothing"
+    finally:
+        for process in (victim, survivor, rejoined):
+            if process is not None:
+                process.kill()
+        if storage_url.startswith("postgresql"):
+            optuna.delete_study(study_name=name, storage=storage_url)
