@@ -27,13 +27,15 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import hyperparams_opt
 import numpy as np
-import optimize
 import optuna
+import torch as th
 from optuna.pruners import NopPruner
 from optuna.samplers import GridSampler, QMCSampler, RandomSampler
 from optuna.trial import FrozenTrial, TrialState
+
+import hyperparams_opt
+import optimize
 
 DEFAULT_POINT = "default"
 #: The paper's sensitivity parameters and default grids around the urban task's settings (each grid holds
@@ -341,6 +343,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--env-kwargs", type=str, nargs="+", action=_store_dict(), help="e.g. max_steps:200")
     parser.add_argument("-conf", "--conf-file", type=str, default=None, help="hyperparameter YAML")
     parser.add_argument("--device", type=str, default="cpu", help="torch device")
+    parser.add_argument("--num-threads", type=int, default=1, help="torch threads (tiny networks: 1 is fastest)")
     parser.add_argument("--heartbeat-interval", type=int, default=60)
     parser.add_argument("--heartbeat-grace-period", type=int, default=None)
     parser.add_argument("--failed-trial-max-retry", type=int, default=3)
@@ -379,6 +382,8 @@ def requeue_failed(study: optuna.Study, points: Sequence[str], seeds: Sequence[i
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = parse_args(argv)
+    if args.num_threads > 0:
+        th.set_num_threads(args.num_threads)
     task_args = argparse.Namespace(algo=args.algo, env=args.env, conf_file=args.conf_file, hyperparams=args.hyperparams,
                                    env_kwargs=args.env_kwargs, n_envs=None, n_timesteps=args.n_timesteps,
                                    device=args.device)  # fmt: skip
