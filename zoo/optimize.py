@@ -104,7 +104,7 @@ def make_storage(
     else:
         # Servers drop idle connections (a trial can train for hours between two queries).
         engine_kwargs["pool_pre_ping"] = True
-    for attempt in range(3):
+    for attempt in range(5):
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
@@ -115,10 +115,10 @@ def make_storage(
                     grace_period=grace_period,
                     heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=max_retry),
                 )
-        except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError):
-            # Workers started together on a new database race to create Optuna's tables; the loser finds
-            # them made on its next try.
-            if attempt == 2:
+        except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.OperationalError, sqlalchemy.exc.ProgrammingError):
+            # Workers started together on a new database race to create Optuna's tables ("already exists",
+            # duplicate version row); the loser finds them made on its next try.
+            if attempt == 4:
                 raise
             time.sleep(0.5 + attempt)
     raise AssertionError("unreachable")
