@@ -203,10 +203,12 @@ def storage_url(request, tmp_path):
     yield url  # an unreachable server fails the test below, it is not skipped
 
 
-def worker(storage: str, study: str, log_folder: Path, total: int, steps: int = 300) -> subprocess.Popen:
+def worker(storage: str, study: str, log_folder: Path, total: int, steps: int = 300,
+           own_trials: int | None = None) -> subprocess.Popen:  # fmt: skip
     # A grid far larger than the budget: tiny networks for every trial, and never exhausted.
     taus = ",".join(f"{0.001 * (i + 1):.3f}" for i in range(50))
-    argv = search_argv(log_folder, "--storage", storage, "--study-name", study, "--max-total-trials", str(total),
+    budget = ["--max-total-trials", str(total)] if own_trials is None else ["--n-trials", str(own_trials)]
+    argv = search_argv(log_folder, "--storage", storage, "--study-name", study, *budget,
                        "--sampler", "grid", "--grid", f"tau={taus}", "--pruner", "none", "--n-evaluations", "1",
                        "--num-threads", "1", "--heartbeat-interval", "1", "--heartbeat-grace-period", "4",
                        "-params", "policy_kwargs:dict(net_arch=[16])", "batch_size:32", steps=steps)  # fmt: skip
@@ -248,7 +250,9 @@ def test_two_worker_processes_share_one_study(storage_url, tmp_path):
 def test_a_worker_killed_mid_trial_leaves_the_study_usable(storage_url, tmp_path):
     name = f"kill_{uuid.uuid4().hex[:8]}"
     total = 5
-    victim, survivor = (worker(storage_url, name, tmp_path, total, steps=1000) for _ in range(2))
+    victim = worker(storage_url, name, tmp_path, total, steps=700)
+    # The survivor runs two trials of its own, so the restarted worker surely finds work left.
+    survivor = worker(storage_url, name, tmp_path, total, steps=700, own_trials=2)
     rejoined = None
     try:
         deadline, running = time.monotonic() + 40, None
@@ -264,7 +268,7 @@ def test_a_worker_killed_mid_trial_leaves_the_study_usable(storage_url, tmp_path
         time.sleep(0.5)  # mid-trial: its training has begun
         victim.send_signal(signal.SIGKILL)
         victim.wait(timeout=10)
-        rejoined = worker(storage_url, name, tmp_path, total, steps=1000)
+        rejoined = worker(storage_url, name, tmp_path, total, steps=700)
         finish(survivor, timeout=90)
         finish(rejoined, timeout=90)
 
@@ -274,10 +278,11 @@ def test_a_worker_killed_mid_trial_leaves_the_study_usable(storage_url, tmp_path
         assert trials[running.number].state == TrialState.FAIL  # failed through the heartbeat
         retries = [t for t in trials.values() if t.system_attrs.get("failed_trial") == running.number]
         assert len(retries) == 1 and retries[0].state == TrialState.COMPLETE
-        assert retries[0].params == running.params  # the same trial, run again
+        assert retries[0].params == trials[running.number].params  # the same trial, run again
         complete = [t for t in trials.values() if t.state == TrialState.COMPLETE]
         assert total <= len(complete) <= total + 1
         assert not [t for t in trials.values() if t.state == TrialState.RUNNING]
+        assert len([t for t in complete if t.user_attrs["worker"].endswith(f":{survivor.pid}")]) == 2
         assert any(t.user_attrs["worker"].endswith(f":{rejoined.pid}") for t in complete), "the restart ran nothing"
     finally:
         for process in (victim, survivor, rejoined):
