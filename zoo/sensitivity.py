@@ -195,6 +195,7 @@ def write_table(rows: Sequence[dict[str, Any]], path: str) -> None:
 def plot_parameter(rows: Sequence[dict[str, Any]], param: str, metric_label: str, path: str) -> None:
     """The metric against the parameter's value: mean over seeds, error bars one standard deviation."""
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
 
     mine = [r for r in rows if r["parameter"] == param and r["n_seeds"] > 0]
     fig, ax = plt.subplots(figsize=(5, 3.5))
@@ -206,6 +207,8 @@ def plot_parameter(rows: Sequence[dict[str, Any]], param: str, metric_label: str
                     linestyle="none")  # fmt: skip
     if param in LOG_SCALE:
         ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(NullFormatter())  # the grid's own values label the axis
+    ax.set_xticks(x, [f"{v:g}" for v in x])
     ax.set_xlabel(param)
     ax.set_ylabel(metric_label)
     ax.set_title(f"{param} (mean ± std over seeds)")
@@ -446,7 +449,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     for param in grids:
         plot_parameter(rows, param, metric_label, os.path.join(args.output, f"{param}.png"))
     missing = [(p, s) for p in points for s in seeds if (p, s) not in cells]
-    settings["command"] = "python zoo/sensitivity.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    given = [a for a in (sys.argv[1:] if argv is None else argv) if a != "--report-only"]
+    settings["command"] = "python zoo/sensitivity.py " + " ".join(given)
     report = write_report(args.output, rows, list(grids), settings, cells, optimize.state_counts(study), missing,
                           importances, n_importance)  # fmt: skip
     if args.verbose:
