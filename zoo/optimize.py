@@ -20,6 +20,7 @@ import json
 import math
 import os
 import socket
+import sys
 import tempfile
 import time
 import warnings
@@ -520,6 +521,8 @@ def write_report(study: optuna.Study, folder: str, title: str, plots: bool = Tru
     settings = study.user_attrs.get("settings")
     if settings:
         lines += ["Settings: " + ", ".join(f"{k}={v}" for k, v in settings.items()), ""]
+    if "command" in study.user_attrs:
+        lines += [f"Command (first worker): `{study.user_attrs['command']}`", ""]
     complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
     if complete:
         best = study.best_trial
@@ -691,6 +694,8 @@ def open_study(config: OptunaConfig, study_name: str, settings: dict[str, Any], 
     study = optuna.create_study(storage=storage, study_name=study_name, sampler=sampler, pruner=pruner,
                                 direction="maximize", load_if_exists=True)  # fmt: skip
     check_study_settings(study, settings)
+    if "command" not in study.user_attrs:
+        study.set_user_attr("command", " ".join(getattr(sys, "orig_argv", sys.argv)))
     return study
 
 
