@@ -660,7 +660,7 @@ class ZooTask:
             raise ValueError(f"No n_timesteps in {source}; pass -n.")
         if "policy_kwargs" in hyperparams:
             # Sampled network settings are merged into the YAML's, so they must be a dict here.
-            hyperparams["policy_kwargs"] = train._eval_kwargs("policy_kwargs", hyperparams["policy_kwargs"])
+            hyperparams["policy_kwargs"] = train.parse_kwargs("policy_kwargs", hyperparams["policy_kwargs"])
         return cls(args.algo, args.env, hyperparams, n_timesteps, int(hyperparams.get("n_envs", 1)), args.device)
 
     def check(self, hyperparams: dict[str, Any], source: str) -> None:
@@ -764,7 +764,7 @@ def load_trial_hyperparams(args: argparse.Namespace, base: dict[str, Any]) -> di
     import train
 
     if "policy_kwargs" in base:
-        base = {**base, "policy_kwargs": train._eval_kwargs("policy_kwargs", base["policy_kwargs"])}
+        base = {**base, "policy_kwargs": train.parse_kwargs("policy_kwargs", base["policy_kwargs"])}
     if args.study_name is None:
         raise ValueError("--trial-id needs --study-name (and --storage if the study is not in the log folder).")
     url = args.storage if args.storage is not None else default_storage_url(args.log_folder)

@@ -146,7 +146,7 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any], source: str = "the
             )
 
 
-def _eval_kwargs(key: str, value: Any) -> dict[str, Any]:
+def parse_kwargs(key: str, value: Any) -> dict[str, Any]:
     """A ``dict(...)`` string of the YAML (rl-zoo format) as a dict; ``nn`` and ``th`` are in scope."""
     if isinstance(value, str):
         try:
@@ -188,10 +188,10 @@ def resolve_hyperparams(
         hyperparams.update(overrides)
         source += " or -params"
     check_hyperparams(algo, hyperparams, source)
-    hyperparams["env_kwargs"] = {**_eval_kwargs("env_kwargs", hyperparams.get("env_kwargs")), **(env_kwargs or {})}
+    hyperparams["env_kwargs"] = {**parse_kwargs("env_kwargs", hyperparams.get("env_kwargs")), **(env_kwargs or {})}
     for key in ("policy_kwargs", "replay_buffer_kwargs"):
         if key in hyperparams:
-            _eval_kwargs(key, hyperparams[key])  # fail now, not after the env is built
+            parse_kwargs(key, hyperparams[key])  # fail now, not after the env is built
     return hyperparams, source
 
 
@@ -221,7 +221,7 @@ def model_kwargs(algo: str, hyperparams: dict[str, Any], env: VecEnv) -> dict[st
     for key in ("policy_kwargs", "replay_buffer_kwargs"):
         if key in kwargs:
             # A copy: SB3 algorithms add entries to their policy_kwargs, which must not reach config.yml.
-            kwargs[key] = copy.deepcopy(_eval_kwargs(key, kwargs[key]))
+            kwargs[key] = copy.deepcopy(parse_kwargs(key, kwargs[key]))
     if isinstance(kwargs.get("train_freq"), list):
         kwargs["train_freq"] = tuple(kwargs["train_freq"])
     if isinstance(kwargs.get("policy"), str) and "." in kwargs["policy"]:

@@ -489,9 +489,11 @@ class MetricsEvalCallback(EvalCallback):
                 np.savez(self.log_path, timesteps=self.evaluations_timesteps, results=self.evaluations_results,
                          ep_lengths=self.evaluations_length, **successes)  # fmt: skip
 
+            # SB3 keeps the per-episode rewards only with a log path; without one the std is unknown.
+            std_reward = float(np.std(self.evaluations_results[-1])) if self.evaluations_results else float("nan")
             agg: dict[str, float] = {"timesteps": self.num_timesteps // self.agents_per_step,
                                      "mean_reward": float(self.last_mean_reward),
-                                     "std_reward": float(np.std(self.evaluations_results[-1]))}  # fmt: skip
+                                     "std_reward": std_reward}  # fmt: skip
             if self.episode_metrics:
                 agg.update(aggregate_metrics(self.episode_metrics))
             self.last_aggregate = agg
