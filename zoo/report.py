@@ -23,6 +23,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -437,6 +438,21 @@ def _plot_curves(ax, groups: Mapping[str, Sequence[RunResult]], ablation: bool) 
     ax.legend(fontsize=8)
 
 
+
+def _save_figure(fig: Any, path: Path, title: str) -> None:
+    """Title a figure (with the budget), write it as PNG and free it.
+
+    :param fig: the matplotlib figure.
+    :param path: PNG to write.
+    :param title: the figure's title.
+    """
+    import matplotlib.pyplot as plt
+
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
 def plot_training_curves(path: Path, study: Study) -> None:
     """Training curves: mean over seeds ± one std band; one panel per table (comparison, ablation).
 
@@ -456,10 +472,8 @@ def plot_training_curves(path: Path, study: Study) -> None:
         _plot_curves(ax, {a: [r for r in runs if r.rewards.size] for a, runs in groups.items()}, ablation)
         ax.set_title(title)
     b = study.budget
-    fig.suptitle(f"Budget: {b.n_timesteps:,} steps per run, seeds {list(b.seeds)} (band: ± 1 std over seeds)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    title = f"Budget: {b.n_timesteps:,} steps per run, seeds {list(b.seeds)} (band: ± 1 std over seeds)"
+    _save_figure(fig, path, title)
 
 
 def plot_scalability(path: Path, study: Study) -> None:
@@ -497,10 +511,7 @@ def plot_scalability(path: Path, study: Study) -> None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     b = study.budget
-    fig.suptitle(f"Scalability, budget: {b.n_timesteps:,} steps per run, seeds {list(b.scalability_seeds)}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save_figure(fig, path, f"Scalability, budget: {b.n_timesteps:,} steps per run, seeds {list(b.scalability_seeds)}")
 
 
 # ---------------------------------------------------------------------------------------------- report
