@@ -24,9 +24,18 @@ from sb3_pemaddpg.policies import AttentionPolicy, MlpPolicy, MultiAgentPolicy
 SelfPEMADDPG = TypeVar("SelfPEMADDPG", bound="PEMADDPG")
 
 
-def _is_parallel_env(env: Any) -> bool:
-    """PettingZoo envs (parallel or AEC) have ``possible_agents``; gymnasium envs and VecEnvs do not."""
-    return hasattr(env, "possible_agents") and not isinstance(env, VecEnv)
+def _stack_if_parallel_env(env: Any, pad_spaces: bool = False) -> Any:
+    """
+    A PettingZoo env (they have ``possible_agents``; gymnasium envs and VecEnvs do not) as a one-copy
+    stacked VecEnv; anything else unchanged.
+
+    :param env: the env passed by the user
+    :param pad_spaces: pad agents' different spaces with SuperSuit
+    :return: the stacked VecEnv, or ``env`` itself
+    """
+    if not hasattr(env, "possible_agents") or isinstance(env, VecEnv):
+        return env
+    return make_stacked_vec_env(lambda: env, pad_spaces=pad_spaces)
 
 
 class StopTrainingOnTotalEpisodes(StopTrainingOnMaxEpisodes):
@@ -147,9 +156,7 @@ class PEMADDPG(OffPolicyAlgorithm):
             policy, env = None, policy
         if policy is None:
             policy = self.default_policy
-        if _is_parallel_env(env):
-            parallel_env = env
-            env = make_stacked_vec_env(lambda: parallel_env, pad_spaces=pad_spaces)
+        env = _stack_if_parallel_env(env, pad_spaces)
         # A copy: the critic's schedule is added to it in `_setup_model`, the caller's dict stays as it was.
         policy_kwargs = dict(policy_kwargs or {})
         if prioritized_replay and optimize_memory_usage:
@@ -216,10 +223,7 @@ class PEMADDPG(OffPolicyAlgorithm):
 
     @staticmethod
     def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
-        if _is_parallel_env(env):
-            parallel_env = env
-            return make_stacked_vec_env(lambda: parallel_env)
-        return OffPolicyAlgorithm._wrap_env(env, verbose, monitor_wrapper)
+        return OffPolicyAlgorithm._wrap_env(_stack_if_parallel_env(env), verbose, monitor_wrapper)
 
     def _check_env(self, env: VecEnv) -> None:
         if not is_stacked_vec_env(env):
