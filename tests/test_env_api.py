@@ -8,7 +8,7 @@ import pytest
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 
 import urban_uav
-from urban_uav import END_CAUSES, TERM_NAMES, RewardWeights, UAVLimits, urban_inspection_v0
+from urban_uav import END_CAUSES, END_DETAILS, TERM_NAMES, RewardWeights, UAVLimits, urban_inspection_v0
 
 
 def test_parallel_api():
@@ -77,10 +77,27 @@ def test_infos_every_step_and_at_the_end():
     for a in env.possible_agents:
         assert infos[a]["is_success"] is False
         m = infos[a]["episode_metrics"]
-        assert set(m) == {"MCR", "OAR", "FKR", "FT", "FD", "EP", "end_cause"}
+        assert set(m) == {"MCR", "OAR", "BVR", "FKR", "FT", "FD", "EP", "end_cause", "end_detail"}
         assert m["end_cause"] == "timeout" and m["end_cause"] in END_CAUSES and m["FT"] == 5
+        assert m["end_detail"] == infos[a]["end_detail"] == "" and m["end_detail"] in END_DETAILS["timeout"]
     with pytest.raises(RuntimeError):
         env.step(actions)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_actions_raise_naming_the_agent(bad):
+    env = urban_inspection_v0.parallel_env()
+    env.reset(seed=0)
+    actions = {a: np.zeros(3, np.float32) for a in env.agents}
+    actions["follower_1"] = np.array([0.0, bad, 0.0], np.float32)
+    with pytest.raises(ValueError, match=r"non-finite action.*follower_1.*finite numbers in \[-1, 1\]"):
+        env.step(actions)
+    stacked = np.zeros((3, 3))
+    stacked[0, 2] = bad
+    with pytest.raises(ValueError, match="leader"):
+        env.step_arrays(stacked)
+    obs, *_ = env.step({a: np.zeros(3, np.float32) for a in env.agents})  # the env is still usable
+    assert all(np.isfinite(o).all() for o in obs.values())
 
 
 def test_wrong_action_shape_raises():
@@ -100,6 +117,14 @@ def test_wrong_action_shape_raises():
     ("kwargs", "name"),
     [
         ({"n_followers": 0}, "n_followers"),
+        ({"n_followers": 9}, "n_followers"),  # 1..8 is the documented, tested range
+        ({"altitude_control": "rate"}, "altitude_control"),
+        ({"altitude_command": (10.0, 190.0)}, "altitude_command"),
+        ({"altitude_gain": 3.0}, "altitude_gain"),  # gain * dt > 1 overshoots
+        ({"relative_scale": 0.0}, "relative_scale"),
+        ({"progress_shaping": "exact"}, "progress_shaping"),
+        ({"shaping_gamma": 1.5}, "shaping_gamma"),
+        ({"progress_shaping": "potential"}, "failure_penalty"),  # v0's target weight 1: a crash could pay
         ({"n_buildings": -1}, "n_buildings"),
         ({"n_buildings": 400}, "n_buildings"),
         ({"dt": -0.5}, "dt"),

@@ -42,8 +42,8 @@ def test_flying_into_a_building_collides():
     sc = scenario(boxes=[(1100.0, 950.0, 1200.0, 1050.0, 300.0)])  # 100 m ahead of the leader
     returns, infos, steps = run(env, const(STRAIGHT), sc=sc)
     m = infos["leader"]["episode_metrics"]
-    assert m["end_cause"] == "collision" and m["OAR"] == 0.0 and m["MCR"] == 0.0
-    assert infos["leader"]["is_success"] is False
+    assert m["end_cause"] == "collision" and m["OAR"] == 0.0 and m["MCR"] == 0.0 and m["BVR"] == 0.0
+    assert m["end_detail"] == "building" and infos["leader"]["is_success"] is False
     assert steps == math.ceil(100.0 / 5.0)  # 10 m/s * 0.5 s per step; the segment crossing the wall counts
     for a in env.possible_agents:
         assert infos[a]["reward_terms"]["failure"] == -100.0
@@ -68,14 +68,16 @@ def test_uav_collision_ends_the_episode():
     env = urban_inspection_v0.parallel_env(n_followers=1, formation_distance=20.0, collision_radius=25.0,
                                            start_wall_clearance=400.0)
     _, infos, steps = run(env, const(STRAIGHT), sc=scenario())
-    assert steps == 1 and infos["follower_0"]["episode_metrics"]["end_cause"] == "collision"
+    m = infos["follower_0"]["episode_metrics"]
+    assert steps == 1 and m["end_cause"] == "collision" and m["end_detail"] == "uav"
 
 
-def test_leaving_the_airspace_is_a_boundary_failure_not_a_collision():
+def test_leaving_the_airspace_is_a_boundary_failure_and_not_obstacle_avoidance():
     env = urban_inspection_v0.parallel_env()
     _, infos, steps = run(env, const([0.0, 0.0, 1.0]), sc=scenario())  # climb at theta_max
     m = infos["leader"]["episode_metrics"]
-    assert m["end_cause"] == "out_of_bounds" and m["OAR"] == 1.0 and m["MCR"] == 0.0
+    assert m["end_cause"] == "out_of_bounds" and m["end_detail"] == "ceiling" == infos["leader"]["end_detail"]
+    assert m["OAR"] == 0.0 and m["BVR"] == 1.0 and m["MCR"] == 0.0
     assert steps == math.ceil(100.0 / (5.0 * math.sin(math.pi / 6)))
     assert infos["follower_1"]["reward_terms"]["failure"] == -100.0
 
@@ -128,7 +130,7 @@ def test_obstacle_term():
     assert infos["follower_0"]["reward_terms"]["obstacle"] == 0.0
 
 
-def test_target_term_is_potential_based_progress():
+def test_target_term_is_clipped_progress():
     env = urban_inspection_v0.parallel_env()
     env.reset(options={"scenario": scenario()})
     _, _, _, _, infos = env.step({a: STRAIGHT for a in env.agents})

@@ -13,12 +13,12 @@ This package imports only numpy, gymnasium and pettingzoo; matplotlib is loaded 
 :mod:`urban_uav.render` when something is drawn.
 """
 
-from urban_uav import urban_inspection_v0
+from urban_uav import urban_inspection_v0, urban_inspection_v1
 from urban_uav.city import Airspace, City, Scenario
 from urban_uav.config import EnvConfig
 from urban_uav.dynamics import UAVLimits
 from urban_uav.history import EpisodeHistory
-from urban_uav.metrics import END_CAUSES, aggregate_metrics
+from urban_uav.metrics import END_CAUSES, END_DETAILS, aggregate_metrics
 from urban_uav.observation import ObservationLayout
 from urban_uav.planner import ScriptedPlanner
 from urban_uav.rewards import TERM_NAMES, RewardWeights
@@ -26,6 +26,7 @@ from urban_uav.urban_inspection import UrbanInspectionEnv
 
 __all__ = [
     "END_CAUSES",
+    "END_DETAILS",
     "TERM_NAMES",
     "Airspace",
     "City",
@@ -39,4 +40,5 @@ __all__ = [
     "UrbanInspectionEnv",
     "aggregate_metrics",
     "urban_inspection_v0",
+    "urban_inspection_v1",
 ]

@@ -1,6 +1,8 @@
 """All settings of the urban inspection env in one validated dataclass.
 
-Every field is also a keyword argument of ``urban_inspection_v0.parallel_env``.
+Every field is also a keyword argument of ``urban_inspection_v0.parallel_env`` and
+``urban_inspection_v1.parallel_env``; the defaults are task v0's (v1 changes a few, see
+:data:`urban_uav.urban_inspection_v1.SETTINGS`).
 """
 
 from __future__ import annotations
@@ -8,10 +10,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
-from urban_uav.dynamics import UAVLimits
+from urban_uav.dynamics import AltitudeHold, UAVLimits
 from urban_uav.rewards import RewardWeights
 
-__all__ = ["EnvConfig"]
+__all__ = ["MAX_FOLLOWERS", "EnvConfig"]
+
+#: Largest swarm the env is tested with (the V-formation's slots and the neighbour slots fit up to it).
+MAX_FOLLOWERS = 8
 
 
 def _range(name: str, value: tuple[float, float], low: float = 0.0) -> tuple[float, float]:
@@ -28,7 +33,7 @@ def _range(name: str, value: tuple[float, float], low: float = 0.0) -> tuple[flo
 class EnvConfig:
     """Settings of :class:`~urban_uav.urban_inspection.UrbanInspectionEnv` (distances in m, angles in rad).
 
-    :param n_followers: follower UAVs (>= 1; 1 to 8 are tested).
+    :param n_followers: follower UAVs, 1 to :data:`MAX_FOLLOWERS` (8; more are refused).
     :param n_buildings: buildings (boxes) in the city.
     :param layout: ``"random"`` draws a new city, start and target at every reset; ``"fixed"``
         draws them once from ``layout_seed`` and keeps them for all episodes.
@@ -57,6 +62,20 @@ class EnvConfig:
     :param ray_range: sensor range.
     :param max_neighbors: neighbour slots in the observation (zero-padded, masked).
     :param theta_max: pitch bound; overrides ``limits.theta_max`` when given.
+    :param altitude_control: what the third action commands: ``"pitch"`` the flight-path angle
+        (``a * theta_max``, task v0), ``"altitude"`` an altitude in ``altitude_command`` tracked within
+        +-theta_max by :class:`~urban_uav.dynamics.AltitudeHold` (task v1; any constant action keeps
+        the UAVs inside the airspace's floor and ceiling).
+    :param altitude_command: (altitude of action -1, altitude of action +1), inside ``altitude_range``.
+    :param altitude_gain: climb rate per metre of altitude error in 1/s; ``altitude_gain * dt <= 1``
+        so the altitude never overshoots its command.
+    :param relative_scale: None: relative position vectors and distances in the observation are
+        divided by the larger area side (task v0); a length L in m: mapped to ``v / (|v| + L)``
+        (task v1; see :class:`~urban_uav.observation.ObservationLayout`).
+    :param progress_shaping: the leader's ``target`` term: ``"clipped"`` progress (task v0 and v1) or
+        ``"potential"``-based ``gamma phi(s') - phi(s)`` with ``phi = -d / (v_max dt)``, policy-invariant
+        when the learner's gamma is ``shaping_gamma`` (see :func:`~urban_uav.rewards.compute_rewards`).
+    :param shaping_gamma: the gamma of the potential-based term; set it to your algorithm's.
     :param limits: :class:`~urban_uav.dynamics.UAVLimits` or a dict of its fields.
     :param reward_weights: :class:`~urban_uav.rewards.RewardWeights` or a dict of its fields.
     :param render_mode: None, ``"rgb_array"`` or ``"human"``.
@@ -90,6 +109,12 @@ class EnvConfig:
     ray_range: float = 150.0
     max_neighbors: int = 8
     theta_max: float | None = None
+    altitude_control: str = "pitch"
+    altitude_command: tuple[float, float] = (30.0, 190.0)
+    altitude_gain: float = 0.5
+    relative_scale: float | None = None
+    progress_shaping: str = "clipped"
+    shaping_gamma: float = 0.99
     limits: UAVLimits | dict | None = field(default=None)
     reward_weights: RewardWeights | dict | None = field(default=None)
     render_mode: str | None = None
@@ -117,6 +142,11 @@ class EnvConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if self.n_followers > MAX_FOLLOWERS:
+            raise ValueError(
+                f"n_followers must lie in 1..{MAX_FOLLOWERS} (the tested range: the V-formation and "
+                f"max_neighbors are sized for it), got {self.n_followers}"
+            )
         nb = self.n_buildings
         if isinstance(nb, bool) or not isinstance(nb, int) or nb < 0:
             raise ValueError(f"n_buildings must be an integer >= 0, got {self.n_buildings!r}")
@@ -172,6 +202,7 @@ class EnvConfig:
                 f"ray_elevations must be a non-empty tuple of angles in (-pi/2, pi/2), got {elev!r}"
             )
         set_(self, "ray_elevations", elev)
+        self._check_task_version_settings()
         # Cheap necessary condition; generate_scenario raises if a city still cannot be placed.
         free_area = self.area_size[0] * self.area_size[1] - math.pi * (
             self.start_keepout**2 + self.target_keepout**2
@@ -181,6 +212,51 @@ class EnvConfig:
                 f"n_buildings={self.n_buildings} buildings of footprint >= {self.building_footprint[0]} m "
                 f"cannot fit in area_size {self.area_size}; lower n_buildings or building_footprint"
             )
+
+    def _check_task_version_settings(self) -> None:
+        """Validate the settings that tell task v1 from v0 (altitude command, observation, shaping)."""
+        if self.altitude_control not in ("pitch", "altitude"):
+            raise ValueError(f"altitude_control must be 'pitch' or 'altitude', got {self.altitude_control!r}")
+        object.__setattr__(self, "altitude_command", _range("altitude_command", self.altitude_command))
+        lo, hi = self.altitude_command
+        z_lo, z_hi = self.altitude_range
+        if not (z_lo < lo < hi < z_hi):
+            raise ValueError(
+                f"altitude_command {self.altitude_command} must lie strictly inside altitude_range "
+                f"{self.altitude_range} with min < max"
+            )
+        gain = self.altitude_gain
+        if not (isinstance(gain, (int, float)) and math.isfinite(gain) and 0.0 < gain * self.dt <= 1.0):
+            raise ValueError(
+                f"altitude_gain must be positive with altitude_gain * dt <= 1 (else the altitude "
+                f"overshoots its command), got {gain!r} with dt={self.dt}"
+            )
+        scale = self.relative_scale
+        if scale is not None and not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
+            raise ValueError(f"relative_scale must be None or a positive length in m, got {scale!r}")
+        if self.progress_shaping not in ("clipped", "potential"):
+            raise ValueError(
+                f"progress_shaping must be 'clipped' or 'potential', got {self.progress_shaping!r}"
+            )
+        if not (isinstance(self.shaping_gamma, (int, float)) and 0.0 < self.shaping_gamma <= 1.0):
+            raise ValueError(f"shaping_gamma must lie in (0, 1], got {self.shaping_gamma!r}")
+        if self.progress_shaping == "potential":
+            # A terminal state has phi = 0, so a crash far from the target earns up to w.target * max(-phi).
+            w = self.reward_weights
+            max_bonus = w.target * math.hypot(*self.area_size, z_hi - z_lo) / (self.limits.v_max * self.dt)
+            if w.failure * w.failure_penalty <= max_bonus:
+                raise ValueError(
+                    f"progress_shaping='potential' needs reward_weights failure * failure_penalty above "
+                    f"target * max(-phi) = {max_bonus:.1f} (the shaping a crash far from the target "
+                    "collects); raise failure_penalty or lower target"
+                )
+
+    @property
+    def altitude_hold(self) -> AltitudeHold | None:
+        """The altitude-command law of ``altitude_control="altitude"``, else None."""
+        if self.altitude_control != "altitude":
+            return None
+        return AltitudeHold(*self.altitude_command, self.altitude_gain)
 
     @property
     def n_agents(self) -> int:

@@ -12,7 +12,7 @@ import numpy as np
 
 from urban_uav.settings import coerce_settings
 
-__all__ = ["UAVLimits", "formation_slots", "integrate", "velocity", "wrap_angle"]
+__all__ = ["AltitudeHold", "UAVLimits", "formation_slots", "integrate", "velocity", "wrap_angle"]
 
 
 @dataclass(frozen=True)
@@ -63,6 +63,55 @@ class UAVLimits:
         return accel, yaw
 
 
+@dataclass(frozen=True)
+class AltitudeHold:
+    """The third action as a commanded altitude, tracked by a proportional climb law (task v1).
+
+    ``h_cmd = low + (a + 1) (high - low) / 2``; the climb rate ``gain (h_cmd - h)`` becomes a
+    flight-path angle ``theta = arcsin(clip(gain (h_cmd - h) / v, -sin theta_max, sin theta_max))``.
+    One step then moves ``v dt sin theta`` = at most ``gain dt |h_cmd - h|`` towards ``h_cmd``, so with
+    ``gain * dt <= 1`` the altitude never overshoots: from a start inside ``[low, high]`` a UAV stays in
+    ``[low, high]`` whatever it is commanded, and the +-theta_max limit is kept.
+
+    :param low: altitude commanded by action -1, m.
+    :param high: altitude commanded by action +1, m.
+    :param gain: climb rate per metre of altitude error, 1/s.
+    """
+
+    low: float
+    high: float
+    gain: float
+
+    def command(self, action: np.ndarray) -> np.ndarray:
+        """Commanded altitudes of normalized actions (clipped to [-1, 1]).
+
+        :param action: third action component(s).
+        """
+        a = np.minimum(np.maximum(action, -1.0), 1.0)
+        return self.low + (a + 1.0) * (0.5 * (self.high - self.low))
+
+    def action(self, altitude: np.ndarray) -> np.ndarray:
+        """The normalized action that commands ``altitude`` (clipped to the command range).
+
+        :param altitude: commanded altitude(s), m.
+        """
+        return np.clip(2.0 * (altitude - self.low) / (self.high - self.low) - 1.0, -1.0, 1.0)
+
+    def pitch(self, action: np.ndarray, z: np.ndarray, speed: np.ndarray, theta_max: float) -> np.ndarray:
+        """Flight-path angles that track the commanded altitudes.
+
+        :param action: third action component per UAV, shape (N,).
+        :param z: current altitudes, shape (N,).
+        :param speed: speeds the step is flown at, shape (N,).
+        :param theta_max: the flight-path angle bound, rad.
+        """
+        sin_max = math.sin(theta_max)
+        climb = self.gain * (self.command(action) - z)
+        # A stopped UAV gets +-theta_max (or 0 on target): it moves no metre either way.
+        sin_theta = np.clip(climb / np.maximum(speed, 1e-9), -sin_max, sin_max)
+        return np.arcsin(sin_theta)
+
+
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     """Wrap angles to ``[-pi, pi)``.
 
@@ -80,10 +129,12 @@ def integrate(
     yaw_scale: np.ndarray,
     limits: UAVLimits,
     dt: float,
+    altitude_hold: AltitudeHold | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Advance every UAV by one step of ``dt`` (explicit Euler, as the paper's model).
 
-    v <- clip(v + a dt, 0, v_max); psi <- wrap(psi + omega dt); theta <- theta_cmd;
+    v <- clip(v + a dt, 0, v_max); psi <- wrap(psi + omega dt); theta <- theta_cmd (or, with
+    ``altitude_hold``, the angle that tracks the commanded altitude at the new v);
     p <- p + v dt (cos theta cos psi, cos theta sin psi, sin theta), using the new v, psi, theta.
 
     :param pos: positions, shape (N, 3).
@@ -94,13 +145,18 @@ def integrate(
     :param yaw_scale: per-UAV yaw-rate bound, shape (N,).
     :param limits: the kinematic limits (v_max, theta_max).
     :param dt: time step in s.
+    :param altitude_hold: None: the third action is the pitch command (task v0); else the law that
+        turns it into a commanded altitude (task v1).
     :return: new (pos, speed, heading, pitch, velocity (N, 3)).
     """
     # Ufunc min/max rather than np.clip: with a few rows the wrapper overhead dominates.
     a = np.minimum(np.maximum(action, -1.0), 1.0)
     speed = np.minimum(np.maximum(speed + a[:, 0] * accel_scale * dt, 0.0), limits.v_max)
     heading = wrap_angle(heading + a[:, 1] * yaw_scale * dt)
-    pitch = a[:, 2] * limits.theta_max
+    if altitude_hold is None:
+        pitch = a[:, 2] * limits.theta_max
+    else:
+        pitch = altitude_hold.pitch(a[:, 2], pos[:, 2], speed, limits.theta_max)
     vel = velocity(speed, heading, pitch)
     return pos + vel * dt, speed, heading, pitch, vel
 

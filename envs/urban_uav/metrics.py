@@ -6,10 +6,21 @@ from collections.abc import Iterable, Mapping
 
 import numpy as np
 
-__all__ = ["END_CAUSES", "EpisodeMetricsTracker", "aggregate_metrics"]
+__all__ = ["END_CAUSES", "END_DETAILS", "FKR_MIN_LEADER_SPEED", "EpisodeMetricsTracker", "aggregate_metrics"]
 
 #: Possible values of ``episode_metrics["end_cause"]``.
 END_CAUSES = ("success", "collision", "out_of_bounds", "timeout")
+#: ``end_detail`` values per end cause: what was hit (a building, another UAV) or which side of the
+#: airspace was left (the floor, the ceiling, a side wall); ``""`` for a success or a timeout.
+END_DETAILS = {
+    "success": ("",),
+    "collision": ("building", "uav"),
+    "out_of_bounds": ("floor", "ceiling", "wall"),
+    "timeout": ("",),
+}
+#: A step counts for FKR only while the leader flies at least this fast (m/s): a formation that never
+#: moves is not kept, it is parked.
+FKR_MIN_LEADER_SPEED = 2.0
 
 
 class EpisodeMetricsTracker:
@@ -29,58 +40,76 @@ class EpisodeMetricsTracker:
         self.leader_path = 0.0
         self.control_energy = 0.0
 
-    def update(self, in_formation: bool, leader_step_length: float, mean_sq_control: float) -> None:
+    def update(
+        self, in_formation: bool, leader_speed: float, leader_step_length: float, mean_sq_control: float
+    ) -> None:
         """Record one step.
 
         :param in_formation: every follower within tolerance of the formation distance after the step.
+        :param leader_speed: the leader's speed after the step, m/s (FKR counts the step only at
+            :data:`FKR_MIN_LEADER_SPEED` or faster).
         :param leader_step_length: distance the leader flew this step, m.
         :param mean_sq_control: mean over agents and action components of the squared (clipped,
             normalized) action.
         """
         self.steps += 1
-        self.formation_steps += int(in_formation)
+        self.formation_steps += int(in_formation and leader_speed >= FKR_MIN_LEADER_SPEED)
         self.leader_path += leader_step_length
         self.control_energy += mean_sq_control
 
-    def result(self, end_cause: str) -> dict[str, float | str]:
+    def result(self, end_cause: str, end_detail: str = "") -> dict[str, float | str]:
         """The episode's metrics.
 
-        MCR: 1 if the leader reached the target. OAR: 1 if no collision happened (leaving the
-        airspace is a boundary failure, not a collision). FKR: fraction of steps with every follower
-        within tolerance. FT: steps. FD: leader path length in m. EP: ``dt * sum_t mean(a_t^2)``.
+        MCR: 1 if the leader reached the target. OAR: 1 if the episode had no collision (building,
+        UAV) and no airspace exit (floor, ceiling, wall). BVR: 1 if it ended by an airspace exit.
+        FKR: fraction of all steps with the leader at :data:`FKR_MIN_LEADER_SPEED` or faster and every
+        follower within tolerance (a hover scores 0). FT: steps. FD: leader path length in m. EP:
+        ``dt * sum_t mean(a_t^2)``.
 
         :param end_cause: one of :data:`END_CAUSES`.
+        :param end_detail: one of ``END_DETAILS[end_cause]`` (the first one when omitted).
         """
         if end_cause not in END_CAUSES:
             raise ValueError(f"end_cause must be one of {END_CAUSES}, got {end_cause!r}")
+        details = END_DETAILS[end_cause]
+        end_detail = end_detail or details[0]
+        if end_detail not in details:
+            raise ValueError(f"end_detail of a {end_cause!r} end must be one of {details}, got {end_detail!r}")
         return {
             "MCR": float(end_cause == "success"),
-            "OAR": float(end_cause != "collision"),
+            "OAR": float(end_cause not in ("collision", "out_of_bounds")),
+            "BVR": float(end_cause == "out_of_bounds"),
             "FKR": self.formation_steps / max(self.steps, 1),
             "FT": float(self.steps),
             "FD": self.leader_path,
             "EP": self.dt * self.control_energy,
             "end_cause": end_cause,
+            "end_detail": end_detail,
         }
 
 
 def aggregate_metrics(episodes: Iterable[Mapping[str, float | str]]) -> dict[str, float]:
     """Aggregate episode metrics the way the paper's tables do.
 
-    MCR, OAR and FKR become percentages over all episodes (``*_std`` their standard deviation in
-    points); FT, FD and EP are means and standard deviations over the successful episodes only, so
+    MCR, OAR, BVR and FKR become percentages over all episodes (``*_std`` their standard deviation in
+    points; an episode without a ``BVR`` entry, e.g. a row written before it existed, counts from its
+    ``end_cause``); FT, FD and EP are means and standard deviations over the successful episodes only, so
     an early crash cannot look efficient (NaN when no episode succeeded).
 
     :param episodes: ``episode_metrics`` dicts, as found in the final ``info``.
-    :return: keys MCR, MCR_std, OAR, OAR_std, FKR, FKR_std, FT, FT_std, FD, FD_std, EP, EP_std,
+    :return: keys MCR, MCR_std, OAR, OAR_std, BVR, BVR_std, FKR, FKR_std, FT, FT_std, FD, FD_std, EP, EP_std,
         n_episodes, n_success.
     """
     episodes = list(episodes)
     if not episodes:
         raise ValueError("aggregate_metrics needs at least one episode's metrics")
     out: dict[str, float] = {"n_episodes": float(len(episodes))}
-    for key in ("MCR", "OAR", "FKR"):
-        values = 100.0 * np.array([float(e[key]) for e in episodes])
+    for key in ("MCR", "OAR", "BVR", "FKR"):
+        if key == "BVR":
+            values = [e["BVR"] if "BVR" in e else e.get("end_cause") == "out_of_bounds" for e in episodes]
+        else:
+            values = [e[key] for e in episodes]
+        values = 100.0 * np.array([float(v) for v in values])
         out[key], out[f"{key}_std"] = float(values.mean()), float(values.std())
     successes = [e for e in episodes if float(e["MCR"]) > 0.5]
     out["n_success"] = float(len(successes))

@@ -21,7 +21,11 @@ class ObservationLayout:
     """Index map of an agent's observation; every entry lies in [-1, 1].
 
     Relative vectors are expressed in the agent's heading frame (x forward, y left, z up) and
-    divided by ``pos_scale`` (the larger side of the area); relative velocities by ``2 v_max``.
+    divided by ``pos_scale`` (the larger side of the area; task v0), or, with the env's
+    ``relative_scale=L`` (task v1), mapped to ``v / (|v| + L)`` and their distances to ``d / (d + L)``:
+    the direction is kept, the length saturates below 1, and metres near the UAV get ``1 / L`` of
+    the input range each instead of ``1 / pos_scale`` (see :meth:`squash_relative`). Relative
+    velocities are divided by ``2 v_max``.
 
     ====================  =====================================================================
     ``own`` (7)           position normalized to the airspace box (3: 2 (p - low)/(high - low) - 1),
@@ -56,6 +60,10 @@ class ObservationLayout:
         set_(self, "walls", slice(18 + k + r, 24 + k + r))
         set_(self, "role", slice(24 + k + r, 25 + k + r))
         set_(self, "obs_dim", 25 + k + r)
+        # Relative position vectors (reference, slot, then each neighbour) and the two distances.
+        nb_pos = 18 + NEIGHBOR_FEATURES * np.arange(self.max_neighbors)[:, None] + np.arange(3)
+        set_(self, "relative_vectors", np.concatenate(([[7, 8, 9], [11, 12, 13]], nb_pos)))
+        set_(self, "relative_distances", np.array([10, 14]))
 
     @staticmethod
     def for_config(cfg: EnvConfig) -> ObservationLayout:
@@ -89,4 +97,30 @@ class ObservationLayout:
         scale[self.neighbors] = nb.ravel()
         scale[self.rays] = 1.0 / cfg.ray_range
         scale[self.walls] = 1.0 / np.repeat(span, 2)
+        if cfg.relative_scale is not None:  # metres in; squash_relative maps them
+            scale[self.relative_vectors.ravel()] = 1.0
+            scale[self.relative_distances] = 1.0
         return scale, offset
+
+    def squash_relative(self, obs: np.ndarray, length: float) -> None:
+        """In place: relative vectors ``v`` (m) to ``v / (|v| + length)``, distances ``d`` to ``d / (d + length)``.
+
+        :param obs: stacked observations in metres at those columns, shape (M, obs_dim).
+        :param length: the distance mapped to 0.5, m.
+        """
+        vec, dist = self.relative_vectors, self.relative_distances
+        v = obs[:, vec]
+        obs[:, vec] = v / (np.sqrt(np.einsum("mgk,mgk->mg", v, v)) + length)[..., None]
+        obs[:, dist] = obs[:, dist] / (obs[:, dist] + length)
+
+    def expand_relative(self, obs: np.ndarray, length: float) -> None:
+        """In place: the inverse of :meth:`squash_relative` (observations back to metres).
+
+        :param obs: stacked observations, shape (M, obs_dim).
+        :param length: the ``length`` they were squashed with.
+        """
+        vec, dist = self.relative_vectors, self.relative_distances
+        u = obs[:, vec]
+        norm = np.sqrt(np.einsum("mgk,mgk->mg", u, u))
+        obs[:, vec] = u * (length / np.maximum(1.0 - norm, 1e-9))[..., None]
+        obs[:, dist] = length * obs[:, dist] / np.maximum(1.0 - obs[:, dist], 1e-9)

@@ -23,7 +23,8 @@ class ScriptedPlanner:
     side walls and close UAVs; a tangential (vortex) share of the repulsion slides the UAV along
     a facade instead of stalling in front of it. Followers: the leader's velocity plus a PD term on
     the formation-slot error, with the same repulsion. Desired velocities become commands through
-    proportional laws on heading, speed and climb angle.
+    proportional laws on heading, speed and climb: a climb angle in task v0, in task v1
+    (``altitude_control="altitude"``) the altitude whose tracking law gives that climb rate.
 
     :param env: the env (anything with a ``config`` :class:`~urban_uav.config.EnvConfig`), the
         config itself, or a dict of env settings.
@@ -50,6 +51,7 @@ class ScriptedPlanner:
         self.config = cfg
         self.layout = ObservationLayout.for_config(cfg)
         self._scale, self._offset = self.layout.normalization(cfg)
+        self._altitude_hold = cfg.altitude_hold
         self.agents = ["leader"] + [f"follower_{i}" for i in range(cfg.n_followers)]
         az, el = ray_fan(cfg.n_ray_azimuths, cfg.ray_elevations)
         self._ray_xy = np.stack((np.cos(az), np.sin(az)), axis=1)
@@ -103,6 +105,8 @@ class ScriptedPlanner:
         """
         cfg, lay = self.config, self.layout
         raw = (np.asarray(obs, dtype=float) - self._offset) / self._scale
+        if cfg.relative_scale is not None:
+            lay.expand_relative(raw, cfg.relative_scale)
         leader = raw[:, lay.role.start] > 0.0
         speed, pitch = raw[:, 3], raw[:, 6]
         sin_h, cos_h = raw[:, 4], raw[:, 5]
@@ -187,6 +191,10 @@ class ScriptedPlanner:
         # Slow down in sharp turns (a smaller turn radius), speed up when aligned.
         speed_goal = want_speed * np.cos(heading_err).clip(0.3, 1.0)
         out[:, 0] = np.clip((speed_goal - speed) / (acc_max * 2.0), -1.0, 1.0)
-        theta = np.arctan2(climb, np.maximum(speed, 1.0))
-        out[:, 2] = np.clip(theta / cfg.limits.theta_max, -1.0, 1.0)
+        hold = self._altitude_hold
+        if hold is None:
+            theta = np.arctan2(climb, np.maximum(speed, 1.0))
+            out[:, 2] = np.clip(theta / cfg.limits.theta_max, -1.0, 1.0)
+        else:  # the altitude whose error the hold law turns into this climb rate
+            out[:, 2] = hold.action(z + climb / hold.gain)
         return out.astype(np.float32)

@@ -12,7 +12,7 @@ from urban_uav.settings import coerce_settings
 __all__ = ["TERM_NAMES", "RewardWeights", "compute_rewards", "terms_dict"]
 
 #: Names of the terms in ``info["reward_terms"]``, in this order; their values sum to the reward.
-TERM_NAMES = ("time", "boundary", "obstacle", "target", "formation", "velocity", "success", "failure")
+TERM_NAMES = ("time", "boundary", "obstacle", "target", "formation", "velocity", "team", "success", "failure")
 
 
 @dataclass(frozen=True)
@@ -21,18 +21,24 @@ class RewardWeights:
 
     Per step and agent: ``time`` (``-time_penalty``), ``boundary`` (in [-1, 0], within the wall
     margin), ``obstacle`` (in [-1, 0], closer than the safety distance to a building or UAV),
-    ``target`` (leader only: potential-based progress in [-1, 1]), ``formation`` (followers only:
-    in [-1, 0]) and ``velocity`` (speed/heading agreement, in [-1, 0]). At the end:
+    ``target`` (leader only: the progress ``(d_prev - d_now) / (v_max dt)`` in [-1, 1]; not
+    potential-based, its sum is a distance cost; the env's ``progress_shaping="potential"`` makes it
+    ``gamma phi(s') - phi(s)``, see :func:`compute_rewards`), ``formation`` (followers only:
+    in [-1, 0]), ``velocity`` (speed/heading agreement, in [-1, 0]) and ``team`` (every agent, 0 in task
+    v0: ``team * (clip(progress / (v_max dt), -1, 1) - 1) / 2`` in [-team, 0], a cost every agent pays
+    while the leader does not close in on the target at top speed: team/2 per step while it hovers or
+    circles, so flying to the target beats hovering for followers too). At the end:
     ``success_bonus`` to every agent when the leader reaches the target and ``failure_penalty``
     subtracted from every agent on a collision or on leaving the airspace.
 
     The bound that keeps the task meaningful: the worst step costs
-    ``B = time * time_penalty + boundary + obstacle + max(target, formation) + velocity`` (3.51 with
-    the defaults), so the discounted sum of per-step costs never exceeds ``B / (1 - gamma)``. Ending
-    an episode early by crashing never pays as long as ``B / (1 - gamma) < failure * failure_penalty``,
-    i.e. ``gamma < 1 - B / (failure * failure_penalty)`` (0.9649 with the defaults; the paper's
-    gamma 0.95 gives 70.2 < 100). If you raise gamma, raise ``failure_penalty`` or lower the
-    per-step weights accordingly; :meth:`max_gamma` gives the limit.
+    ``B = time * time_penalty + boundary + obstacle + max(target, formation) + velocity + team`` (3.51
+    with the defaults, 0.81 with task v1's), so the discounted sum of per-step costs never exceeds
+    ``B / (1 - gamma)``. Ending an episode early by crashing never pays as long as
+    ``B / (1 - gamma) < failure * failure_penalty``, i.e. ``gamma < 1 - B / (failure * failure_penalty)``
+    (0.9649 with the defaults, where the paper's gamma 0.95 gives 70.2 < 100; 0.9919 with task v1's
+    weights). If you raise gamma, raise ``failure_penalty`` or lower the per-step weights accordingly;
+    :meth:`max_gamma` gives the limit.
 
     :param time: weight of the per-step time penalty.
     :param boundary: weight of the wall-proximity penalty.
@@ -40,6 +46,7 @@ class RewardWeights:
     :param target: weight of the leader's progress term.
     :param formation: weight of the followers' formation-distance penalty.
     :param velocity: weight of the velocity-cooperation penalty (0.5 by default).
+    :param team: weight of the team-shared cost on the leader's lack of progress (0 by default).
     :param success: weight of the team success bonus.
     :param failure: weight of the team failure penalty.
     :param time_penalty: magnitude of the time penalty per step (0.01).
@@ -53,6 +60,7 @@ class RewardWeights:
     target: float = 1.0
     formation: float = 1.0
     velocity: float = 0.5
+    team: float = 0.0
     success: float = 1.0
     failure: float = 1.0
     time_penalty: float = 0.01
@@ -81,6 +89,7 @@ class RewardWeights:
             + self.obstacle
             + max(self.target, self.formation)
             + self.velocity
+            + self.team
         )
 
     def max_gamma(self) -> float:
@@ -93,7 +102,7 @@ def compute_rewards(
     *,
     wall_distance: np.ndarray,
     obstacle_distance: np.ndarray,
-    target_progress: float,
+    target_distance: tuple[float, float],
     leader_distances: np.ndarray,
     speed: np.ndarray,
     heading: np.ndarray,
@@ -104,13 +113,14 @@ def compute_rewards(
     dt: float,
     success: bool,
     failure: bool,
+    shaping_gamma: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rewards of every agent (row 0 the leader) and their weighted terms.
 
     :param w: the weights.
     :param wall_distance: distance to the nearest wall/floor/ceiling per agent, shape (N,).
     :param obstacle_distance: distance to the nearest building surface or other UAV, shape (N,).
-    :param target_progress: the leader's ``d_prev - d_now`` to the target in m.
+    :param target_distance: the leader's distance to the target before and after the step, m.
     :param leader_distances: each follower's distance to the leader, shape (N - 1,).
     :param speed: speeds, shape (N,).
     :param heading: headings, shape (N,).
@@ -121,6 +131,11 @@ def compute_rewards(
     :param dt: time step.
     :param success: the leader reached the target this step.
     :param failure: a collision or an airspace exit happened this step.
+    :param shaping_gamma: None: the ``target`` term is the clipped progress ``(d_prev - d_now) /
+        (v_max dt)`` (task v0's default). A discount: the potential-based ``gamma phi(s') - phi(s)`` with
+        ``phi = -d / (v_max dt)`` and ``phi = 0`` at a terminal state (success or failure); with the
+        learner's gamma equal to it the term adds ``-phi(s_0)`` to every return and leaves the best
+        policy unchanged (Ng, Harada and Russell, 1999).
     :return: (rewards (N,), weighted terms (len(TERM_NAMES), N), rows in :data:`TERM_NAMES` order).
     """
     n = speed.shape[0]
@@ -129,7 +144,13 @@ def compute_rewards(
     # Ufunc min/max instead of np.clip: the arrays are tiny and the wrapper overhead dominates.
     terms[1] = -w.boundary * np.minimum(np.maximum(1.0 - wall_distance / boundary_margin, 0.0), 1.0)
     terms[2] = -w.obstacle * np.minimum(np.maximum(1.0 - obstacle_distance / safe_distance, 0.0), 1.0)
-    terms[3, 0] = w.target * min(max(target_progress / (v_max * dt), -1.0), 1.0)
+    d_prev, d_now = target_distance
+    progress = min(max((d_prev - d_now) / (v_max * dt), -1.0), 1.0)
+    if shaping_gamma is None:
+        terms[3, 0] = w.target * progress
+    else:
+        phi_now = 0.0 if (success or failure) else -d_now / (v_max * dt)
+        terms[3, 0] = w.target * (shaping_gamma * phi_now + d_prev / (v_max * dt))
     terms[4, 1:] = -w.formation * np.minimum(
         np.abs(leader_distances - formation_distance) * (1.0 / formation_distance), 1.0
     )
@@ -140,10 +161,12 @@ def compute_rewards(
     psi_ref[0] = np.arctan2(np.sin(heading[1:]).sum(), np.cos(heading[1:]).sum())
     mismatch = np.abs(speed - v_ref) * (1.0 / v_max) + np.abs(wrap_angle(heading - psi_ref)) * (1.0 / np.pi)
     terms[5] = -0.5 * w.velocity * mismatch
+    if w.team:
+        terms[6] = 0.5 * w.team * (progress - 1.0)
     if success:
-        terms[6] = w.success * w.success_bonus
+        terms[7] = w.success * w.success_bonus
     if failure:
-        terms[7] = -w.failure * w.failure_penalty
+        terms[8] = -w.failure * w.failure_penalty
     return terms.sum(axis=0), terms
 
 

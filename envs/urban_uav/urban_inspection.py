@@ -35,12 +35,15 @@ class UrbanInspectionEnv(ParallelEnv):
     """One leader and ``n_followers`` followers inspect a target across a seeded 3-D city.
 
     Agents ``"leader", "follower_0", ...`` act simultaneously with actions in [-1, 1]^3
-    (acceleration, yaw rate, pitch command; scaled per role, see
-    :class:`~urban_uav.dynamics.UAVLimits`). All agents share one observation space (layout in
+    (acceleration, yaw rate, and a pitch command (task v0) or a commanded altitude (task v1,
+    ``altitude_control="altitude"``); scaled per role, see :class:`~urban_uav.dynamics.UAVLimits`).
+    All agents share one observation space (layout in
     :class:`~urban_uav.observation.ObservationLayout`) and end together: success (the leader within
     ``target_radius`` of the target) or failure (a collision or leaving the airspace) terminates
     everyone, ``max_steps`` truncates everyone. Every step's ``info[agent]["reward_terms"]`` holds
-    that agent's weighted reward terms; the final info adds ``is_success`` and ``episode_metrics``.
+    that agent's weighted reward terms; the final info adds ``is_success``, ``end_detail`` (see
+    :data:`~urban_uav.metrics.END_DETAILS`) and ``episode_metrics``. Actions must be finite: NaN or
+    inf raise a ValueError naming the agent.
 
     Besides the PettingZoo dict API, :meth:`step_arrays` takes and returns stacked arrays in
     ``possible_agents`` order, for adapters that would stack the dicts anyway.
@@ -72,6 +75,8 @@ class UrbanInspectionEnv(ParallelEnv):
         self.action_spaces = {a: spaces.Box(-1.0, 1.0, (3,), np.float32) for a in self.possible_agents}
         self.state_space = spaces.Box(-1.0, 1.0, (STATE_FEATURES * n + 3,), np.float32)
         self._accel_scale, self._yaw_scale = self.limits.scales(cfg.n_followers)
+        self._altitude_hold = cfg.altitude_hold
+        self._shaping_gamma = cfg.shaping_gamma if cfg.progress_shaping == "potential" else None
         self._slots = formation_slots(cfg.n_followers, cfg.formation_distance)
         self._low, self._high = self.airspace.low, self.airspace.high
         self._formation_tol = cfg.formation_tolerance * cfg.formation_distance
@@ -137,6 +142,7 @@ class UrbanInspectionEnv(ParallelEnv):
         if terminated or truncated:
             for a in agents:
                 infos[a]["is_success"] = info["is_success"]
+                infos[a]["end_detail"] = info["end_detail"]
                 infos[a]["episode_metrics"] = dict(info["episode_metrics"])
         return (
             {a: obs[i] for i, a in enumerate(agents)},
@@ -227,8 +233,8 @@ class UrbanInspectionEnv(ParallelEnv):
 
         :param action: shape (N, 3) in ``possible_agents`` order.
         :return: observations (N, obs_dim) float32, rewards (N,), terminated, truncated, info with
-            ``reward_terms`` ({term: (N,)}) and, at the episode's end, ``is_success`` and
-            ``episode_metrics``.
+            ``reward_terms`` ({term: (N,)}) and, at the episode's end, ``is_success``, ``end_detail``
+            and ``episode_metrics``.
         """
         cfg = self.config
         action = np.asarray(action, dtype=float)
@@ -236,9 +242,11 @@ class UrbanInspectionEnv(ParallelEnv):
             raise ValueError(f"action must have shape ({cfg.n_agents}, 3), got {action.shape}")
         if not self.agents:
             raise RuntimeError("step called on a finished episode; call reset() first")
+        self._check_finite(action)
         p0 = self._pos
         pos, speed, heading, pitch, vel = integrate(
-            p0, self._speed, self._heading, action, self._accel_scale, self._yaw_scale, self.limits, cfg.dt
+            p0, self._speed, self._heading, action, self._accel_scale, self._yaw_scale, self.limits, cfg.dt,
+            self._altitude_hold,
         )
         self._pos, self._speed, self._heading, self._pitch, self._vel = pos, speed, heading, pitch, vel
         self._t += 1
@@ -269,7 +277,7 @@ class UrbanInspectionEnv(ParallelEnv):
             self.weights,
             wall_distance=walls.min(axis=1),
             obstacle_distance=obstacle,
-            target_progress=self._target_dist - d_now,
+            target_distance=(self._target_dist, d_now),
             leader_distances=leader_d,
             speed=speed,
             heading=heading,
@@ -280,11 +288,13 @@ class UrbanInspectionEnv(ParallelEnv):
             dt=cfg.dt,
             success=success,
             failure=failure,
+            shaping_gamma=self._shaping_gamma,
         )
         self._target_dist = d_now
         clipped = np.minimum(np.maximum(action, -1.0), 1.0)
         self._metrics.update(
             bool((np.abs(leader_d - cfg.formation_distance) <= self._formation_tol).all()),
+            float(speed[0]),
             float(seg_len[0]),
             float(np.einsum("ij,ij->", clipped, clipped)) / clipped.size,
         )
@@ -297,14 +307,35 @@ class UrbanInspectionEnv(ParallelEnv):
                 "collision" if collided else "out_of_bounds" if out_of_bounds else "success" if success
                 else "timeout"
             )
+            detail = self._end_detail(collided, bool(hit_building.any()), out_of_bounds, walls)
             info["is_success"] = success
-            info["episode_metrics"] = self._metrics.result(cause)
+            info["end_detail"] = detail
+            info["episode_metrics"] = self._metrics.result(cause, detail)
             self.history.end_cause = cause
             self.agents = []
         obs = self._observe(box_d, rel, dist)
         return obs, rewards, terminated, truncated, info
 
     # ------------------------------------------------------------------ internals
+    def _check_finite(self, action: np.ndarray) -> None:
+        """Refuse NaN/inf actions before they turn the state (and every later observation) into NaN."""
+        finite = np.isfinite(action).all(axis=1)
+        if not finite.all():
+            bad = [self.possible_agents[i] for i in np.flatnonzero(~finite)]
+            raise ValueError(
+                f"non-finite action (NaN or inf) for agent(s) {bad}: {action[~finite].tolist()}; actions must "
+                "be finite numbers in [-1, 1] (check the policy's output, e.g. for a diverged network)"
+            )
+
+    def _end_detail(self, collided: bool, hit_building: bool, out_of_bounds: bool, walls: np.ndarray) -> str:
+        """What ended the episode (see :data:`~urban_uav.metrics.END_DETAILS`); "" for a success or timeout."""
+        if collided:
+            return "building" if hit_building else "uav"
+        if out_of_bounds:
+            exits = (walls < 0.0).any(axis=0)  # x_min, x_max, y_min, y_max, floor, ceiling
+            return "floor" if exits[4] else "ceiling" if exits[5] else "wall"
+        return ""
+
     def _draw_scenario(self, rng: np.random.Generator) -> Scenario:
         cfg = self.config
         return generate_scenario(
@@ -406,5 +437,7 @@ class UrbanInspectionEnv(ParallelEnv):
         raw[:, lay.walls] = self.airspace.wall_distances(pos)
         obs = raw * self._obs_scale
         obs += self._obs_offset
+        if cfg.relative_scale is not None:
+            lay.squash_relative(obs, cfg.relative_scale)
         np.minimum(np.maximum(obs, -1.0, out=obs), 1.0, out=obs)
         return obs.astype(np.float32)
