@@ -33,10 +33,10 @@ class RewardWeights:
 
     The bound that keeps the task meaningful: the worst step costs
     ``B = time * time_penalty + boundary + obstacle + max(target, formation) + velocity + team`` (3.51
-    with the defaults, 0.81 with task v1's), so the discounted sum of per-step costs never exceeds
+    with the defaults, 0.91 with task v1's), so the discounted sum of per-step costs never exceeds
     ``B / (1 - gamma)``. Ending an episode early by crashing never pays as long as
     ``B / (1 - gamma) < failure * failure_penalty``, i.e. ``gamma < 1 - B / (failure * failure_penalty)``
-    (0.9649 with the defaults, where the paper's gamma 0.95 gives 70.2 < 100; 0.9919 with task v1's
+    (0.9649 with the defaults, where the paper's gamma 0.95 gives 70.2 < 100; 0.9909 with task v1's
     weights). If you raise gamma, raise ``failure_penalty`` or lower the per-step weights accordingly;
     :meth:`max_gamma` gives the limit.
 
