@@ -1,7 +1,10 @@
 """Shared test set-up."""
 
 import os
+import subprocess
 import sys
+import time
+from collections.abc import Callable
 
 import pytest
 import torch as th
@@ -21,3 +24,30 @@ def one_torch_thread():
     th.set_num_threads(1)
     yield
     th.set_num_threads(threads)
+
+
+#: The longest a test waits for a subprocess to reach a state (a file written, a trial started) or to exit.
+#: Tests wait on states, never on a fixed time; this only turns a hang into a failure, well inside
+#: pytest-timeout's limit per test.
+SAFETY_TIMEOUT_S = 600
+
+
+@pytest.fixture
+def wait_until() -> Callable[..., None]:
+    """
+    ``wait_until(condition, process, what)``: poll ``condition()`` until it is true; fail at once, with the
+    process's log, if ``process`` exits first (``log`` names the file its output goes to).
+    """
+
+    def wait(condition: Callable[[], bool], process: subprocess.Popen | None = None, what: str = "the condition",
+             log: str | os.PathLike | None = None) -> None:  # fmt: skip
+        deadline = time.monotonic() + SAFETY_TIMEOUT_S
+        while not condition():
+            if process is not None and process.poll() is not None:
+                output = open(log).read()[-4000:] if log is not None else ""
+                pytest.fail(f"the process exited ({process.returncode}) before {what}:\n{output}")
+            if time.monotonic() > deadline:
+                pytest.fail(f"no {what} after {SAFETY_TIMEOUT_S} s")
+            time.sleep(0.1)
+
+    return wait

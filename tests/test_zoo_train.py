@@ -2,12 +2,22 @@
 
 import csv
 import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
+from conftest import SAFETY_TIMEOUT_S
 
 import train
 import zoo_utils
+from sb3_pemaddpg import MADDPG
+
+REPO = Path(__file__).resolve().parent.parent
 
 #: Tiny networks and short episodes: a few hundred steps run in seconds.
 ENV_KWARGS = ["--env-kwargs", "max_steps:50"]
@@ -93,6 +103,65 @@ def test_ctrl_c_saves_the_model_without_training_complete(tmp_path, monkeypatch)
     assert resumed.completed and resumed.model.num_timesteps == 60 + 40
 
 
+def _group(pgid: int) -> list[int]:
+    """The processes of a process group (Linux: from /proc)."""
+    members = []
+    for entry in os.listdir("/proc"):
+        try:
+            if entry.isdigit() and os.getpgid(int(entry)) == pgid:
+                members.append(int(entry))
+        except ProcessLookupError:
+            pass
+    return members
+
+
+def _default_sigint() -> None:
+    # A shell without job control starts background jobs with SIGINT ignored; the run must get the default.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.mark.parametrize(("vec_env", "target"), [("dummy", "group"), ("subproc", "group"), ("subproc", "parent")])
+def test_a_real_sigint_saves_the_model_and_exits_130(vec_env, target, tmp_path, wait_until):
+    """
+    SIGINT to the process group (a terminal's Ctrl-C: the SubprocVecEnv workers get it too) or to the parent
+    only: the model is saved, the workers are shut down cleanly, the exit status is 130.
+    """
+    argv = tiny_args("maddpg", tmp_path, 10_000_000, "--vec-env", vec_env, "--n-envs", "2", "--eval-freq", "-1")
+    log = tmp_path / "train.log"
+    with open(log, "w") as out:
+        process = subprocess.Popen([sys.executable, str(REPO / "zoo" / "train.py"), *argv], cwd=tmp_path, stdout=out,
+                                   stderr=subprocess.STDOUT, start_new_session=True,
+                                   preexec_fn=_default_sigint)  # fmt: skip
+    episodes = tmp_path / "maddpg" / "urban_inspection_v0_1" / "episodes.csv"
+
+    def logged() -> int:
+        return len(read_csv(episodes)) if episodes.is_file() else 0
+
+    try:
+        # Training is under way once an episode is logged (each env copy's episode lasts 50 steps).
+        wait_until(lambda: logged() >= 1, process, "a logged training episode", log)
+        if target == "group":
+            # The workers alone first: they must ignore it, so that training goes on, episodes and all.
+            for pid in set(_group(process.pid)) - {process.pid}:
+                os.kill(pid, signal.SIGINT)
+            seen = logged()
+            wait_until(lambda: logged() >= seen + 2, process, "training after SIGINT to the env workers", log)
+            os.killpg(process.pid, signal.SIGINT)
+        else:
+            process.send_signal(signal.SIGINT)
+        assert process.wait(timeout=SAFETY_TIMEOUT_S) == 130, log.read_text()
+        output = log.read_text()
+        assert "Interrupted: saving the model" in output
+        assert "Traceback" not in output and "Error" not in output, output
+        assert not (episodes.parent / "training_complete.json").exists()
+        assert MADDPG.load(episodes.parent / "urban_inspection_v0.zip").num_timesteps >= 50
+        # No env worker outlives the run (the group holds the workers and the multiprocessing helpers).
+        wait_until(lambda: not _group(process.pid), None, "the end of every process of the run")
+    finally:
+        if _group(process.pid):
+            os.killpg(process.pid, signal.SIGKILL)
+
+
 def test_hyperparams_resolution_uses_the_paper_settings():
     hyperparams, _ = train.resolve_hyperparams("pemaddpg", "urban_inspection_v0")
     assert hyperparams["learning_rate"] == 1e-4 and hyperparams["critic_learning_rate"] == 2e-4
@@ -109,7 +178,6 @@ def test_hyperparams_resolution_uses_the_paper_settings():
 
 
 def _write_yaml(tmp_path, **entry) -> str:
-    import yaml
 
     path = tmp_path / "bad.yml"
     path.write_text(yaml.safe_dump({"urban_inspection_v0": {"n_timesteps": 100, "policy": "MlpPolicy", **entry}}))

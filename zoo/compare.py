@@ -18,6 +18,10 @@ complete runs are skipped, so rerunning the same command resumes an interrupted 
 trained but was not evaluated is only evaluated; a partial training run is deleted and trained again.
 A failed run is reported and left out of the tables; the others go on. Tables and figures are
 written by :mod:`report`.
+
+Ctrl-C (SIGINT) cancels the queued runs and stops the live ones (each run is in its own process group, so
+this process forwards one SIGINT to it: ``train.py`` saves its model and exits), then exits with status
+130 without a report; the same command resumes the study (interrupted runs are trained again).
 """
 
 from __future__ import annotations
@@ -27,8 +31,10 @@ import json
 import os
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
@@ -52,6 +58,9 @@ EVAL_FILE = "eval_metrics.json"
 DONE_FILE = "training_complete.json"
 #: compare.py's own record of the budget a run was trained with.
 BUDGET_FILE = "compare_budget.json"
+#: The exit status after Ctrl-C (``train.EXIT_INTERRUPTED``; this module stays free of torch, which
+#: would slow every start by seconds).
+EXIT_INTERRUPTED = 128 + signal.SIGINT
 
 #: Runs a command, writing its output to a log file; returns the exit status.
 Runner = Callable[[Sequence[str], Path], int]
@@ -171,7 +180,8 @@ def build_grid(args: argparse.Namespace) -> Grid:
 
 def _train_command(job: Job, args: argparse.Namespace) -> list[str]:
     cmd = [sys.executable, str(ZOO_DIR / "train.py"), "--algo", job.algo, "--env", ENV_ID]
-    cmd += ["-n", str(args.n_timesteps), "--seed", str(job.seed), "-f", str(job.log_folder), "--num-threads", "1"]
+    cmd += ["-n", str(args.n_timesteps), "--seed", str(job.seed), "-f", str(job.log_folder)]
+    cmd += ["--num-threads", str(args.num_threads)]
     if job.env_kwargs:
         cmd += ["--env-kwargs", *job.env_kwargs]
     if args.hyperparams:
@@ -186,29 +196,64 @@ def _train_command(job: Job, args: argparse.Namespace) -> list[str]:
 def _eval_command(job: Job, args: argparse.Namespace, run_dir: Path | None) -> list[str]:
     cmd = [sys.executable, str(ZOO_DIR / "evaluate.py"), "--algo", job.algo, "--env", ENV_ID]
     cmd += ["--run-dir", str(run_dir)] if run_dir is not None else ["-f", str(job.log_folder)]
-    cmd += ["-n", str(args.eval_episodes), "--output-dir", str(job.eval_dir), "--num-threads", "1"]
+    cmd += ["-n", str(args.eval_episodes), "--output-dir", str(job.eval_dir), "--num-threads", str(args.num_threads)]
     if job.env_kwargs:
         cmd += ["--env-kwargs", *job.env_kwargs]
     return cmd
 
 
-def subprocess_runner(cmd: Sequence[str], log: Path, timeout: float | None = None) -> int:
-    """Run ``cmd`` from the repository root with one BLAS/OpenMP thread, its output to ``log``.
+class Processes:
+    """The grid's live subprocesses, so that an interrupt can stop them and no new one starts after it.
 
-    :return: the exit status (-9 when it ran past ``timeout``).
+    Each run gets its own process group: a terminal's Ctrl-C then reaches this process only, which
+    forwards exactly one SIGINT to every run (a second one could cut a model's save short).
     """
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
-    log.parent.mkdir(parents=True, exist_ok=True)
-    with open(log, "a") as f:
-        f.write(f"$ {shlex.join(cmd)}\n")
-        f.flush()
-        try:
-            return subprocess.run(
-                cmd, stdout=f, stderr=subprocess.STDOUT, cwd=REPO_ROOT, env=env, timeout=timeout
-            ).returncode
-        except subprocess.TimeoutExpired:
-            f.write(f"\n*** killed after {timeout} s\n")
-            return -9
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._live: set[subprocess.Popen] = set()
+        self.stopping = False
+
+    def run(self, cmd: Sequence[str], log: Path, timeout: float | None = None) -> int:
+        """Run ``cmd`` from the repository root with one BLAS/OpenMP thread, its output to ``log``.
+
+        :return: the exit status (-9 when it ran past ``timeout``; 130 when interrupted or never started
+            because the grid was interrupted).
+        """
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+        log.parent.mkdir(parents=True, exist_ok=True)
+        with open(log, "a") as f:
+            with self._lock:
+                if self.stopping:
+                    return EXIT_INTERRUPTED
+                f.write(f"$ {shlex.join(cmd)}\n")  # no credentials: the runs use no database
+                f.flush()
+                process = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=REPO_ROOT, env=env,
+                                           process_group=0)  # fmt: skip
+                self._live.add(process)
+            try:
+                return process.wait(timeout)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+                f.write(f"\n*** killed after {timeout} s\n")
+                return -9
+            finally:
+                with self._lock:
+                    self._live.discard(process)
+
+    def interrupt(self) -> int:
+        """Start no more runs and send SIGINT to the live ones; returns how many were live."""
+        with self._lock:
+            self.stopping = True
+            for process in self._live:
+                process.send_signal(signal.SIGINT)
+            return len(self._live)
+
+
+def subprocess_runner(cmd: Sequence[str], log: Path, timeout: float | None = None) -> int:
+    """Run one command outside a grid (see :meth:`Processes.run`)."""
+    return Processes().run(cmd, log, timeout)
 
 
 @dataclass(frozen=True)
@@ -283,16 +328,19 @@ def run_grid(jobs: Sequence[Job], args: argparse.Namespace, runner: Runner | Non
     :param args: parsed command line.
     :param runner: command runner (default: subprocesses with ``args.run_timeout``).
     :return: the outcomes, in completion order.
+    :raises KeyboardInterrupt: after Ctrl-C, once the queued runs are cancelled and the live ones stopped.
     """
+    processes = Processes()
     if runner is None:
 
         def runner(cmd: Sequence[str], log: Path) -> int:
-            return subprocess_runner(cmd, log, args.run_timeout)
+            return processes.run(cmd, log, args.run_timeout)
 
     todo = sorted(jobs, key=_cost)
     outcomes: list[Outcome] = []
-    with ThreadPoolExecutor(max_workers=args.n_jobs) as pool:  # threads only wait on subprocesses
-        futures = {pool.submit(run_job, job, args, runner): job for job in todo}
+    pool = ThreadPoolExecutor(max_workers=args.n_jobs)  # threads only wait on subprocesses
+    futures = {pool.submit(run_job, job, args, runner): job for job in todo}
+    try:
         for i, future in enumerate(as_completed(futures), 1):
             try:
                 outcome = future.result()
@@ -302,6 +350,15 @@ def run_grid(jobs: Sequence[Job], args: argparse.Namespace, runner: Runner | Non
             note = f" in {outcome.seconds:.0f} s" if outcome.status != "skipped" else ""
             extra = f": {outcome.message}" if outcome.message else ""
             print(f"[{i}/{len(todo)}] {outcome.job.describe()}: {outcome.status}{note}{extra}", flush=True)
+    except KeyboardInterrupt:
+        # Without this, leaving the pool would wait for every queued run to train.
+        cancelled = sum(future.cancel() for future in futures)
+        live = processes.interrupt()
+        print(f"Interrupted: {cancelled} queued run(s) cancelled, {live} live run(s) stopping (their models are "
+              "saved); rerun the same command to resume.", flush=True)  # fmt: skip
+        pool.shutdown(wait=True)  # the live runs' threads return once their processes exit
+        raise
+    pool.shutdown(wait=True)
     return outcomes
 
 
@@ -385,6 +442,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--scalability-algos", nargs="+", default=[BASELINE, "pemaddpg"])
     parser.add_argument("--scalability-seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--run-timeout", type=_positive(float), default=None, help="seconds before a run is killed")
+    parser.add_argument("--num-threads", type=int, default=1,
+                        help="torch threads of each run, passed to train.py and evaluate.py (default 1; see there)")
     parser.add_argument("--report-only", action="store_true", help="rebuild tables and figures; run nothing")
     args = parser.parse_args(argv)
     for option in ("algos", "scalability_algos"):
@@ -411,7 +470,7 @@ def main(argv: Sequence[str] | None = None, runner: Runner | None = None) -> int
 
     :param argv: command-line arguments.
     :param runner: command runner, for tests (default: subprocesses).
-    :return: 0, or 1 when a run failed.
+    :return: 0, 1 when a run failed, 130 when interrupted (Ctrl-C).
     """
     args = parse_args(argv)
     grid = build_grid(args)
@@ -421,7 +480,10 @@ def main(argv: Sequence[str] | None = None, runner: Runner | None = None) -> int
         todo = sum(not j.is_complete() for j in grid.jobs)
         print(f"{len(grid.jobs)} runs, {len(grid.jobs) - todo} already complete, {args.n_jobs} at a time", flush=True)
         start = time.perf_counter()
-        failed = [o for o in run_grid(grid.jobs, args, runner) if o.status == "failed"]
+        try:
+            failed = [o for o in run_grid(grid.jobs, args, runner) if o.status == "failed"]
+        except KeyboardInterrupt:
+            return EXIT_INTERRUPTED
         print(f"grid finished in {time.perf_counter() - start:.0f} s", flush=True)
     study = collect(grid, args)
     written = write_report(Path(args.output_dir), study)

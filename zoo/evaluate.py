@@ -12,6 +12,7 @@ Every algorithm plays the same episodes: episode ``k`` resets a fresh env with `
 and actions are deterministic. The env settings are the run's (its ``config.yml``), with ``--env-kwargs``
 merged over them. Writes ``eval_metrics.json`` ({"aggregate", "episodes", "algo", "env", "n_episodes", ...};
 NaN written as null) and ``eval_episodes.csv`` to the output dir, and PNG/GIF trajectories with ``--render``.
+The model ``.zip`` is a pickle: evaluate only runs you trust.
 """
 
 from __future__ import annotations
@@ -23,7 +24,6 @@ import math
 from pathlib import Path
 from typing import Any
 
-import torch as th
 import yaml
 
 import zoo_utils
@@ -50,8 +50,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     :param args: the parsed command line (:func:`parse_args`)
     :return: the contents of ``eval_metrics.json`` plus ``output_dir``
     """
-    if args.num_threads > 0:
-        th.set_num_threads(args.num_threads)
+    zoo_utils.set_num_threads(args.num_threads)
     if not 1 <= args.n_episodes <= len(EVAL_SEEDS):
         raise ValueError(f"-n must be in [1, {len(EVAL_SEEDS)}] (the fixed evaluation seeds), got {args.n_episodes}.")
     env_kwargs = dict(args.env_kwargs or {})
@@ -123,7 +122,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="default: the run folder (scripted: <folder>/scripted/<env>_eval)")
     parser.add_argument("--render", type=int, default=0, help="write PNG trajectories of the first K episodes")
     parser.add_argument("--gif", action="store_true", help="with --render: also a GIF of each")
-    parser.add_argument("--num-threads", type=int, default=-1, help="torch threads (-1: torch's default)")
+    zoo_utils.add_num_threads_argument(parser)
     parser.add_argument("--load-best", action="store_true", help="load best_model.zip instead of the final model")
     parser.add_argument("--device", type=str, default="auto", help="torch device")
     return parser.parse_args(argv)

@@ -5,9 +5,11 @@ the storage, the objective and the runner with its own grid. Optuna is the sched
 (on one machine or many) runs ``study.optimize`` on one shared RDB storage.
 
 - Storage: ``sqlite:///<log folder>/study.db`` by default, or any SQLAlchemy URL (PostgreSQL for many
-  machines), always an ``RDBStorage`` with a heartbeat, so that a worker killed mid-trial leaves a trial
-  that the next worker to start a trial marks FAIL and re-queues (``RetryHeartbeatStaleTrialCallback``,
-  Optuna 5's name for ``RetryFailedTrialCallback``).
+  machines) from ``--storage`` or, to keep a password out of the command line, the environment variable
+  ``SB3_PEMADDPG_STORAGE`` (:data:`STORAGE_ENV`); passwords are redacted wherever a URL or command is
+  recorded (study attributes, reports, logs). Always an ``RDBStorage`` with a heartbeat, so that a worker
+  killed mid-trial leaves a trial that the next worker to start a trial marks FAIL and re-queues
+  (``RetryHeartbeatStaleTrialCallback``, Optuna 5's name for ``RetryFailedTrialCallback``).
 - A trial that raises, or whose metric is NaN or infinite, is recorded as FAIL and the study goes on; it
   is never turned into "pruned" (rl_zoo3 prunes on ``ValueError``/``AssertionError``, which hides bugs).
 """
@@ -20,7 +22,6 @@ import json
 import math
 import os
 import socket
-import sys
 import tempfile
 import time
 import warnings
@@ -31,7 +32,6 @@ from typing import Any
 import numpy as np
 import optuna
 import sqlalchemy.exc
-import torch as th
 import yaml
 from optuna.pruners import BasePruner, MedianPruner, NopPruner, SuccessiveHalvingPruner
 from optuna.samplers import BaseSampler, GridSampler, QMCSampler, RandomSampler, TPESampler
@@ -42,7 +42,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
 import hyperparams_opt
-from zoo_utils import MetricsEvalCallback
+from zoo_utils import MetricsEvalCallback, command_line, redact_credentials, set_num_threads
 
 SAMPLERS = ("tpe", "random", "qmc", "grid")
 PRUNERS = ("median", "halving", "none")
@@ -57,10 +57,27 @@ COUNTED_STATES = (TrialState.COMPLETE, TrialState.RUNNING, TrialState.PRUNED)
 TrialSetup = Callable[[optuna.Trial], "tuple[dict[str, Any], int | None]"]
 
 
+#: The environment variable that gives the storage URL when ``--storage`` does not: a password in it stays
+#: out of the command line (``ps``, shell history) and out of every recorded command.
+STORAGE_ENV = "SB3_PEMADDPG_STORAGE"
+STORAGE_HELP = (f"database URL shared by all workers, e.g. postgresql+psycopg2://user:password@host/db; better "
+                f"in the environment variable {STORAGE_ENV}, which keeps the password out of the command line "
+                "(default: sqlite:///<log folder>/study.db)")  # fmt: skip
+
+
 # --------------------------------------------------------------------------------------------- storage
 def default_storage_url(log_folder: str) -> str:
     """The SQLite file a study lives in when no ``--storage`` is given."""
     return f"sqlite:///{os.path.abspath(os.path.join(log_folder, 'study.db'))}"
+
+
+def storage_url(url: str | None, log_folder: str) -> str:
+    """
+    :param url: ``--storage`` (``None``: not given)
+    :param log_folder: where the default SQLite file goes
+    :return: ``url``, else ``$SB3_PEMADDPG_STORAGE``, else the default SQLite file
+    """
+    return url or os.environ.get(STORAGE_ENV) or default_storage_url(log_folder)
 
 
 def make_storage(
@@ -75,7 +92,7 @@ def make_storage(
     marked FAIL by the next worker that starts a trial, and re-queued up to ``max_retry`` times.
 
     :param url: a SQLAlchemy URL (``sqlite:///...``, ``postgresql+psycopg2://user@host/db``); ``None``:
-        ``sqlite:///<log_folder>/study.db``
+        ``$SB3_PEMADDPG_STORAGE``, else ``sqlite:///<log_folder>/study.db``
     :param log_folder: where the default SQLite file goes
     :param heartbeat_interval: seconds between a running trial's heartbeats
     :param grace_period: seconds without a heartbeat before a trial is stale (``None``: twice the interval)
@@ -89,12 +106,13 @@ def make_storage(
             f"--heartbeat-grace-period ({grace_period} s) must exceed --heartbeat-interval ({heartbeat_interval} s), "
             "or every live trial would look stale."
         )
-    if url is None:
+    url = storage_url(url, log_folder)
+    if url == default_storage_url(log_folder):
         os.makedirs(log_folder, exist_ok=True)
-        url = default_storage_url(log_folder)
     elif "://" not in url:
         raise ValueError(
-            f"--storage {url!r} is not a database URL. Pass e.g. sqlite:///path/study.db or "
+            f"--storage (or ${STORAGE_ENV}) {redact_credentials(url)!r} is not a database URL. Pass e.g. "
+            "sqlite:///path/study.db or "
             "postgresql+psycopg2://user:password@host:5432/db (journal files are not supported: in Optuna 5 only "
             "RDB storages have the heartbeat that recovers the trials of killed workers)."
         )
@@ -521,8 +539,8 @@ def write_report(study: optuna.Study, folder: str, title: str, plots: bool = Tru
     settings = study.user_attrs.get("settings")
     if settings:
         lines += ["Settings: " + ", ".join(f"{k}={v}" for k, v in settings.items()), ""]
-    if "command" in study.user_attrs:
-        lines += [f"Command (first worker): `{study.user_attrs['command']}`", ""]
+    if "command" in study.user_attrs:  # redacted when recorded; again for studies recorded before that
+        lines += [f"Command (first worker): `{redact_credentials(study.user_attrs['command'])}`", ""]
     complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
     if complete:
         best = study.best_trial
@@ -567,9 +585,7 @@ def add_optuna_arguments(parser: argparse.ArgumentParser) -> None:
                             f"needs --eval-episodes >= {MIN_MCR_EPISODES} to prune on)")
     group.add_argument("--grid", type=str, nargs="+", default=None, metavar="KEY=V1,V2",
                        help="Search space of --sampler grid, e.g. learning_rate=1e-4,3e-4 net_arch=small,big")
-    group.add_argument("--storage", type=str, default=None,
-                       help="Database URL shared by all workers (e.g. postgresql+psycopg2://user:pw@host/db); "
-                            "default sqlite:///<log folder>/study.db")
+    group.add_argument("--storage", type=str, default=None, help=STORAGE_HELP)
     group.add_argument("--study-name", type=str, default=None,
                        help="Study to create or continue (default <algo>_<env>); the same name on every worker")
     group.add_argument("--trial-id", type=int, default=None,
@@ -695,7 +711,7 @@ def open_study(config: OptunaConfig, study_name: str, settings: dict[str, Any], 
                                 direction="maximize", load_if_exists=True)  # fmt: skip
     check_study_settings(study, settings)
     if "command" not in study.user_attrs:
-        study.set_user_attr("command", " ".join(getattr(sys, "orig_argv", sys.argv)))
+        study.set_user_attr("command", command_line())
     return study
 
 
@@ -710,8 +726,7 @@ def hyperparameters_optimization(args: argparse.Namespace) -> optuna.Study:
     config = OptunaConfig.from_args(args)
     if getattr(args, "trained_agent", ""):
         raise ValueError("-optimize builds every trial's model from scratch; it does not go with -i/--trained-agent.")
-    if getattr(args, "num_threads", -1) > 0:
-        th.set_num_threads(args.num_threads)
+    set_num_threads(getattr(args, "num_threads", 1))
     task = ZooTask.from_args(args)
     n_evaluations = config.n_evaluations if config.n_evaluations is not None else max(2, task.n_timesteps // 100_000)
     if n_evaluations < 1 or task.n_timesteps < n_evaluations:
@@ -735,8 +750,8 @@ def hyperparameters_optimization(args: argparse.Namespace) -> optuna.Study:
                        make_sampler(config.sampler, seed, config.n_startup_trials, grid),
                        make_pruner(config.pruner, config.n_startup_trials, n_evaluations))  # fmt: skip
     if args.verbose:
-        url = config.storage or default_storage_url(args.log_folder)
-        print(f"Study {study_name!r} in {_redact(url)}: {len(study.trials)} trials so far; "
+        url = storage_url(config.storage, args.log_folder)
+        print(f"Study {study_name!r} in {redact_credentials(url)}: {len(study.trials)} trials so far; "
               f"sampler {config.sampler}, pruner {config.pruner}, {n_evaluations} evaluations of "
               f"{args.eval_episodes} episodes per trial.", flush=True)  # fmt: skip
     objective = Objective(sampled_setup(args.algo, task.base, seed, grid), task.builder(), task.n_timesteps,
@@ -767,8 +782,7 @@ def load_trial_hyperparams(args: argparse.Namespace, base: dict[str, Any]) -> di
         base = {**base, "policy_kwargs": train.parse_kwargs("policy_kwargs", base["policy_kwargs"])}
     if args.study_name is None:
         raise ValueError("--trial-id needs --study-name (and --storage if the study is not in the log folder).")
-    url = args.storage if args.storage is not None else default_storage_url(args.log_folder)
-    study = optuna.load_study(study_name=args.study_name, storage=url)
+    study = optuna.load_study(study_name=args.study_name, storage=storage_url(args.storage, args.log_folder))
     algo = study.user_attrs.get("settings", {}).get("algo")
     if algo is not None and algo != args.algo:
         raise ValueError(f"Study {args.study_name!r} searched algo {algo!r}, not --algo {args.algo!r}.")
@@ -784,12 +798,3 @@ def load_trial_hyperparams(args: argparse.Namespace, base: dict[str, Any]) -> di
 def _file_name(env_id: str) -> str:
     """``module:factory`` ids as they may appear in study and folder names."""
     return env_id.replace(":", "-").replace("/", "-")
-
-
-def _redact(url: str) -> str:
-    """The URL without its password, for logs."""
-    head, sep, tail = url.partition("://")
-    if "@" in tail and ":" in tail.split("@", 1)[0]:
-        user = tail.split("@", 1)[0].split(":", 1)[0]
-        return f"{head}{sep}{user}:***@{tail.split('@', 1)[1]}"
-    return url

@@ -22,6 +22,7 @@ import ast
 import csv
 import math
 import os
+import shlex
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -29,13 +30,13 @@ from typing import Any
 
 import numpy as np
 import optuna
-import torch as th
 from optuna.pruners import NopPruner
 from optuna.samplers import GridSampler, QMCSampler, RandomSampler
 from optuna.trial import FrozenTrial, TrialState
 
 import hyperparams_opt
 import optimize
+import zoo_utils
 
 DEFAULT_POINT = "default"
 #: The paper's sensitivity parameters and default grids around the urban task's settings (each grid holds
@@ -334,7 +335,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--metric", type=str, default="reward", choices=optimize.METRICS, help="the result of a run")
     parser.add_argument("--output", type=str, default="results/sensitivity", help="report, table and figures")
     parser.add_argument("-f", "--log-folder", type=str, default="logs", help="where the default SQLite study lives")
-    parser.add_argument("--storage", type=str, default=None, help="database URL shared by all workers")
+    parser.add_argument("--storage", type=str, default=None, help=optimize.STORAGE_HELP)
     parser.add_argument("--study-name", type=str, default=None, help="default sensitivity_<algo>_<env>")
     parser.add_argument("--n-jobs", type=int, default=1, help="parallel trials (threads) in this process")
     parser.add_argument("--importance-trials", type=int, default=0,
@@ -346,7 +347,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--env-kwargs", type=str, nargs="+", action=_store_dict(), help="e.g. max_steps:200")
     parser.add_argument("-conf", "--conf-file", type=str, default=None, help="hyperparameter YAML")
     parser.add_argument("--device", type=str, default="cpu", help="torch device")
-    parser.add_argument("--num-threads", type=int, default=1, help="torch threads (tiny networks: 1 is fastest)")
+    zoo_utils.add_num_threads_argument(parser)
     parser.add_argument("--heartbeat-interval", type=int, default=60)
     parser.add_argument("--heartbeat-grace-period", type=int, default=None)
     parser.add_argument("--failed-trial-max-retry", type=int, default=3)
@@ -385,8 +386,7 @@ def requeue_failed(study: optuna.Study, points: Sequence[str], seeds: Sequence[i
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = parse_args(argv)
-    if args.num_threads > 0:
-        th.set_num_threads(args.num_threads)
+    zoo_utils.set_num_threads(args.num_threads)
     task_args = argparse.Namespace(algo=args.algo, env=args.env, conf_file=args.conf_file, hyperparams=args.hyperparams,
                                    env_kwargs=args.env_kwargs, n_envs=None, n_timesteps=args.n_timesteps,
                                    device=args.device)  # fmt: skip
@@ -450,7 +450,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         plot_parameter(rows, param, metric_label, os.path.join(args.output, f"{param}.png"))
     missing = [(p, s) for p in points for s in seeds if (p, s) not in cells]
     given = [a for a in (sys.argv[1:] if argv is None else argv) if a != "--report-only"]
-    settings["command"] = "python zoo/sensitivity.py " + " ".join(given)
+    settings["command"] = zoo_utils.redact_credentials("python zoo/sensitivity.py " + shlex.join(given))
     report = write_report(args.output, rows, list(grids), settings, cells, optimize.state_counts(study), missing,
                           importances, n_importance)  # fmt: skip
     if args.verbose:

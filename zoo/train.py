@@ -12,27 +12,36 @@ make ``n_agents`` SB3 timesteps of each). The run folder layout is described in 
 
 From Python: :func:`resolve_hyperparams` -> :func:`create_model` builds a model from resolved
 hyperparameters, :func:`train` runs a whole training from parsed arguments (see :func:`parse_args`).
+
+Ctrl-C (SIGINT, to the process or its whole group) saves the model and exits with status 130; the
+``SubprocVecEnv`` workers ignore it and are shut down by this process. ``-i`` reads the run's
+``config.yml`` with a safe YAML loader, and its ``dict(...)`` strings (as those of the hyperparameter files
+and of ``-params``) are read as literals, never run as code; the model ``.zip`` and ``replay_buffer.pkl``
+themselves are pickles, so resume only from run folders you trust.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import copy
 import csv
 import inspect
 import json
 import os
 import platform
+import signal
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch as th
 import yaml
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.utils import StoreDict as _ZooStoreDict
@@ -41,7 +50,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, ProgressBarCallback
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
-from torch import nn
+from torch import nn, optim
 
 import zoo_utils
 from zoo_utils import (
@@ -68,23 +77,104 @@ FLAG_PARAMETERS = {"env": "--env", "seed": "--seed", "verbose": "--verbose", "de
                    "tensorboard_log": "-tb"}  # fmt: skip
 #: Hyperparameters that may be schedules (``lin_<initial value>``), converted with rl-zoo's parser.
 SCHEDULE_KEYS = ("learning_rate", "critic_learning_rate", "clip_range", "clip_range_vf")
-#: Hyperparameters given as Python expressions in a string (rl-zoo format).
-EVAL_KEYS = ("policy_kwargs", "replay_buffer_kwargs", "env_kwargs")
+#: Hyperparameters given as ``dict(...)`` strings (rl-zoo format), read by :func:`literal_value`.
+KWARGS_KEYS = ("policy_kwargs", "replay_buffer_kwargs", "env_kwargs")
+#: Where the class names of those strings may come from (``nn.ReLU``, ``th.optim.Adam``), and their prefix.
+CLASS_MODULES = {"nn": nn, "th.optim": optim}
+#: The exit status after Ctrl-C, as a shell reports a process ended by SIGINT.
+EXIT_INTERRUPTED = 128 + signal.SIGINT
 VERSIONED_PACKAGES = ("sb3-pemaddpg", "stable_baselines3", "rl_zoo3", "torch", "numpy", "gymnasium", "pettingzoo",
                       "supersuit")  # fmt: skip
 
 
 class StoreDict(_ZooStoreDict):
-    """rl-zoo's ``key:value`` argparse action, with an error naming the value it cannot parse."""
+    """
+    rl-zoo's ``key:value`` argparse action, values read by :func:`literal_value` (rl-zoo ``eval``s them),
+    with an error naming the value it cannot parse.
+    """
 
     def __call__(self, parser, namespace, values, option_string=None):
-        for value in values:
-            if ":" not in value:
-                parser.error(f"{option_string}: {value!r} is not key:value")
-        try:
-            super().__call__(parser, namespace, values, option_string)
-        except Exception as error:
-            parser.error(f"{option_string}: cannot parse {values} (values are Python expressions): {error!r}")
+        parsed = {}
+        for item in values:
+            key, sep, value = item.partition(":")
+            if not sep:
+                parser.error(f"{option_string}: {item!r} is not key:value")
+            try:
+                parsed[key] = literal_value(value)
+            except ValueError as error:
+                parser.error(f"{option_string}: cannot parse {item!r}: {error}")
+        setattr(namespace, self.dest, parsed)
+
+
+# ------------------------------------------------------------------------------- literal values
+def _class_by_name(node: ast.expr) -> type:
+    name = ast.unparse(node)
+    prefix, _, attr = name.replace("torch.", "th.", 1).rpartition(".")
+    prefix = {"th.nn": "nn"}.get(prefix, prefix)
+    value = getattr(CLASS_MODULES[prefix], attr, None) if prefix in CLASS_MODULES else None
+    if not isinstance(value, type):
+        raise ValueError(f"{name!r} is not a class of torch.nn or torch.optim (nn.<Name>, th.optim.<Name>)")
+    return value
+
+
+def _literal(node: ast.expr) -> Any:
+    if isinstance(node, ast.Constant):
+        return node.value
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+        operand = _literal(node.operand)
+        if isinstance(operand, (int, float)) and not isinstance(operand, bool):
+            return -operand if isinstance(node.op, ast.USub) else operand
+    elif isinstance(node, (ast.List, ast.Tuple)):
+        items = [_literal(item) for item in node.elts]
+        return items if isinstance(node, ast.List) else tuple(items)
+    elif isinstance(node, ast.Dict) and None not in node.keys:
+        return {_literal(key): _literal(value) for key, value in zip(node.keys, node.values)}  # type: ignore[arg-type]
+    elif isinstance(node, ast.Call) and ast.unparse(node.func) == "dict" and not node.args:
+        if all(keyword.arg for keyword in node.keywords):
+            return {keyword.arg: _literal(keyword.value) for keyword in node.keywords}
+    elif isinstance(node, (ast.Name, ast.Attribute)):
+        return _class_by_name(node)
+    raise ValueError(f"{ast.unparse(node)!r} is not a literal, a dict(key=value, ...) or a torch.nn/optim class")
+
+
+def literal_value(text: str) -> Any:
+    """
+    A hyperparameter written as a Python expression (rl-zoo's format, e.g. ``dict(net_arch=[64, 64],
+    activation_fn=nn.Tanh)``), read without running code: numbers, strings, booleans, ``None``, lists,
+    tuples, dicts, ``dict(key=value, ...)`` and the classes of ``torch.nn`` and ``torch.optim`` by name.
+    :func:`literal_repr` writes such values back.
+
+    :param text: the expression
+    :return: its value
+    """
+    try:
+        tree = ast.parse(text.strip(), mode="eval")
+    except SyntaxError as error:
+        raise ValueError(f"{text!r} is not a Python expression ({error.msg})") from None
+    return _literal(tree.body)
+
+
+def literal_repr(value: Any) -> str:
+    """The expression :func:`literal_value` reads back as ``value`` (``config.yml`` keeps kwargs this way)."""
+    if isinstance(value, dict):
+        if all(isinstance(key, str) and key.isidentifier() for key in value):
+            return "dict(" + ", ".join(f"{key}={literal_repr(item)}" for key, item in value.items()) + ")"
+        return "{" + ", ".join(f"{literal_repr(key)}: {literal_repr(item)}" for key, item in value.items()) + "}"
+    if isinstance(value, list):
+        return "[" + ", ".join(literal_repr(item) for item in value) + "]"
+    if isinstance(value, tuple):
+        items = [literal_repr(item) for item in value]
+        return "(" + ", ".join(items) + ("," if len(items) == 1 else "") + ")"
+    if isinstance(value, type):
+        for prefix, module in CLASS_MODULES.items():
+            if getattr(module, value.__name__, None) is value:
+                return f"{prefix}.{value.__name__}"
+        raise ValueError(f"{value!r} cannot be recorded in config.yml: only classes of torch.nn and torch.optim can.")
+    if isinstance(value, np.generic):
+        value = value.item()
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return repr(value)
+    raise ValueError(f"{value!r} cannot be recorded in config.yml: use literals, dicts, lists and torch classes.")
 
 
 # --------------------------------------------------------------------------------- hyperparameters
@@ -147,12 +237,12 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any], source: str = "the
 
 
 def parse_kwargs(key: str, value: Any) -> dict[str, Any]:
-    """A ``dict(...)`` string of the YAML (rl-zoo format) as a dict; ``nn`` and ``th`` are in scope."""
+    """A ``dict(...)`` string of the YAML (rl-zoo format) as a dict, read by :func:`literal_value`."""
     if isinstance(value, str):
         try:
-            value = eval(value, {"nn": nn, "th": th, "np": np})
-        except Exception as error:
-            raise ValueError(f"Malformed {key} {value!r}: {type(error).__name__}: {error}") from error
+            value = literal_value(value)
+        except ValueError as error:
+            raise ValueError(f"Malformed {key} {value!r}: {error}") from None
     if value is None:
         return {}
     if not isinstance(value, dict):
@@ -301,6 +391,35 @@ def _yaml_safe(value: Any) -> Any:
     return repr(value)
 
 
+def recorded_hyperparams(hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """The hyperparameters as ``config.yml`` keeps them: kwargs dicts as :func:`literal_repr` strings, so that
+    ``-i`` reads them back with :func:`literal_value` (classes included)."""
+    out = dict(hyperparams)
+    for key in ("policy_kwargs", "replay_buffer_kwargs"):
+        if isinstance(out.get(key), dict):
+            out[key] = literal_repr(out[key])
+    return out
+
+
+def _read_config(path: Path) -> dict[str, Any]:
+    """A run's ``config.yml`` (safe YAML: no Python objects)."""
+    try:
+        config = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        raise ValueError(f"{path} is not valid YAML ({error}).") from None
+    if not isinstance(config, dict) or not isinstance(config.get("hyperparams", {}), dict):
+        raise ValueError(f"{path} is not a zoo run's config.yml (a mapping with 'hyperparams').")
+    return config
+
+
+def _defer_sigint() -> Callable[[], None]:
+    """Ignore further Ctrl-C (a second one must not cut the model's save short); returns the undo."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return lambda: signal.signal(signal.SIGINT, previous)
+
+
 def _copy_previous_episodes(previous_dir: Path, run_dir: Path, up_to_timesteps: int) -> tuple[int, float]:
     """Start a resumed run's ``episodes.csv`` with the trained agent's rows up to its step counter."""
     path = previous_dir / "episodes.csv"
@@ -321,7 +440,7 @@ class TrainResult:
     """
     :param run_dir: the run folder
     :param model: the trained model (its envs closed)
-    :param completed: training ran to its end (``training_complete.json`` written)
+    :param completed: training ran to its end (``training_complete.json`` written), else interrupted
     :param metrics: the last evaluation's aggregate (``None`` when interrupted)
     """
 
@@ -329,6 +448,11 @@ class TrainResult:
     model: BaseAlgorithm
     completed: bool
     metrics: dict[str, float] | None
+
+    @property
+    def exit_status(self) -> int:
+        """The command's exit status: 0, or :data:`EXIT_INTERRUPTED` after Ctrl-C."""
+        return 0 if self.completed else EXIT_INTERRUPTED
 
 
 def _seed(args: argparse.Namespace, n_envs: int) -> int:
@@ -351,8 +475,7 @@ def train(args: argparse.Namespace) -> TrainResult:
     """
     spec: AlgoSpec = get_algo(args.algo)
     get_env_factory(args.env)  # an unknown env id fails before anything is written
-    if args.num_threads > 0:
-        th.set_num_threads(args.num_threads)
+    zoo_utils.set_num_threads(args.num_threads)
 
     base, previous_dir = None, None
     if args.trained_agent:
@@ -361,7 +484,7 @@ def train(args: argparse.Namespace) -> TrainResult:
         previous_dir = Path(args.trained_agent).parent
         if (previous_dir / "config.yml").is_file():
             # The trained agent's own settings (env kwargs included), so that it resumes on the same task.
-            base = yaml.safe_load((previous_dir / "config.yml").read_text()).get("hyperparams")
+            base = _read_config(previous_dir / "config.yml").get("hyperparams")
     hyperparams, source = resolve_hyperparams(
         args.algo, args.env, args.conf_file, args.hyperparams, args.env_kwargs, base=base
     )
@@ -378,11 +501,13 @@ def train(args: argparse.Namespace) -> TrainResult:
         raise ValueError(f"No n_timesteps in {source}; pass -n.")
     seed = _seed(args, n_envs)
     env_kwargs = hyperparams["env_kwargs"]
+    recorded = recorded_hyperparams(hyperparams)
+    env_fn = make_env_fn(args.env, env_kwargs)
+    zoo_utils.check_env(spec, env_fn)  # an unknown env kwarg or an unsupported space: no empty run folder
     if args.verbose > 0:
-        print(f"Hyperparameters from {source}:\n{yaml.safe_dump(_yaml_safe(hyperparams), sort_keys=True)}")
+        print(f"Hyperparameters from {source}:\n{yaml.safe_dump(_yaml_safe(recorded), sort_keys=True)}")
 
     run_dir = zoo_utils.new_run_dir(args.log_folder, args.algo, args.env)
-    env_fn = make_env_fn(args.env, env_kwargs)
     vec_env_cls = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}[args.vec_env]
     env = make_vec_env_for(spec, env_fn, n_envs, seed=seed, vec_env_cls=vec_env_cls, monitor_dir=str(run_dir))
     per_step = agents_per_step(spec, env)
@@ -413,7 +538,7 @@ def train(args: argparse.Namespace) -> TrainResult:
         "exp_id": int(run_dir.name.rsplit("_", 1)[1]),
         "seed": seed,
         "n_timesteps": n_timesteps,
-        "hyperparams": hyperparams,
+        "hyperparams": recorded,
         "hyperparams_source": source,
         "env_kwargs": env_kwargs,
         "fixed_kwargs": spec.fixed_kwargs,
@@ -424,7 +549,7 @@ def train(args: argparse.Namespace) -> TrainResult:
         "initial_num_timesteps": model.num_timesteps // per_step,
         "versions": package_versions(),
         **git_commit(),
-        "command": " ".join(getattr(sys, "orig_argv", sys.argv)),
+        "command": zoo_utils.command_line(),
     }
     (run_dir / "config.yml").write_text(yaml.safe_dump(_yaml_safe(config), sort_keys=False))
     if args.verbose > 0:
@@ -451,32 +576,33 @@ def train(args: argparse.Namespace) -> TrainResult:
         learn_kwargs["log_interval"] = args.log_interval
     start_timesteps = model.num_timesteps
     completed = False
+    allow_sigint = None
     start = time.perf_counter()
     try:
         model.learn(n_timesteps * per_step, callback=callbacks, reset_num_timesteps=not args.trained_agent,
                     tb_log_name=args.algo, **learn_kwargs)  # fmt: skip
         completed = True
     except KeyboardInterrupt:
-        print("Interrupted: saving the model; training_complete.json is not written.")
+        allow_sigint = _defer_sigint()
+        print("Interrupted: saving the model (further Ctrl-C ignored until saved); training_complete.json is "
+              "not written.", flush=True)  # fmt: skip
     finally:
         wall_time = time.perf_counter() - start
         for callback in callbacks:
             if not isinstance(callback, CheckpointCallback):
                 callback.on_training_end()  # flush and close the CSV files, also after Ctrl-C
-        for vec_env in (env, eval_callback.eval_env if eval_callback else None):
-            try:
-                if vec_env is not None:
-                    vec_env.close()
-            except EOFError:
-                pass
+        zoo_utils.close_vec_env(env)
+        zoo_utils.close_vec_env(eval_callback.eval_env if eval_callback else None)
 
     # An explicit suffix: SB3 adds none to names with a dot (module:factory env ids).
     model.save(run_dir / f"{env_name(args.env)}.zip")
     if args.save_replay_buffer and hasattr(model, "save_replay_buffer"):
         model.save_replay_buffer(run_dir / "replay_buffer.pkl")
     if args.verbose > 0:
-        print(f"Saved the model to {run_dir / env_name(args.env)}.zip")
+        print(f"Saved the model to {run_dir / env_name(args.env)}.zip", flush=True)
     if not completed:
+        if allow_sigint is not None:
+            allow_sigint()
         return TrainResult(run_dir, model, False, None)
 
     metrics = eval_callback.last_aggregate if eval_callback is not None else None
@@ -512,10 +638,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("-tb", "--tensorboard-log", nargs="?", const="", default=None,
                         help="TensorBoard events: in the run folder (no value) or under FOLDER/<env>/")
     parser.add_argument("-i", "--trained-agent", type=str, default="",
-                        help="resume from this model .zip (step counter continues; its replay buffer is loaded)")
+                        help="resume from this model .zip (step counter continues; its replay buffer is loaded). "
+                             "The model and buffer are pickles: load only files you trust")
     parser.add_argument("-n", "--n-timesteps", type=int, default=-1,
                         help="environment steps (further steps with -i); default: the YAML's n_timesteps")
-    parser.add_argument("--num-threads", type=int, default=-1, help="torch threads (-1: torch's default)")
+    zoo_utils.add_num_threads_argument(parser)
     parser.add_argument("--log-interval", type=int, default=-1, help="log every N episodes/rollouts (-1: default)")
     parser.add_argument("--eval-freq", type=int, default=25_000,
                         help="evaluate every N environment steps (<= 0: only a final evaluation)")
@@ -553,4 +680,9 @@ def main(argv: list[str] | None = None) -> TrainResult | Any:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        result = main()
+    except KeyboardInterrupt:  # before or after training (building the envs, a search): nothing to save
+        print("Interrupted.", file=sys.stderr)
+        sys.exit(EXIT_INTERRUPTED)
+    sys.exit(result.exit_status if isinstance(result, TrainResult) else 0)

@@ -26,10 +26,15 @@ counts agent transitions, ``n_agents`` per environment step, and is divided by `
 
 from __future__ import annotations
 
+import argparse
 import csv
 import functools
 import importlib
+import multiprocessing
 import os
+import re
+import signal
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -42,7 +47,7 @@ from rl_zoo3.utils import get_latest_run_id
 from stable_baselines3 import DDPG
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from sb3_pemaddpg import MADDPG, PEMADDPG, ParallelEnvToGymEnv, make_stacked_vec_env
 from sb3_pemaddpg.agents_as_envs import AgentsVecEnv, make_agents_vec_env
@@ -105,10 +110,7 @@ ALGOS: dict[str, AlgoSpec] = {
 }
 
 #: Env ids the zoo knows by name; any other id must be ``module:factory`` (a PettingZoo parallel env factory).
-ENVS: dict[str, str] = {
-    "urban_inspection_v0": "urban_uav.urban_inspection_v0:parallel_env",
-    "urban_inspection_v1": "urban_uav.urban_inspection_v1:parallel_env",
-}
+ENVS: dict[str, str] = {"urban_inspection_v0": "urban_uav.urban_inspection_v0:parallel_env"}
 
 
 def get_algo(algo: str) -> AlgoSpec:
@@ -177,6 +179,8 @@ def make_vec_env_for(
     :param monitor_dir: folder of the Monitor CSV files (``None``: none written)
     :return: the VecEnv
     """
+    if vec_env_cls is SubprocVecEnv:
+        env_fn = _IgnoreSigintInWorker(env_fn)
     if spec.env_kind == "agents":
         monitor_path = None if monitor_dir is None else os.path.join(monitor_dir, "0")
         return make_agents_vec_env(
@@ -187,11 +191,97 @@ def make_vec_env_for(
                                 monitor_dir=monitor_dir)  # fmt: skip
 
 
+def check_env(spec: AlgoSpec, env_fn: Callable[[], ParallelEnv]) -> None:
+    """
+    Build one env as training would and close it, so that a bad env kwarg or an unsupported space fails
+    before anything is written (the run folder is made only after this).
+
+    :param spec: the algorithm's registry entry
+    :param env_fn: builds one PettingZoo parallel env
+    """
+    make_vec_env_for(spec, env_fn).close()
+
+
+class _IgnoreSigintInWorker:
+    """
+    An env factory that makes the ``SubprocVecEnv`` worker calling it ignore SIGINT: a terminal's Ctrl-C
+    reaches the whole process group, and a worker that dies of it breaks the pipe the parent still needs
+    to shut the envs down (``ConnectionResetError``, model not saved). The parent handles the interrupt.
+
+    :param env_fn: builds one env
+    """
+
+    def __init__(self, env_fn: Callable[[], Any]):
+        self.env_fn = env_fn
+
+    def __call__(self) -> Any:
+        if multiprocessing.parent_process() is not None:  # never in the main process (DummyVecEnv)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        return self.env_fn()
+
+
+def close_vec_env(env: VecEnv | None, timeout: float = 30.0) -> None:
+    """
+    Close a VecEnv, also one that an interrupt left inside ``SubprocVecEnv.step_wait``: there some replies
+    may already have been read, and ``close()`` would wait forever for them; read only those pending.
+
+    :param env: the VecEnv (``None``: nothing to do)
+    :param timeout: seconds to wait for the pending replies, all workers together
+    """
+    if env is None:
+        return
+    base = env.unwrapped
+    if isinstance(base, SubprocVecEnv) and base.waiting and not base.closed:
+        deadline = time.monotonic() + timeout
+        for remote in base.remotes:
+            if remote.poll(max(deadline - time.monotonic(), 0.0)):
+                remote.recv()
+        base.waiting = False
+    env.close()
+
+
 def agents_per_step(spec: AlgoSpec, env: VecEnv) -> int:
     """How many SB3 timesteps one environment step is: ``n_agents`` for agents-as-envs, else 1."""
     if spec.env_kind == "agents":
         return env.unwrapped.n_agents  # type: ignore[attr-defined]
     return 1
+
+
+# ---------------------------------------------------------------------------------- command line
+def add_num_threads_argument(parser: argparse.ArgumentParser) -> None:
+    """``--num-threads``, default 1: see :func:`set_num_threads`."""
+    parser.add_argument("--num-threads", type=int, default=1,
+                        help="torch threads of this process (default 1: the zoo's small networks run fastest on "
+                             "one, and several slow down many times over when another process holds a core; "
+                             "0 or -1: torch's default)")  # fmt: skip
+
+
+def set_num_threads(num_threads: int) -> None:
+    """
+    :param num_threads: torch threads (``<= 0``: leave torch's default, one per core)
+    """
+    if num_threads > 0:
+        import torch as th
+
+        th.set_num_threads(num_threads)
+
+
+#: ``scheme://user:password@`` in a URL; the password runs to the last ``@`` before a space, so that one
+#: with an unencoded ``@`` is hidden whole.
+_URL_PASSWORD = re.compile(r"(?P<head>[A-Za-z][A-Za-z0-9+.\-]*://[^:/@\s]*):\S*@")
+
+
+def redact_credentials(text: str) -> str:
+    """
+    ``text`` with the password of every URL in it replaced by ``***`` (``postgresql://u:***@host/db``),
+    for anything that is recorded: reports, study attributes, ``config.yml``, logs, printed commands.
+    """
+    return _URL_PASSWORD.sub(r"\g<head>:***@", text)
+
+
+def command_line() -> str:
+    """This process's command line as it is recorded, credentials redacted."""
+    return redact_credentials(" ".join(getattr(sys, "orig_argv", sys.argv)))
 
 
 # -------------------------------------------------------------------------------------------- runs
