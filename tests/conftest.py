@@ -1,6 +1,7 @@
 """Shared test set-up."""
 
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -51,3 +52,23 @@ def wait_until() -> Callable[..., None]:
             time.sleep(0.1)
 
     return wait
+
+
+def default_sigint() -> None:
+    """
+    ``preexec_fn`` of a subprocess that a test interrupts: a shell without job control starts background
+    jobs (pytest among them) with SIGINT ignored, and the child would inherit that.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def processes_mentioning(text: str) -> list[int]:
+    """The live processes whose command line contains ``text`` (Linux: from /proc)."""
+    found = []
+    for entry in os.listdir("/proc"):
+        try:
+            if entry.isdigit() and text in open(f"/proc/{entry}/cmdline").read():
+                found.append(int(entry))
+        except OSError:
+            pass
+    return found

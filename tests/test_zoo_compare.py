@@ -8,8 +8,11 @@ grid through the real scripts.
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import math
+import os
+import signal
 import subprocess
 import sys
 from collections.abc import Sequence
@@ -17,8 +20,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SAFETY_TIMEOUT_S, default_sigint, processes_mentioning
 
-from compare import ENV_ID, REPO_ROOT, ZOO_DIR, build_grid, main, parse_args
+from compare import (
+    BUDGET_FILE,
+    DONE_FILE,
+    ENV_ID,
+    EVAL_FILE,
+    REPO_ROOT,
+    ZOO_DIR,
+    _job_budget,
+    build_grid,
+    main,
+    parse_args,
+)
 from report import convergence_episode, mean_std, moving_average
 
 # ------------------------------------------------------------------------------------------ statistics
@@ -292,3 +307,48 @@ def test_tiny_grid_through_the_real_scripts(tmp_path):
     again = subprocess.run(argv, cwd=REPO_ROOT, capture_output=True, text=True, timeout=120)
     assert again.returncode == 0, again.stdout + again.stderr
     assert "3 runs, 3 already complete" in again.stdout and again.stdout.count(": skipped") == 3
+
+
+def test_a_real_sigint_cancels_queued_runs_stops_live_ones_and_a_rerun_resumes(tmp_path, wait_until):
+    # A budget no run finishes: the interrupt is what ends it. Seed 2 is complete already, seed 1 queued.
+    options = ["--output-dir", str(tmp_path), "--algos", "maddpg", "--seeds", "0", "1", "2", "-n", "10000000",
+               "--eval-episodes", "1", "--n-jobs", "1", "--env-kwargs", "max_steps:50", "--train-eval-freq", "0",
+               "-params", "learning_starts:20", "batch_size:16", "buffer_size:1000",
+               "policy_kwargs:dict(net_arch=[8])"]  # fmt: skip
+    args = parse_args(options)
+    first, queued, done = build_grid(args).jobs
+    (done.log_folder / "maddpg" / f"{ENV_ID}_1").mkdir(parents=True)
+    (done.log_folder / "maddpg" / f"{ENV_ID}_1" / DONE_FILE).write_text("{}")
+    done.eval_dir.mkdir(parents=True)
+    (done.eval_dir / EVAL_FILE).write_text("{}")
+    (done.log_folder / BUDGET_FILE).write_text(json.dumps(_job_budget(done, args)))
+    run_dir = first.log_folder / "maddpg" / f"{ENV_ID}_1"
+    model = run_dir / f"{ENV_ID}.zip"
+
+    def training(fresh: bool) -> bool:
+        # An episode logged by a run that has not saved a model yet (a rerun trains the partial run again).
+        episodes = run_dir / "episodes.csv"
+        return episodes.is_file() and len(episodes.read_text().splitlines()) >= 2 and not (fresh and model.exists())
+
+    for attempt in ("first", "rerun"):
+        log = tmp_path / f"compare_{attempt}.log"
+        with open(log, "w") as out:
+            process = subprocess.Popen([sys.executable, str(ZOO_DIR / "compare.py"), *options], cwd=REPO_ROOT,
+                                       stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
+                                       preexec_fn=default_sigint)  # fmt: skip
+        try:
+            wait_until(functools.partial(training, attempt == "rerun"), process, "training of the first run", log)
+            os.killpg(process.pid, signal.SIGINT)  # a terminal's Ctrl-C
+            assert process.wait(timeout=SAFETY_TIMEOUT_S) == 130, log.read_text()
+        finally:
+            if process.poll() is None:
+                process.kill()
+        output = log.read_text()
+        assert "3 runs, 1 already complete" in output, output
+        assert "Interrupted: 2 queued run(s) cancelled, 1 live run(s) stopping" in output, output
+        assert "Traceback" not in output and not (tmp_path / "report.md").exists()
+        # The live run was stopped, not left behind, and it saved its model; the queued one never started.
+        assert processes_mentioning(str(first.log_folder)) == []
+        assert "Interrupted: saving the model" in (first.log_folder / "train.log").read_text()
+        assert model.is_file() and not (run_dir / DONE_FILE).exists()
+        assert not queued.log_folder.exists()

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from conftest import SAFETY_TIMEOUT_S
+from conftest import SAFETY_TIMEOUT_S, default_sigint
 
 import train
 import zoo_utils
@@ -115,11 +115,6 @@ def _group(pgid: int) -> list[int]:
     return members
 
 
-def _default_sigint() -> None:
-    # A shell without job control starts background jobs with SIGINT ignored; the run must get the default.
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 @pytest.mark.parametrize(("vec_env", "target"), [("dummy", "group"), ("subproc", "group"), ("subproc", "parent")])
 def test_a_real_sigint_saves_the_model_and_exits_130(vec_env, target, tmp_path, wait_until):
     """
@@ -131,7 +126,7 @@ def test_a_real_sigint_saves_the_model_and_exits_130(vec_env, target, tmp_path, 
     with open(log, "w") as out:
         process = subprocess.Popen([sys.executable, str(REPO / "zoo" / "train.py"), *argv], cwd=tmp_path, stdout=out,
                                    stderr=subprocess.STDOUT, start_new_session=True,
-                                   preexec_fn=_default_sigint)  # fmt: skip
+                                   preexec_fn=default_sigint)  # fmt: skip
     episodes = tmp_path / "maddpg" / "urban_inspection_v0_1" / "episodes.csv"
 
     def logged() -> int:
