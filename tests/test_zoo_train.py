@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch as th
 import yaml
 from conftest import SAFETY_TIMEOUT_S, default_sigint
 
@@ -210,6 +211,42 @@ def test_bad_input_fails_early_naming_it(case, match, tmp_path):
     with pytest.raises(ValueError, match=match):
         train.main(args)
     assert not (tmp_path / "logs").exists()  # nothing was written
+
+
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        (["--env-kwargs", "max_stepz:10"], "max_stepz"),
+        (["--env", "mpe2.simple_spread_v3:parallel_env", "--env-kwargs", "continuous_actions:False"], "Discrete"),
+    ],
+)
+def test_bad_env_input_fails_before_the_run_folder_is_made(extra, match, tmp_path):
+    with pytest.raises((ValueError, TypeError), match=match):
+        train.main(["--algo", "maddpg", "-n", "10", "-f", str(tmp_path / "logs"), "--verbose", "0", *extra])
+    assert not (tmp_path / "logs").exists()  # no empty run folder
+
+
+def test_resume_reads_the_config_as_data_never_as_code(tmp_path):
+    params = ["policy_kwargs:dict(net_arch=[8], activation_fn=nn.Tanh)", "buffer_size:1000", "batch_size:16",
+              "learning_starts:20"]  # fmt: skip
+    common = ["--algo", "maddpg", "-f", str(tmp_path), "--seed", "0", "--verbose", "0", "--eval-freq", "-1",
+              "--eval-episodes", "1", *ENV_KWARGS]  # fmt: skip
+    first = train.main([*common, "-n", "60", "-params", *params])
+    config_path = first.run_dir / "config.yml"
+    config = yaml.safe_load(config_path.read_text())
+    # Classes are kept by name in a string that resume reads back as a literal.
+    assert config["hyperparams"]["policy_kwargs"] == "dict(net_arch=[8], activation_fn=nn.Tanh)"
+    model_zip = str(first.run_dir / "urban_inspection_v0.zip")
+    resumed = train.main([*common, "-n", "20", "-i", model_zip])
+    assert resumed.model.policy_kwargs["activation_fn"] is th.nn.Tanh
+
+    # A planted expression is refused, not run (eval() would have created the file).
+    planted = tmp_path / "planted"
+    config["hyperparams"]["policy_kwargs"] = f"__import__('pathlib').Path({str(planted)!r}).touch() or dict()"
+    config_path.write_text(yaml.safe_dump(config))
+    with pytest.raises(ValueError, match="Malformed policy_kwargs"):
+        train.main([*common, "-n", "20", "-i", model_zip])
+    assert not planted.exists()
 
 
 def test_malformed_command_line_value_names_it(capsys):
