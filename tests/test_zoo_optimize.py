@@ -7,22 +7,25 @@ prints one), against PostgreSQL; with ``CI=true`` a missing server is an error, 
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
 import sys
-import time
 import uuid
 from pathlib import Path
 
 import numpy as np
 import optuna
 import pytest
+from conftest import SAFETY_TIMEOUT_S
 from optuna.trial import TrialState
+from sqlalchemy.engine import make_url
 
 import hyperparams_opt
 import optimize
 import train
+import zoo_utils
 from sb3_pemaddpg.probe_envs import TargetActionProbe
 
 REPO = Path(__file__).resolve().parent.parent
@@ -203,22 +206,28 @@ def storage_url(request, tmp_path):
     yield url  # an unreachable server fails the test below, it is not skipped
 
 
+def zoo_env(storage: str) -> dict[str, str]:
+    """A subprocess's environment: the storage URL in ``SB3_PEMADDPG_STORAGE``, never in its argv."""
+    return {**os.environ, optimize.STORAGE_ENV: storage, "PYTHONPATH": str(REPO / "zoo"), "MPLBACKEND": "Agg"}
+
+
 def worker(storage: str, study: str, log_folder: Path, total: int, steps: int = 300,
-           own_trials: int | None = None) -> subprocess.Popen:  # fmt: skip
+           own_trials: int | None = None, trials_folder: Path | None = None) -> subprocess.Popen:  # fmt: skip
     # A grid far larger than the budget: tiny networks for every trial, and never exhausted.
     taus = ",".join(f"{0.001 * (i + 1):.3f}" for i in range(50))
     budget = ["--max-total-trials", str(total)] if own_trials is None else ["--n-trials", str(own_trials)]
-    argv = search_argv(log_folder, "--storage", storage, "--study-name", study, *budget,
+    keep = ["--optimization-log-path", str(trials_folder)] if trials_folder is not None else []
+    argv = search_argv(log_folder, "--study-name", study, *budget, *keep,
                        "--sampler", "grid", "--grid", f"tau={taus}", "--pruner", "none", "--n-evaluations", "1",
                        "--num-threads", "1", "--heartbeat-interval", "1", "--heartbeat-grace-period", "4",
                        "-params", "policy_kwargs:dict(net_arch=[16])", "batch_size:32", steps=steps)  # fmt: skip
-    env = {**os.environ, "PYTHONPATH": str(REPO / "zoo"), "MPLBACKEND": "Agg"}
-    return subprocess.Popen([sys.executable, str(REPO / "zoo" / "train.py"), *argv], env=env, cwd=log_folder,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
+    return subprocess.Popen([sys.executable, str(REPO / "zoo" / "train.py"), *argv], env=zoo_env(storage),
+                            cwd=log_folder, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
 
 
-def finish(process: subprocess.Popen, timeout: float = 60) -> None:
-    out, _ = process.communicate(timeout=timeout)
+def finish(process: subprocess.Popen) -> None:
+    # No deadline of its own (a loaded machine is slow, not wrong): SAFETY_TIMEOUT_S only stops a hang.
+    out, _ = process.communicate(timeout=SAFETY_TIMEOUT_S)
     assert process.returncode == 0, out[-3000:]
 
 
@@ -247,30 +256,32 @@ def test_two_worker_processes_share_one_study(storage_url, tmp_path):
             optuna.delete_study(study_name=name, storage=storage_url)
 
 
-def test_a_worker_killed_mid_trial_leaves_the_study_usable(storage_url, tmp_path):
+def test_a_worker_killed_mid_trial_leaves_the_study_usable(storage_url, tmp_path, wait_until):
     name = f"kill_{uuid.uuid4().hex[:8]}"
     total = 5
-    victim = worker(storage_url, name, tmp_path, total, steps=700)
+    victim = worker(storage_url, name, tmp_path, total, steps=700, trials_folder=tmp_path / "victim")
     # The survivor runs two trials of its own, so the restarted worker surely finds work left.
     survivor = worker(storage_url, name, tmp_path, total, steps=700, own_trials=2)
-    rejoined = None
+    rejoined, running = None, []
+
+    def victim_is_training() -> bool:
+        # Its trial is RUNNING and the trial's evaluation callback has started (training has begun).
+        try:
+            trials = optuna.load_study(study_name=name, storage=storage_url).get_trials(deepcopy=False)
+        except KeyError:  # the study is not created yet
+            return False
+        running[:] = [t for t in trials if t.state == TrialState.RUNNING
+                      and t.user_attrs.get("worker", "").endswith(f":{victim.pid}")]  # fmt: skip
+        return bool(running) and (tmp_path / "victim" / f"trial_{running[0].number}" / "eval_metrics.csv").is_file()
+
     try:
-        deadline, running = time.monotonic() + 40, None
-        while running is None and time.monotonic() < deadline:
-            time.sleep(0.2)
-            try:
-                trials = optuna.load_study(study_name=name, storage=storage_url).get_trials(deepcopy=False)
-            except KeyError:  # the study is not created yet
-                continue
-            running = next((t for t in trials if t.state == TrialState.RUNNING
-                            and t.user_attrs.get("worker", "").endswith(f":{victim.pid}")), None)  # fmt: skip
-        assert running is not None, "the victim never started a trial"
-        time.sleep(0.5)  # mid-trial: its training has begun
+        wait_until(victim_is_training, victim, "a trial of the victim in training")
         victim.send_signal(signal.SIGKILL)
-        victim.wait(timeout=10)
+        victim.wait(timeout=SAFETY_TIMEOUT_S)
+        running = running[0]
         rejoined = worker(storage_url, name, tmp_path, total, steps=700)
-        finish(survivor, timeout=90)
-        finish(rejoined, timeout=90)
+        finish(survivor)
+        finish(rejoined)
 
         study = optuna.load_study(study_name=name, storage=storage_url)
         trials = {t.number: t for t in study.get_trials(deepcopy=False)}
@@ -290,3 +301,75 @@ def test_a_worker_killed_mid_trial_leaves_the_study_usable(storage_url, tmp_path
                 process.kill()
         if storage_url.startswith("postgresql"):
             optuna.delete_study(study_name=name, storage=storage_url)
+
+
+# ------------------------------------------------------------------------------------------- secrets
+SECRET = "planted-Secret-7q"
+
+
+def test_redaction_hides_every_url_password(monkeypatch):
+    redact = zoo_utils.redact_credentials
+    assert redact("postgresql+psycopg2://optuna:pw@db:5432/o") == "postgresql+psycopg2://optuna:***@db:5432/o"
+    command = f"train.py --storage postgresql://u:{SECRET}@h/db --x=mysql://a:b@{SECRET}@h/ -n 5"
+    assert SECRET not in redact(command) and "--storage postgresql://u:***@h/db " in redact(command)
+    for unchanged in ("sqlite:////tmp/x.db", "postgresql://u@h/db", "http://host:80/path"):
+        assert redact(unchanged) == unchanged
+    # --storage, else the environment variable, else the log folder's SQLite file.
+    monkeypatch.delenv(optimize.STORAGE_ENV, raising=False)
+    assert optimize.storage_url(None, "logs") == optimize.default_storage_url("logs")
+    monkeypatch.setenv(optimize.STORAGE_ENV, "sqlite:///env.db")
+    assert optimize.storage_url(None, "logs") == "sqlite:///env.db"
+    assert optimize.storage_url("sqlite:///flag.db", "logs") == "sqlite:///flag.db"
+
+
+def test_the_storage_password_is_recorded_nowhere(storage_url, tmp_path, tmp_path_factory):
+    """A search, a --trial-id run and a sensitivity study: no written file and no study attribute holds it."""
+    if storage_url.startswith("postgresql"):
+        # The test server trusts local connections, so any password works; given on the command line too.
+        url = make_url(storage_url).set(password=SECRET).render_as_string(hide_password=False)
+        on_command_line = ["--storage", url]
+    else:
+        # SQLite holds no password: the secret is in the path of a URL that only the environment gives.
+        (tmp_path / SECRET).mkdir()
+        url, on_command_line = f"sqlite:///{tmp_path / SECRET / 'study.db'}", []
+    name = f"secret_{uuid.uuid4().hex[:8]}"
+    logs = tmp_path / "logs"
+    tiny = ["-params", "policy_kwargs:dict(net_arch=[16])", "batch_size:32", "learning_rate:0.0001"]
+    train_py, sensitivity_py = str(REPO / "zoo" / "train.py"), str(REPO / "zoo" / "sensitivity.py")
+    commands = [
+        [train_py, *search_argv(logs, *on_command_line, "--study-name", name, "--n-trials", "1", "--pruner", "none",
+                                "--optimization-log-path", str(logs / "trials"), *tiny)],
+        [train_py, "--algo", "maddpg", "--env", PROBE, "-n", "100", "-f", str(logs / "runs"), "--verbose", "0",
+         "--eval-freq", "-1", "--eval-episodes", "1", *on_command_line, "--study-name", name, "--trial-id", "0"],
+        [sensitivity_py, "--algo", "maddpg", "--env", PROBE, "-n", "150", "--seeds", "0", "--params", "learning_rate",
+         "--values", "learning_rate=0.0001", "--eval-episodes", "1", "--output", str(logs / "sensitivity"), "-f",
+         str(logs), *on_command_line, "--study-name", f"{name}_sens", "--verbose", "1", *tiny],
+    ]  # fmt: skip
+    outputs = tmp_path_factory.mktemp("outputs")  # what the commands print, outside the folder grepped below
+    try:
+        for i, command in enumerate(commands):
+            done = subprocess.run([sys.executable, *command], env=zoo_env(url), cwd=tmp_path, capture_output=True,
+                                  text=True, timeout=SAFETY_TIMEOUT_S)  # fmt: skip
+            (outputs / f"{i}.log").write_text(done.stdout + done.stderr)
+            assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
+            if on_command_line:  # printed logs: redacted (SQLite's path is no credential and may be printed)
+                assert SECRET not in done.stdout + done.stderr
+        assert (logs / "runs" / "maddpg" / f"{train.env_name(PROBE)}_1" / "config.yml").is_file()
+        assert (logs / "sensitivity" / "report.md").is_file() and (logs / "maddpg" / f"optuna_{name}").is_dir()
+        written = [path for path in tmp_path.rglob("*") if path.is_file()]
+        assert len(written) > 10
+        leaks = [str(path) for path in written if SECRET.encode() in path.read_bytes()]
+        assert leaks == []
+        for study_name in (name, f"{name}_sens"):
+            study = optuna.load_study(study_name=study_name, storage=url)
+            attributes: list = [study.user_attrs]
+            attributes += [a for t in study.get_trials(deepcopy=False) for a in (t.user_attrs, t.system_attrs)]
+            assert SECRET not in json.dumps(attributes, default=str)
+            assert "python" in study.user_attrs["command"]
+    finally:
+        if storage_url.startswith("postgresql"):
+            for study_name in (name, f"{name}_sens"):
+                try:
+                    optuna.delete_study(study_name=study_name, storage=url)
+                except KeyError:
+                    pass
