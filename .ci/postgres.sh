@@ -27,9 +27,21 @@ find_bindir() {
 }
 
 if ! bindir="$(find_bindir)"; then
-    log "no PostgreSQL server found; installing Debian's postgresql"
     sudo=""
-    if [ "$(id -u)" != 0 ]; then sudo="sudo"; fi
+    if [ "$(id -u)" != 0 ]; then
+        # Without root, only a sudo that needs no password can install it (CI must not hang on a prompt).
+        if command -v sudo >/dev/null && sudo -n true 2>/dev/null; then
+            sudo="sudo -n"
+        else
+            log "no PostgreSQL server found, and neither root nor password-less sudo to install it: none started"
+            exit 1
+        fi
+    fi
+    if ! command -v apt-get >/dev/null; then
+        log "no PostgreSQL server found and no apt-get to install Debian's postgresql: none started"
+        exit 1
+    fi
+    log "no PostgreSQL server found; installing Debian's postgresql"
     $sudo apt-get update -qq >&2
     DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq postgresql >&2
     bindir="$(find_bindir)" || { log "postgresql installed but initdb/pg_ctl not found"; exit 1; }
@@ -40,7 +52,10 @@ as_owner() {
     if [ "$(id -u)" = 0 ]; then runuser -u postgres -- "$@"; else "$@"; fi
 }
 owner="$(id -un)"
-if [ "$(id -u)" = 0 ]; then owner=postgres; fi
+if [ "$(id -u)" = 0 ]; then
+    owner=postgres
+    id postgres >/dev/null 2>&1 || { log "running as root needs a 'postgres' user to own the server: none started"; exit 1; }
+fi
 
 ready() { "$bindir/pg_isready" -q -h 127.0.0.1 -p "$port" 2>/dev/null || pg_isready -q -h 127.0.0.1 -p "$port"; }
 
