@@ -137,7 +137,8 @@ class MultiAgentReplayBuffer(ReplayBuffer):
             self.rewards[batch_inds, env_indices],
             weights.astype(np.float32).reshape(-1, 1),
         )
-        tensors = tuple(self.to_torch(array) for array in data)
+        # The fancy indexing above already made fresh arrays: share their memory instead of copying again.
+        tensors = tuple(th.from_numpy(np.ascontiguousarray(array)).to(self.device) for array in data)
         return MultiAgentReplayBufferSamples(*tensors, indices=batch_inds * self.n_envs + env_indices)
 
 
@@ -179,12 +180,10 @@ class SumTree:
             raise ValueError("Sum-tree values must be finite and non-negative.")
         nodes = leaves + self._n_leaves
         self.tree[nodes] = values
-        nodes = np.unique(nodes // 2)
-        while nodes[0] >= 1:
+        # Duplicate parents are harmless (each gets the same sum of its children), so no np.unique per level.
+        for _ in range(self._depth):
+            nodes //= 2
             self.tree[nodes] = self.tree[2 * nodes] + self.tree[2 * nodes + 1]
-            if nodes[0] == 1:
-                break
-            nodes = np.unique(nodes // 2)
 
     def find(self, prefix_sums: np.ndarray) -> np.ndarray:
         """

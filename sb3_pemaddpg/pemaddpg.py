@@ -8,7 +8,7 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, StopTrainingOnMaxEpisodes
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback, StopTrainingOnMaxEpisodes
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
@@ -16,10 +16,15 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import FloatSchedule, update_learning_rate
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_pemaddpg.buffers import MultiAgentReplayBuffer, PrioritizedMultiAgentReplayBuffer
+from sb3_pemaddpg.buffers import (
+    MultiAgentReplayBuffer,
+    MultiAgentReplayBufferSamples,
+    PrioritizedMultiAgentReplayBuffer,
+)
 from sb3_pemaddpg.env_adapter import is_stacked_vec_env, make_stacked_vec_env
 from sb3_pemaddpg.noise import AdaptiveGaussianNoise
 from sb3_pemaddpg.policies import AttentionPolicy, MlpPolicy, MultiAgentPolicy
+from sb3_pemaddpg.runtime import flush_denormals, pin_malloc_mmap_threshold
 
 SelfPEMADDPG = TypeVar("SelfPEMADDPG", bound="PEMADDPG")
 
@@ -87,12 +92,22 @@ class PEMADDPG(OffPolicyAlgorithm):
     :param noise_sigma_max: the upper bound of the adaptive scale
     :param noise_sigma_step: how much one episode moves the scale
     :param noise_success_window: adapt on the success rate of this many recent episodes instead of each one
+    :param noise_target_success_rate: with ``noise_success_window``, the success rate at or above which sigma
+        falls (lower it for tasks whose success rate starts near zero)
     :param action_noise: an SB3 ``ActionNoise`` to use instead of the Gaussian noise above (then
         ``adaptive_noise`` must be ``False``)
     :param replay_buffer_class: a replay buffer class to use instead of the multi-agent ones
     :param replay_buffer_kwargs: keyword arguments of the replay buffer
     :param optimize_memory_usage: SB3's memory-efficient buffer (not with prioritized replay)
     :param pad_spaces: pad agents' different observation/action sizes with SuperSuit
+    :param actor_preactivation_penalty: ``c`` of the actors' penalty ``c * sum_i mean(pre_i^2)`` on their
+        pre-Tanh outputs (openai/maddpg uses 1e-3): without it a saturated actor (Tanh' ~ 0) cannot move
+        off the bound of its action range. 0 turns it off
+    :param max_grad_norm: clip the critics' and the actors' gradient norms (each network as a whole) to
+        this value; ``None``: no clipping
+    :param flush_denormal: flush denormal floats to zero during ``learn()`` (see
+        :func:`~sb3_pemaddpg.runtime.flush_denormals`: Adam's moments of weights with zero gradients decay
+        into the slow subnormal range)
     :param n_episodes: the episode budget of ``learn()`` called without ``total_timesteps`` (the paper: 500)
     :param policy_kwargs: keyword arguments of the policy (``net_arch``, ``embed_dim``, ``n_heads``,
         ``share_actor_parameters``, ``share_critic_heads``, ``weights_init_std``, ...)
@@ -135,11 +150,15 @@ class PEMADDPG(OffPolicyAlgorithm):
         noise_sigma_max: float = 0.5,
         noise_sigma_step: float = 0.02,
         noise_success_window: int | None = None,
+        noise_target_success_rate: float = 0.5,
         action_noise: ActionNoise | None = None,
         replay_buffer_class: type[MultiAgentReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         optimize_memory_usage: bool = False,
         pad_spaces: bool = False,
+        actor_preactivation_penalty: float = 1e-3,
+        max_grad_norm: float | None = None,
+        flush_denormal: bool = True,
         n_episodes: int = 500,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -172,6 +191,10 @@ class PEMADDPG(OffPolicyAlgorithm):
             raise ValueError(f"per_beta must lie in [0, 1], got {per_beta}.")
         if n_episodes < 1:
             raise ValueError(f"n_episodes must be >= 1, got {n_episodes}.")
+        if actor_preactivation_penalty < 0:
+            raise ValueError(f"actor_preactivation_penalty must be >= 0, got {actor_preactivation_penalty}.")
+        if max_grad_norm is not None and not max_grad_norm > 0:
+            raise ValueError(f"max_grad_norm must be > 0 or None, got {max_grad_norm}.")
         if replay_buffer_class is None:
             replay_buffer_class = PrioritizedMultiAgentReplayBuffer if prioritized_replay else MultiAgentReplayBuffer
         replay_buffer_kwargs = dict(replay_buffer_kwargs or {})
@@ -208,12 +231,16 @@ class PEMADDPG(OffPolicyAlgorithm):
         self.prioritized_replay = prioritized_replay
         self.per_beta = per_beta
         self.n_episodes = n_episodes
+        self.actor_preactivation_penalty = actor_preactivation_penalty
+        self.max_grad_norm = max_grad_norm
+        self.flush_denormal = flush_denormal
         self.adaptive_noise = adaptive_noise
         self.exploration_noise: AdaptiveGaussianNoise | None = None
         if action_noise is None:
             self.exploration_noise = AdaptiveGaussianNoise(
-                noise_sigma, noise_sigma_min, noise_sigma_max, noise_sigma_step, adaptive_noise, noise_success_window
-            )
+                noise_sigma, noise_sigma_min, noise_sigma_max, noise_sigma_step, adaptive_noise, noise_success_window,
+                noise_target_success_rate,
+            )  # fmt: skip
         self._warned_no_success = False
         self.agent_ids: list[str] = []
         if self.env is not None:
@@ -262,12 +289,56 @@ class PEMADDPG(OffPolicyAlgorithm):
     def n_agents(self) -> int:
         return self.action_space.shape[0]  # type: ignore[index]
 
+    def _critic_loss(self, data: MultiAgentReplayBufferSamples) -> tuple[th.Tensor, th.Tensor]:
+        """
+        The critics' importance-weighted TD loss, with per-agent targets
+        ``y_i = r_i + gamma (1 - done) Q'_i(o', mu'(o'))`` from the target networks.
+
+        :param data: a mini-batch of joint transitions
+        :return: the loss (a scalar: the sum over agents of each agent's weighted mean squared TD error, so
+            every head gets its own gradient) and the detached TD errors, shape ``(batch, n_agents)``
+        """
+        with th.no_grad():
+            next_actions = self.actor_target(data.next_observations)
+            next_q = self.critic_target(data.next_observations, next_actions)
+            target_q = data.rewards + self.gamma * (1.0 - data.dones) * next_q
+        td_errors = self.critic(data.observations, data.actions) - target_q
+        return (data.weights * td_errors.pow(2)).mean(dim=0).sum(), td_errors.detach()
+
+    def _actor_loss(self, data: MultiAgentReplayBufferSamples) -> th.Tensor:
+        """
+        Every actor's deterministic policy gradient loss: ``-Q_i`` with agent i's action replaced by
+        ``mu_i(o_i)`` and the other agents' actions kept from the buffer, plus the pre-activation penalty
+        ``c * sum_i mean(pre_i^2)`` that keeps the Tanh outputs off their flat ends.
+
+        :param data: a mini-batch of joint transitions
+        :return: the loss, a scalar (summed over agents)
+        """
+        pre_activation = self.actor.pre_activation(data.observations)
+        q = self.critic.q_with_own_actions(data.observations, data.actions, th.tanh(pre_activation))
+        loss = -q.mean(dim=0).sum()
+        if self.actor_preactivation_penalty > 0:
+            loss = loss + self.actor_preactivation_penalty * pre_activation.pow(2).mean(dim=(0, 2)).sum()
+        return loss
+
+    def _step(self, loss: th.Tensor, optimizer: th.optim.Optimizer, params: list[th.nn.Parameter]) -> None:
+        """
+        One optimizer step on ``loss``'s gradient with respect to ``params`` only.
+
+        The gradient buffers are kept and overwritten (``set_to_none=False``, ``backward(inputs=...)``)
+        rather than allocated anew each step: fewer allocations per update.
+        """
+        optimizer.zero_grad(set_to_none=False)
+        loss.backward(inputs=params)
+        if self.max_grad_norm is not None:
+            th.nn.utils.clip_grad_norm_(params, self.max_grad_norm)
+        optimizer.step()
+
     def train(self, gradient_steps: int, batch_size: int = 128) -> None:
         """
-        Algorithm 1's update: sample (prioritized) joint transitions; per-agent targets
-        ``y_i = r_i + gamma (1 - done) Q'_i(o', mu'(o'))``; importance-weighted TD loss of every critic;
-        every actor's deterministic policy gradient with its own action replaced by ``mu_i(o_i)``; soft
-        target updates; new priorities from the per-agent TD errors.
+        Algorithm 1's update, ``gradient_steps`` times: sample (prioritized) joint transitions; one step of
+        the critics on :meth:`_critic_loss`, one of the actors on :meth:`_actor_loss`; soft target updates;
+        new priorities from the per-agent TD errors.
         """
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.actor.optimizer)
@@ -277,31 +348,17 @@ class PEMADDPG(OffPolicyAlgorithm):
         prioritized = isinstance(self.replay_buffer, PrioritizedMultiAgentReplayBuffer)
         if prioritized:
             self.replay_buffer.beta = self.per_beta + (1.0 - self.per_beta) * (1.0 - self._current_progress_remaining)
-        actor_params = list(self.actor.parameters())
+        actor_params, critic_params = list(self.actor.parameters()), list(self.critic.parameters())
         critic_losses, actor_losses = [], []
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            with th.no_grad():
-                next_actions = self.actor_target(data.next_observations)
-                next_q = self.critic_target(data.next_observations, next_actions)
-                target_q = data.rewards + self.gamma * (1.0 - data.dones) * next_q
-            td_errors = self.critic(data.observations, data.actions) - target_q  # (batch, n_agents)
-            # Sum over agents of each agent's weighted mean TD loss: every head gets its own gradient.
-            critic_loss = (data.weights * td_errors.pow(2)).mean(dim=0).sum()
-            self.critic.optimizer.zero_grad(set_to_none=True)
-            critic_loss.backward()
-            self.critic.optimizer.step()
-
-            own_actions = self.actor(data.observations)
-            actor_loss = -self.critic.q_with_own_actions(data.observations, data.actions, own_actions).mean(dim=0).sum()
-            # Gradients of the actors only: the critic's weights need none here.
-            for param, grad in zip(actor_params, th.autograd.grad(actor_loss, actor_params)):
-                param.grad = grad
-            self.actor.optimizer.step()
+            critic_loss, td_errors = self._critic_loss(data)
+            self._step(critic_loss, self.critic.optimizer, critic_params)
+            actor_loss = self._actor_loss(data)
+            self._step(actor_loss, self.actor.optimizer, actor_params)
             self.policy.soft_update_targets(self.tau)
-
             if prioritized:
-                self.replay_buffer.update_priorities(data.indices, td_errors.detach())  # type: ignore[union-attr]
+                self.replay_buffer.update_priorities(data.indices, td_errors)  # type: ignore[union-attr]
             critic_losses.append(critic_loss.item() / self.n_agents)
             actor_losses.append(actor_loss.item() / self.n_agents)
         self._n_updates += gradient_steps
@@ -324,8 +381,11 @@ class PEMADDPG(OffPolicyAlgorithm):
             unscaled_action = np.array([self.action_space.sample() for _ in range(n_envs)])
             scaled_action = self.policy.scale_action(unscaled_action)
         else:
-            unscaled_action, _ = self.predict(self._last_obs, deterministic=False)  # type: ignore[arg-type]
-            scaled_action = self.policy.scale_action(unscaled_action)
+            # The actors directly (SB3's `predict` unscales what is scaled again here): `_last_obs` is the
+            # stacked VecEnv's (n_envs, n_agents, obs_dim) batch, already normalized by any VecNormalize.
+            with th.inference_mode():
+                obs = th.as_tensor(self._last_obs, device=self.device, dtype=th.float32)
+                scaled_action = self.actor(obs).cpu().numpy()
             if self.exploration_noise is not None:
                 scaled_action = np.clip(scaled_action + self.exploration_noise(scaled_action.shape), -1, 1)
             elif action_noise is not None:
@@ -335,8 +395,10 @@ class PEMADDPG(OffPolicyAlgorithm):
     def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
         super()._update_info_buffer(infos, dones)
         # Only training rollouts reach this method (evaluation uses its own env and `predict`), so only
-        # training episodes adapt the noise.
+        # training episodes adapt the noise; the random warm-up's episodes say nothing of the actors.
         if dones is None or self.exploration_noise is None or not self.exploration_noise.adaptive:
+            return
+        if self.num_timesteps < self.learning_starts:
             return
         for info, done in zip(infos, dones):
             if not done:
@@ -425,15 +487,20 @@ class PEMADDPG(OffPolicyAlgorithm):
             elif isinstance(callback, list):
                 callback = CallbackList([*callback, stop])
             else:
-                callback = CallbackList([callback, stop]) if isinstance(callback, BaseCallback) else callback
-        return super().learn(
-            total_timesteps=total_timesteps,
-            callback=callback,
-            log_interval=log_interval,
-            tb_log_name=tb_log_name,
-            reset_num_timesteps=reset_num_timesteps,
-            progress_bar=progress_bar,
-        )
+                # A plain callable becomes SB3's ConvertCallback, as `learn` itself would make it.
+                callback = CallbackList(
+                    [callback if isinstance(callback, BaseCallback) else ConvertCallback(callback), stop]
+                )
+        pin_malloc_mmap_threshold()
+        with flush_denormals(self.flush_denormal):
+            return super().learn(
+                total_timesteps=total_timesteps,
+                callback=callback,
+                log_interval=log_interval,
+                tb_log_name=tb_log_name,
+                reset_num_timesteps=reset_num_timesteps,
+                progress_bar=progress_bar,
+            )
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "actor", "critic", "actor_target", "critic_target"]

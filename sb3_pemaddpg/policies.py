@@ -90,20 +90,34 @@ class EnsembleMLP(nn.Sequential):
             layers.append(output_activation())
         super().__init__(*layers)
         self.n_members = n_members
+        self.n_linear_modules = len(layers) - (output_activation is not None)
+
+    def pre_activation(self, x: th.Tensor) -> th.Tensor:
+        """
+        The output before the output activation.
+
+        :param x: as in :meth:`EnsembleLinear.forward`
+        :return: shape ``(n_members, batch, out_dim)``
+        """
+        for module in list(self)[: self.n_linear_modules]:
+            x = module(x)
+        return x
 
 
-def _per_agent(ensemble: EnsembleMLP, x: th.Tensor) -> th.Tensor:
+def _per_agent(ensemble: EnsembleMLP, x: th.Tensor, pre_activation: bool = False) -> th.Tensor:
     """
     Apply an ensemble with one member per agent (or one member shared by all) to per-agent inputs.
 
     :param ensemble: ``n_agents`` members, or a single shared member
     :param x: shape ``(n_agents, batch, dim)``
+    :param pre_activation: stop before the ensemble's output activation
     :return: shape ``(n_agents, batch, out_dim)``
     """
+    apply = ensemble.pre_activation if pre_activation else ensemble
     n_agents, batch = x.shape[:2]
     if ensemble.n_members == 1 and n_agents > 1:
-        return ensemble(x.reshape(1, n_agents * batch, -1)).reshape(n_agents, batch, -1)
-    return ensemble(x)
+        return apply(x.reshape(1, n_agents * batch, -1)).reshape(n_agents, batch, -1)
+    return apply(x)
 
 
 class MultiAgentActor(nn.Module):
@@ -135,12 +149,21 @@ class MultiAgentActor(nn.Module):
             1 if share_parameters else n_agents, obs_dim, net_arch, action_dim, activation_fn, nn.Tanh, weights_init_std
         )
 
+    def pre_activation(self, obs: th.Tensor) -> th.Tensor:
+        """
+        The actions before the output Tanh (what a saturation penalty acts on).
+
+        :param obs: shape ``(batch, n_agents, obs_dim)``
+        :return: shape ``(batch, n_agents, action_dim)``
+        """
+        return _per_agent(self.mu, obs.transpose(0, 1), pre_activation=True).transpose(0, 1)
+
     def forward(self, obs: th.Tensor) -> th.Tensor:
         """
         :param obs: shape ``(batch, n_agents, obs_dim)``
         :return: actions in ``[-1, 1]``, shape ``(batch, n_agents, action_dim)``
         """
-        return _per_agent(self.mu, obs.transpose(0, 1)).transpose(0, 1)
+        return th.tanh(self.pre_activation(obs))
 
 
 class MlpCentralCritic(nn.Module):

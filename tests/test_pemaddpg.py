@@ -207,7 +207,8 @@ def test_evaluation_episodes_do_not_adapt_the_noise(tmp_path):
     eval_env = make_stacked_vec_env(lambda: FixedOutcomeProbe(success=True))
     callback = EvalCallback(eval_env, eval_freq=10, n_eval_episodes=20, log_path=str(tmp_path), verbose=0)
     model.learn(20, callback=callback)  # 4 training episodes, 40 evaluation episodes
-    assert model.exploration_noise.sigma == pytest.approx(0.2 - 4 * 0.02)
+    # The first training episode ends at step 5, inside the random warm-up (learning_starts=10): not counted.
+    assert model.exploration_noise.sigma == pytest.approx(0.2 - 3 * 0.02)
     assert (tmp_path / "evaluations.npz").exists()
 
 
