@@ -21,6 +21,30 @@ urban_inspection_v0:
   noise_sigma_max: 0.5
   noise_sigma_step: 0.02
 
+# Task v1 (the learnable version): the paper's networks, learning rates, tau, batch and noise; changed to
+# learn at all on 1000-step episodes: gamma 0.99 (0.95^400 ~ 1e-9 hides the mission's end; v1's rewards
+# allow up to 0.9909), a 200 000-transition buffer and a 5 000-step random warm-up (20 000 and 128 hold
+# 20 and 0.1 episodes).
+urban_inspection_v1:
+  n_timesteps: 100000
+  policy: AttentionPolicy
+  policy_kwargs: "dict(net_arch=[256, 256])"
+  n_envs: 1
+  env_kwargs:
+    max_steps: 1000
+  learning_rate: 1.0e-4
+  critic_learning_rate: 2.0e-4
+  buffer_size: 200000
+  batch_size: 128
+  learning_starts: 5000
+  tau: 0.005
+  gamma: 0.99
+  noise_sigma: 0.2
+  noise_sigma_min: 0.02
+  noise_sigma_max: 0.5
+  noise_sigma_step: 0.02
+  actor_preactivation_penalty: 1.0e-3
+
 # Any other PettingZoo parallel env (module:factory): the same settings, shorter budget, no env kwargs.
 default:
   n_timesteps: 100000

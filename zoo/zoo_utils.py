@@ -110,7 +110,10 @@ ALGOS: dict[str, AlgoSpec] = {
 }
 
 #: Env ids the zoo knows by name; any other id must be ``module:factory`` (a PettingZoo parallel env factory).
-ENVS: dict[str, str] = {"urban_inspection_v0": "urban_uav.urban_inspection_v0:parallel_env"}
+ENVS: dict[str, str] = {
+    "urban_inspection_v0": "urban_uav.urban_inspection_v0:parallel_env",
+    "urban_inspection_v1": "urban_uav.urban_inspection_v1:parallel_env",
+}
 
 
 def get_algo(algo: str) -> AlgoSpec:
