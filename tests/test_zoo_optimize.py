@@ -265,14 +265,14 @@ def test_a_worker_killed_mid_trial_leaves_the_study_usable(storage_url, tmp_path
     rejoined, running = None, []
 
     def victim_is_training() -> bool:
-        # Its trial is RUNNING and the trial's evaluation callback has started (training has begun).
+        # Its trial is RUNNING and the trial's evaluation callback has made its folder (training has begun).
         try:
             trials = optuna.load_study(study_name=name, storage=storage_url).get_trials(deepcopy=False)
         except KeyError:  # the study is not created yet
             return False
         running[:] = [t for t in trials if t.state == TrialState.RUNNING
                       and t.user_attrs.get("worker", "").endswith(f":{victim.pid}")]  # fmt: skip
-        return bool(running) and (tmp_path / "victim" / f"trial_{running[0].number}" / "eval_metrics.csv").is_file()
+        return bool(running) and (tmp_path / "victim" / f"trial_{running[0].number}").is_dir()
 
     try:
         wait_until(victim_is_training, victim, "a trial of the victim in training")
