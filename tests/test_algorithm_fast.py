@@ -425,6 +425,14 @@ def test_sum_tree_update_and_find_match_brute_force(capacity):
         assert np.all(values[tree.find(queries)] > 0)
 
 
+def test_sum_tree_find_never_returns_an_empty_leaf_despite_rounding():
+    # Found by search: subtracting 0.24 + 0.04 in float leaves v above the last leaf's 0.56 at the top of
+    # the range, and only the empty-right-subtree guard keeps find() off the empty leaf 3.
+    tree = SumTree(3)
+    tree.update(np.arange(3), np.array([0.24, 0.04, 0.56]))
+    np.testing.assert_array_equal(tree.find(np.array([np.nextafter(tree.total, 0), 0.0, 0.25])), [2, 0, 1])
+
+
 def test_sum_tree_rejects_bad_values_and_capacity():
     for bad in (-1.0, np.nan, np.inf):
         with pytest.raises(ValueError):
