@@ -276,9 +276,7 @@ def make_agents_vec_env(
     """
     if n_copies < 1:
         raise ValueError(f"n_copies must be >= 1, got {n_copies}.")
-    vec_env = AgentsVecEnv(
-        [env_fn] * n_copies, agent_id=agent_id, global_state=global_state, pad_spaces=pad_spaces
-    )
+    vec_env = AgentsVecEnv([env_fn] * n_copies, agent_id=agent_id, global_state=global_state, pad_spaces=pad_spaces)
     if seed is not None:
         vec_env.seed(seed)
     return VecMonitor(vec_env, filename=monitor_path, info_keywords=monitor_info_keywords)

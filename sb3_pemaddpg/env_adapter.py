@@ -150,8 +150,7 @@ class ParallelEnvToGymEnv(gym.Env):
         action = np.asarray(action, dtype=np.float32)
         if action.shape != self.action_space.shape:
             raise ValueError(
-                f"Expected a stacked action of shape {self.action_space.shape} (n_agents, act_dim), "
-                f"got {action.shape}."
+                f"Expected a stacked action of shape {self.action_space.shape} (n_agents, act_dim), got {action.shape}."
             )
         live_agents = list(self.parallel_env.agents)
         observations, rewards, terminations, truncations, agent_infos = self.parallel_env.step(

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import io
+import pathlib
 import warnings
+from collections.abc import Mapping
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -12,6 +15,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Conve
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import FloatSchedule, update_learning_rate
 from stable_baselines3.common.vec_env import VecEnv
@@ -21,6 +25,7 @@ from sb3_pemaddpg.buffers import (
     MultiAgentReplayBufferSamples,
     PrioritizedMultiAgentReplayBuffer,
 )
+from sb3_pemaddpg.demonstrations import Demonstrator, collect_demonstrations, dataset_to_buffer
 from sb3_pemaddpg.env_adapter import is_stacked_vec_env, make_stacked_vec_env
 from sb3_pemaddpg.noise import AdaptiveGaussianNoise
 from sb3_pemaddpg.policies import AttentionPolicy, MlpPolicy, MultiAgentPolicy
@@ -54,6 +59,14 @@ class StopTrainingOnTotalEpisodes(StopTrainingOnMaxEpisodes):
 
     def _init_callback(self) -> None:
         self._total_max_episodes = self.max_episodes
+
+    def _on_step(self) -> bool:
+        continue_training = super()._on_step()
+        if not continue_training:
+            # SB3 returns from the rollout before counting the episodes that ended on this step: count them,
+            # so that a later `learn(reset_num_timesteps=False)` knows how much of the budget is spent.
+            self.model._episode_num += int(np.sum(self.locals["dones"]))
+        return continue_training
 
 
 class PEMADDPG(OffPolicyAlgorithm):
@@ -242,6 +255,9 @@ class PEMADDPG(OffPolicyAlgorithm):
                 noise_target_success_rate,
             )  # fmt: skip
         self._warned_no_success = False
+        self.demonstration_buffer: MultiAgentReplayBuffer | None = None
+        self.anchor_alpha, self.anchor_decay_steps = 2.5, None
+        self._warm_start_updates = 0
         self.agent_ids: list[str] = []
         if self.env is not None:
             self._check_env(self.env)
@@ -316,10 +332,138 @@ class PEMADDPG(OffPolicyAlgorithm):
         """
         pre_activation = self.actor.pre_activation(data.observations)
         q = self.critic.q_with_own_actions(data.observations, data.actions, th.tanh(pre_activation))
-        loss = -q.mean(dim=0).sum()
+        anchor_weight = self._anchor_weight()
+        if anchor_weight > 0:
+            # TD3+BC's anchor per agent: lambda_i = alpha / mean|Q_i| (detached) makes the Q term scale-free,
+            # so the behaviour-cloning term keeps the same pull whatever the size of the returns.
+            demo = self.demonstration_buffer.sample(data.observations.shape[0])  # type: ignore[union-attr]
+            lambdas = self.anchor_alpha / q.abs().mean(dim=0).detach().clamp_min(1e-6)
+            cloning = (self.actor(demo.observations) - demo.actions).pow(2).mean(dim=(0, 2))
+            loss = -(lambdas * q.mean(dim=0)).sum() + anchor_weight * cloning.sum()
+        else:
+            loss = -q.mean(dim=0).sum()
         if self.actor_preactivation_penalty > 0:
             loss = loss + self.actor_preactivation_penalty * pre_activation.pow(2).mean(dim=(0, 2)).sum()
         return loss
+
+    def _anchor_weight(self) -> float:
+        """The weight of the demonstration anchor now: 1, decayed linearly to 0 over ``anchor_decay_steps``."""
+        if self.demonstration_buffer is None:
+            return 0.0
+        if self.anchor_decay_steps is None:
+            return 1.0
+        return max(0.0, 1.0 - (self._n_updates - self._warm_start_updates) / self.anchor_decay_steps)
+
+    def warm_start(
+        self: SelfPEMADDPG,
+        demonstrations: Demonstrator | Mapping[str, np.ndarray] | MultiAgentReplayBuffer,
+        n_transitions: int = 10_000,
+        bc_steps: int = 5_000,
+        bc_learning_rate: float = 1e-3,
+        critic_warmup_steps: int = 5_000,
+        anchor_alpha: float = 2.5,
+        anchor_decay_steps: int | None = None,
+        copy_to_replay: bool = True,
+        seed: int | None = None,
+    ) -> SelfPEMADDPG:
+        """
+        Start from a demonstrator (beyond the paper; what a robotics user would do): record its joint
+        transitions into a demonstration buffer that is never overwritten, clone every actor from them, warm
+        the critics up on them (the actors fixed), then train with an anchor term per agent in the actor loss,
+        ``-lambda_i Q_i + w * mean (mu_i(o_i) - a_i)^2`` on a demonstration batch, ``lambda_i = alpha /
+        mean|Q_i|`` (TD3+BC). Without the critic warm-up, the untrained critic's gradient pulls a cloned
+        actor off within ~10 updates. Call it before ``learn()``; the random warm-up (``learning_starts``) is
+        then skipped, since the actors already act. MADDPG and PE-MADDPG warm-start identically.
+
+        :param demonstrations: a demonstrator (callable ``obs (n_envs, n_agents, obs_dim) -> actions`` in the
+            env's units, or an object with SB3's ``predict``) flown in this model's env; a dataset of joint
+            transitions (see :func:`~sb3_pemaddpg.demonstrations.dataset_to_buffer`); or a filled
+            :class:`~sb3_pemaddpg.buffers.MultiAgentReplayBuffer`
+        :param n_transitions: the transitions to record from a demonstrator
+        :param bc_steps: behaviour-cloning gradient steps of the actors (mean squared action error)
+        :param bc_learning_rate: their learning rate (a separate Adam; the actors' optimizer starts fresh)
+        :param critic_warmup_steps: TD steps of the critics on the demonstrations before any actor update
+        :param anchor_alpha: ``alpha`` of the anchor (TD3+BC's 2.5)
+        :param anchor_decay_steps: the anchor's weight ``w`` falls linearly from 1 to 0 over this many updates
+            after the warm start; ``None``: ``w`` stays 1
+        :param copy_to_replay: also add the demonstrations to the replay buffer (there they age out like any
+            transition; the demonstration buffer keeps them all)
+        :param seed: seed of the env's first reset while recording
+        :return: the warm-started model
+        """
+        for name, value in (("bc_steps", bc_steps), ("critic_warmup_steps", critic_warmup_steps)):
+            if value < 0:
+                raise ValueError(f"{name} must be >= 0, got {value}.")
+        if anchor_alpha <= 0:
+            raise ValueError(f"anchor_alpha must be > 0, got {anchor_alpha}.")
+        if anchor_decay_steps is not None and anchor_decay_steps < 1:
+            raise ValueError(f"anchor_decay_steps must be >= 1 or None, got {anchor_decay_steps}.")
+        if self.env is None:
+            raise ValueError("warm_start needs the model's env; pass env when creating or loading the model.")
+        if isinstance(demonstrations, MultiAgentReplayBuffer):
+            buffer = demonstrations
+        elif isinstance(demonstrations, Mapping):
+            buffer = dataset_to_buffer(demonstrations, self.env)
+        else:
+            buffer = collect_demonstrations(self.env, demonstrations, n_transitions, seed=seed)
+            self._last_obs = None  # the recording moved the env on: `learn` resets it
+        if buffer.observation_space.shape != self.observation_space.shape:
+            raise ValueError(
+                f"The demonstrations have observations {buffer.observation_space.shape}, the model "
+                f"{self.observation_space.shape}."
+            )
+        self.demonstration_buffer = buffer
+        self.anchor_alpha, self.anchor_decay_steps = anchor_alpha, anchor_decay_steps
+        if copy_to_replay:
+            self._copy_to_replay(buffer)
+        self.policy.set_training_mode(True)
+        self._clone_actors(buffer, bc_steps, bc_learning_rate)
+        self._warm_up_critics(buffer, critic_warmup_steps)
+        self._warm_start_updates = self._n_updates
+        self.learning_starts = 0
+        return self
+
+    def _copy_to_replay(self, demonstrations: MultiAgentReplayBuffer) -> None:
+        """Add every demonstration transition to the replay buffer (at the max priority with PER)."""
+        size = demonstrations.buffer_size if demonstrations.full else demonstrations.pos
+        for pos in range(size):
+            rows = slice(pos, pos + 1)
+            infos = [
+                {
+                    "agent_rewards": demonstrations.rewards[pos, env],
+                    "TimeLimit.truncated": demonstrations.timeouts[pos, env],
+                }
+                for env in range(demonstrations.n_envs)
+            ]
+            for env, info in enumerate(infos):
+                self.replay_buffer.add(  # type: ignore[union-attr]
+                    demonstrations.observations[rows, env],
+                    demonstrations.next_observations[rows, env],
+                    demonstrations.actions[rows, env],
+                    np.zeros(1),
+                    demonstrations.dones[rows, env],
+                    [info],
+                )
+
+    def _clone_actors(self, demonstrations: MultiAgentReplayBuffer, steps: int, learning_rate: float) -> None:
+        """Behaviour cloning: the actors regress onto the demonstrated actions; the targets are synced after."""
+        params = list(self.actor.parameters())
+        optimizer = th.optim.Adam(params, lr=learning_rate)
+        for _ in range(steps):
+            demo = demonstrations.sample(self.batch_size)
+            loss = (self.actor(demo.observations) - demo.actions).pow(2).mean(dim=(0, 2)).sum()
+            optimizer.zero_grad(set_to_none=False)
+            loss.backward(inputs=params)
+            optimizer.step()
+        self.actor_target.load_state_dict(self.actor.state_dict())
+
+    def _warm_up_critics(self, demonstrations: MultiAgentReplayBuffer, steps: int) -> None:
+        """TD steps of the critics alone on the demonstrations, targets following softly."""
+        params = list(self.critic.parameters())
+        for _ in range(steps):
+            critic_loss, _ = self._critic_loss(demonstrations.sample(self.batch_size))
+            self._step(critic_loss, self.critic.optimizer, params)
+            th._foreach_lerp_(list(self.critic_target.parameters()), params, self.tau)
 
     def _step(self, loss: th.Tensor, optimizer: th.optim.Optimizer, params: list[th.nn.Parameter]) -> None:
         """
@@ -480,8 +624,12 @@ class PEMADDPG(OffPolicyAlgorithm):
         :return: the trained model
         """
         if total_timesteps is None:
-            total_timesteps = self._default_total_timesteps()
-            stop = StopTrainingOnTotalEpisodes(self.n_episodes, verbose=self.verbose)
+            # Continuing (reset_num_timesteps=False): only what is left of the episode budget.
+            done_steps, done_episodes = (0, 0) if reset_num_timesteps else (self.num_timesteps, self._episode_num)
+            if done_episodes >= self.n_episodes:
+                raise ValueError(f"The episode budget ({self.n_episodes} episodes) is already spent.")
+            total_timesteps = max(self._default_total_timesteps() - done_steps, 1)
+            stop = StopTrainingOnTotalEpisodes(self.n_episodes - done_episodes, verbose=self.verbose)
             if callback is None:
                 callback = stop
             elif isinstance(callback, list):
@@ -503,7 +651,36 @@ class PEMADDPG(OffPolicyAlgorithm):
             )
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "actor", "critic", "actor_target", "critic_target"]
+        return [
+            *super()._excluded_save_params(),
+            "actor",
+            "critic",
+            "actor_target",
+            "critic_target",
+            "demonstration_buffer",
+        ]
+
+    def save_demonstration_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
+        """
+        Save the demonstration buffer (a pickle, like SB3's replay buffer).
+
+        :param path: the file
+        """
+        if self.demonstration_buffer is None:
+            raise ValueError("This model has no demonstration buffer: it was not warm-started.")
+        save_to_pkl(path, self.demonstration_buffer, self.verbose)
+
+    def load_demonstration_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
+        """
+        Load a demonstration buffer saved by :meth:`save_demonstration_buffer` (unpickling trusts the file);
+        the anchor term then uses it.
+
+        :param path: the file
+        """
+        buffer = load_from_pkl(path, self.verbose)
+        if not isinstance(buffer, MultiAgentReplayBuffer):
+            raise TypeError(f"{path} holds a {type(buffer).__name__}, not a MultiAgentReplayBuffer.")
+        self.demonstration_buffer = buffer
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "actor.optimizer", "critic.optimizer"], []

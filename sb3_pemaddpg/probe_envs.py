@@ -26,8 +26,9 @@ class ProbeParallelEnv(ParallelEnv):
 
     metadata = {"name": "probe_v0", "render_modes": []}
 
-    def __init__(self, n_agents: int = 2, obs_dim: int = 3, act_dim: int = 1, episode_length: int = 1,
-                 truncate: bool = False):
+    def __init__(
+        self, n_agents: int = 2, obs_dim: int = 3, act_dim: int = 1, episode_length: int = 1, truncate: bool = False
+    ):
         self.possible_agents = [f"agent_{i}" for i in range(n_agents)]
         self.agents = []
         self.obs_dim, self.act_dim = obs_dim, act_dim
@@ -147,3 +148,21 @@ class FixedOutcomeProbe(ProbeParallelEnv):
             for info in result[4].values():
                 info.pop("is_success", None)
         return result
+
+
+class ConstantTargetProbe(ProbeParallelEnv):
+    """
+    One-step episodes; every agent's reward is ``-(a_i - target)^2`` whatever it observes: the optimum is
+    the constant action ``target``, inside the action range (a saturated actor must come back from a bound).
+
+    :param target: the optimal action
+    :param kwargs: see :class:`ProbeParallelEnv`
+    """
+
+    def __init__(self, target: float = 0.5, **kwargs):
+        super().__init__(**kwargs)
+        self.target = target
+
+    def rewards(self, actions: np.ndarray) -> tuple[np.ndarray, bool]:
+        errors = ((actions - self.target) ** 2).sum(axis=1)
+        return -errors, bool(errors.max() < 0.01)

@@ -1,0 +1,120 @@
+"""Demonstrations for warm starts: joint transitions from a demonstrator policy or a recorded dataset."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_pemaddpg.buffers import MultiAgentReplayBuffer
+
+#: A demonstrator: ``obs (n_envs, n_agents, obs_dim) -> joint actions (n_envs, n_agents, act_dim)`` in the
+#: env's action units, as a callable or an object with SB3's ``predict(obs) -> (actions, state)``.
+Demonstrator = Callable[[np.ndarray], np.ndarray] | Any
+
+#: The arrays of a recorded dataset of ``T`` joint transitions (actions in the env's units).
+DATASET_KEYS = ("observations", "actions", "rewards", "next_observations", "dones")
+
+
+def _demonstrator_actions(demonstrator: Demonstrator, obs: np.ndarray) -> np.ndarray:
+    if hasattr(demonstrator, "predict"):
+        return np.asarray(demonstrator.predict(obs)[0])
+    if callable(demonstrator):
+        return np.asarray(demonstrator(obs))
+    raise TypeError(
+        f"A demonstrator must be callable (obs -> joint actions) or have predict(obs); got {type(demonstrator)}."
+    )
+
+
+def collect_demonstrations(
+    env: VecEnv,
+    demonstrator: Demonstrator,
+    n_transitions: int,
+    seed: int | None = None,
+) -> MultiAgentReplayBuffer:
+    """
+    Fly a demonstrator in a stacked VecEnv and keep its joint transitions, as the algorithm's own rollouts
+    would store them (normalized actions, per-agent rewards, terminal observations, timeouts not terminal).
+
+    :param env: a stacked VecEnv (:func:`~sb3_pemaddpg.make_stacked_vec_env`)
+    :param demonstrator: the policy to record, in the env's action units
+    :param n_transitions: how many joint transitions to keep (rounded up to whole rounds of the env copies)
+    :param seed: seed of the env's first reset (``None``: not reseeded)
+    :return: a buffer holding exactly the recorded transitions
+    """
+    if n_transitions < 1:
+        raise ValueError(f"n_transitions must be >= 1, got {n_transitions}.")
+    low, high = env.action_space.low, env.action_space.high
+    rounds = -(-n_transitions // env.num_envs)
+    buffer = MultiAgentReplayBuffer(rounds, env.observation_space, env.action_space, device="cpu", n_envs=env.num_envs)
+    if seed is not None:
+        env.seed(seed)
+    obs = env.reset()
+    for _ in range(rounds):
+        actions = _demonstrator_actions(demonstrator, obs)
+        expected = (env.num_envs, *env.action_space.shape)
+        if actions.shape != expected:
+            raise ValueError(f"The demonstrator returned actions of shape {actions.shape}, expected {expected}.")
+        if not np.all(np.isfinite(actions)):
+            raise ValueError("The demonstrator returned NaN or infinite actions.")
+        next_obs, rewards, dones, infos = env.step(actions)
+        stored_next = next_obs.copy()
+        for i, done in enumerate(dones):
+            if done and infos[i].get("terminal_observation") is not None:
+                stored_next[i] = infos[i]["terminal_observation"]
+        # The same [-1, 1] scaling as the policy's `scale_action`.
+        scaled = np.clip(2.0 * (actions - low) / (high - low) - 1.0, -1.0, 1.0)
+        buffer.add(obs, stored_next, scaled, rewards, dones, infos)
+        obs = next_obs
+    return buffer
+
+
+def dataset_to_buffer(dataset: Mapping[str, np.ndarray], env: VecEnv) -> MultiAgentReplayBuffer:
+    """
+    A recorded dataset of joint transitions as a demonstration buffer.
+
+    :param dataset: arrays ``observations`` and ``next_observations`` ``(T, n_agents, obs_dim)``, ``actions``
+        ``(T, n_agents, act_dim)`` in the env's units, ``rewards`` ``(T, n_agents)``, ``dones`` ``(T,)`` (1 for
+        terminal transitions; timeouts are 0) and optionally ``timeouts`` ``(T,)``
+    :param env: the stacked VecEnv whose spaces the transitions must fit
+    :return: a buffer holding exactly the dataset's transitions
+    """
+    missing = [key for key in DATASET_KEYS if key not in dataset]
+    if missing:
+        raise ValueError(f"The demonstration dataset lacks {missing}; it needs {list(DATASET_KEYS)}.")
+    n_agents, obs_dim = env.observation_space.shape
+    act_dim = env.action_space.shape[1]
+    size = len(dataset["observations"])
+    shapes = {
+        "observations": (size, n_agents, obs_dim),
+        "next_observations": (size, n_agents, obs_dim),
+        "actions": (size, n_agents, act_dim),
+        "rewards": (size, n_agents),
+        "dones": (size,),
+    }
+    for key, shape in shapes.items():
+        if np.shape(dataset[key]) != shape:
+            raise ValueError(f"dataset[{key!r}] has shape {np.shape(dataset[key])}, expected {shape}.")
+    if size < 1:
+        raise ValueError("The demonstration dataset is empty.")
+    low, high = env.action_space.low, env.action_space.high
+    actions = np.asarray(dataset["actions"], dtype=np.float64)
+    if not np.all(np.isfinite(actions)) or np.any(actions < low) or np.any(actions > high):
+        raise ValueError("The dataset's actions must be finite and inside the env's action space.")
+    buffer = MultiAgentReplayBuffer(size, env.observation_space, env.action_space, device="cpu", n_envs=1)
+    timeouts = np.asarray(dataset.get("timeouts", np.zeros(size)), dtype=bool)
+    for t in range(size):
+        info = {"agent_rewards": np.asarray(dataset["rewards"][t], dtype=np.float32)}
+        if timeouts[t]:
+            info["TimeLimit.truncated"] = True
+        buffer.add(
+            np.asarray(dataset["observations"][t])[None],
+            np.asarray(dataset["next_observations"][t])[None],
+            (2.0 * (actions[t] - low) / (high - low) - 1.0)[None],
+            np.zeros(1),
+            np.asarray([dataset["dones"][t] or timeouts[t]], dtype=np.float32),
+            [info],
+        )
+    return buffer

@@ -1,0 +1,192 @@
+"""What long trainings need: the saturation penalty, warm starts from a demonstrator, checkpoints and resume,
+denormal flushing and the episode budget."""
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+
+from sb3_pemaddpg import MADDPG, PEMADDPG
+from sb3_pemaddpg.checkpoints import ResumableCheckpointCallback, list_checkpoints, load_checkpoint
+from sb3_pemaddpg.demonstrations import collect_demonstrations
+from sb3_pemaddpg.env_adapter import make_stacked_vec_env
+from sb3_pemaddpg.probe_envs import ConstantTargetProbe, FixedOutcomeProbe, TargetActionProbe
+from sb3_pemaddpg.runtime import pin_malloc_mmap_threshold
+
+FAST = dict(
+    learning_rate=1e-3,
+    critic_learning_rate=2e-3,
+    batch_size=64,
+    learning_starts=256,
+    buffer_size=5_000,
+    tau=0.05,
+    policy_kwargs=dict(net_arch=[64, 64], embed_dim=16, n_heads=2, weights_init_std=None),
+    device="cpu",
+)
+
+
+def saturate(model, pre_activation=-10.0):
+    """Make every actor output ``tanh(pre_activation)`` whatever it observes, targets included."""
+    last = model.actor.mu[-2]
+    with th.no_grad():
+        last.weight.zero_()
+        last.bias.fill_(pre_activation)
+    model.actor_target.load_state_dict(model.actor.state_dict())
+
+
+@pytest.mark.parametrize("penalty", [1e-3, 0.0])
+def test_a_saturated_actor_comes_back_from_the_bound_only_with_the_penalty(penalty):
+    env = ConstantTargetProbe(target=0.5, n_agents=2, obs_dim=3)
+    model = MADDPG(env, seed=0, actor_preactivation_penalty=penalty, **FAST)
+    saturate(model)
+    model.learn(3000)
+    obs = th.as_tensor(np.random.default_rng(0).uniform(-1, 1, (256, 2, 3)), dtype=th.float32)
+    with th.no_grad():
+        actions = model.actor(obs).numpy()
+    if penalty > 0:
+        assert np.abs(actions - 0.5).mean() < 0.1, actions.mean()
+    else:  # tanh' ~ 1e-8 at -10: the policy gradient alone cannot move it
+        assert actions.max() < -0.999
+
+
+def test_denormals_are_flushed_inside_learn_only():
+    seen = []
+
+    class Probe(BaseCallback):
+        def _on_step(self) -> bool:
+            seen.append((th.tensor([1e-39]) * 0.5).item())
+            return False
+
+    model = MADDPG(TargetActionProbe(n_agents=2, obs_dim=3), seed=0, **FAST)
+    model.learn(10, callback=Probe())
+    assert seen == [0.0]
+    assert (th.tensor([1e-39]) * 0.5).item() > 0  # reset at the end of learn()
+    MADDPG(TargetActionProbe(n_agents=2, obs_dim=3), seed=0, flush_denormal=False, **FAST).learn(10, callback=Probe())
+    assert seen[-1] > 0
+    assert pin_malloc_mmap_threshold()  # glibc (Linux) accepts the pinned threshold
+
+
+def test_the_episode_budget_holds_with_a_plain_callable_and_on_resume():
+    calls = []
+    model = MADDPG(FixedOutcomeProbe(success=False), seed=0, n_episodes=6, **{**FAST, "learning_starts": 10})
+    model.learn(callback=lambda locals_, globals_: calls.append(1) or True)
+    assert model._episode_num == 6 and model.num_timesteps == 30 and calls
+    model.n_episodes = 10
+    model.learn(reset_num_timesteps=False)
+    assert model._episode_num == 10 and model.num_timesteps == 50
+    with pytest.raises(ValueError, match="already spent"):
+        model.learn(reset_num_timesteps=False)
+
+
+class Snapshot(BaseCallback):
+    """The training state at one step, as an uninterrupted run has it."""
+
+    def __init__(self, at: int):
+        super().__init__()
+        self.at, self.state = at, None
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps == self.at:
+            model = self.model
+            self.state = dict(
+                num_timesteps=model.num_timesteps,
+                episodes=model._episode_num,
+                sigma=model.exploration_noise.sigma,
+                progress=model._current_progress_remaining,
+                lr=model.actor.optimizer.param_groups[0]["lr"],
+                beta=model.replay_buffer.beta,
+                observations=model.replay_buffer.observations.copy(),
+                tree=model.replay_buffer.tree.tree.copy(),
+                max_priority=model.replay_buffer.max_priority,
+            )
+        return True
+
+
+def test_a_checkpoint_resumes_where_the_run_stood(tmp_path):
+    # One update per 10 steps keeps 2 x 4000 steps cheap; the schedules still advance every step.
+    kwargs = {**FAST, "seed": 0, "learning_rate": lambda progress: 1e-3 * progress, "train_freq": 10}
+    make_env = lambda: FixedOutcomeProbe(success=False, n_agents=2, obs_dim=3)  # noqa: E731
+    model = PEMADDPG(make_env(), **kwargs)
+    snapshot = Snapshot(at=2000)
+    checkpoints = ResumableCheckpointCallback(save_freq=1000, save_path=tmp_path, keep=2)
+    model.learn(4000, callback=CallbackList([snapshot, checkpoints]))
+    assert [p.name for p in list_checkpoints(tmp_path)] == ["checkpoint_3000", "checkpoint_4000"]
+
+    # A run stopped at 2000 steps: its checkpoints stop there too.
+    stopped = PEMADDPG(make_env(), **kwargs)
+    stopped.learn(4000, callback=CallbackList([StopAt(2000), ResumableCheckpointCallback(1000, tmp_path / "stopped")]))
+    resumed, steps_left = load_checkpoint(PEMADDPG, tmp_path / "stopped", env=make_env(), device="cpu")
+    state = snapshot.state
+    assert steps_left == 2000 and resumed.num_timesteps == state["num_timesteps"] == 2000
+    assert resumed._episode_num == state["episodes"]
+    assert resumed.exploration_noise.sigma == pytest.approx(state["sigma"])
+    assert resumed.replay_buffer.beta == pytest.approx(state["beta"])
+    assert resumed.actor.optimizer.param_groups[0]["lr"] == pytest.approx(state["lr"])
+    np.testing.assert_array_equal(resumed.replay_buffer.observations, state["observations"])
+    np.testing.assert_array_equal(resumed.replay_buffer.tree.tree, state["tree"])
+    assert resumed.replay_buffer.max_priority == state["max_priority"]
+    resumed.learn(steps_left, reset_num_timesteps=False)
+    assert resumed.num_timesteps == model.num_timesteps == 4000
+    # The interrupted episode restarts from a reset: at most one episode fewer.
+    assert model._episode_num - 1 <= resumed._episode_num <= model._episode_num
+    assert resumed.exploration_noise.sigma == pytest.approx(model.exploration_noise.sigma)
+    assert resumed.actor.optimizer.param_groups[0]["lr"] == pytest.approx(model.actor.optimizer.param_groups[0]["lr"])
+    assert resumed.replay_buffer.beta == pytest.approx(model.replay_buffer.beta)
+
+
+class StopAt(BaseCallback):
+    def __init__(self, at: int):
+        super().__init__()
+        self.at = at
+
+    def _on_step(self) -> bool:
+        return self.num_timesteps < self.at
+
+
+def planner_for(env):
+    """A perfect demonstrator of the TargetActionProbe (its known optimum)."""
+    return lambda obs: np.stack([env.targets(o) for o in obs])
+
+
+@pytest.mark.parametrize("algo", [PEMADDPG, MADDPG])
+def test_a_warm_start_clones_the_demonstrator_and_keeps_its_transitions(algo):
+    probe = TargetActionProbe(n_agents=2, obs_dim=3)
+    model = algo(probe, seed=0, **{**FAST, "buffer_size": 600})
+    model.warm_start(planner_for(probe), n_transitions=500, bc_steps=600, critic_warmup_steps=300,
+                     anchor_decay_steps=400, seed=1)  # fmt: skip
+    demo = model.demonstration_buffer
+    assert demo.full and demo.buffer_size == 500 and model.replay_buffer.pos == 500
+    # The stored demonstrations are the demonstrator's actions, scaled to [-1, 1] (here the identity).
+    targets = np.stack([probe.targets(o) for o in demo.observations[:, 0]])
+    np.testing.assert_allclose(demo.actions[:, 0], targets.reshape(500, -1), atol=1e-6)
+    obs = th.as_tensor(np.random.default_rng(2).uniform(-1, 1, (256, 2, 3)), dtype=th.float32)
+    best = np.stack([probe.targets(o) for o in obs.numpy()])
+    with th.no_grad():
+        assert np.abs(model.actor(obs).numpy() - best).mean() < 0.05  # cloned
+        q = model.critic(obs, th.as_tensor(best, dtype=th.float32)).numpy()
+    assert np.abs(q).mean() < 0.1  # warmed up: the demonstrator's reward here is ~0
+    kept = demo.observations.copy()
+    model.learn(600)
+    np.testing.assert_array_equal(model.demonstration_buffer.observations, kept)  # never overwritten
+    assert model._anchor_weight() == 0.0  # decayed over 400 updates
+    with th.no_grad():
+        assert np.abs(model.actor(obs).numpy() - best).mean() < 0.1  # still good after learning on
+
+
+def test_a_warm_start_from_a_dataset_or_without_the_replay_copy():
+    probe = TargetActionProbe(n_agents=2, obs_dim=3)
+    recorded = collect_demonstrations(make_stacked_vec_env(lambda: probe), planner_for(probe), 100, seed=0)
+    dataset = dict(
+        observations=recorded.observations[:, 0],
+        actions=recorded.actions[:, 0].reshape(100, 2, 1),
+        rewards=recorded.rewards[:, 0],
+        next_observations=recorded.next_observations[:, 0],
+        dones=recorded.dones[:, 0],
+    )
+    model = MADDPG(probe, seed=0, **FAST).warm_start(dataset, bc_steps=1, critic_warmup_steps=1, copy_to_replay=False)
+    np.testing.assert_array_equal(model.demonstration_buffer.actions, recorded.actions)
+    assert model.replay_buffer.pos == 0 and model.learning_starts == 0
+    with pytest.raises(ValueError, match="lacks"):
+        model.warm_start({"observations": dataset["observations"]})
+    with pytest.raises(ValueError, match="shape"):
+        model.warm_start(lambda obs: np.zeros((1, 2, 5)), n_transitions=10)
