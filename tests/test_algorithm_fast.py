@@ -69,27 +69,33 @@ def ref_q(params: dict, net: str, i: int, obs: th.Tensor, actions: th.Tensor, sh
             x = th.cat([x, F.one_hot(th.tensor(i), n_agents).float().expand(batch, -1)], dim=1)
         return ref_mlp(params, f"{net}.q", member, x)[:, 0]
     # Attention: e_j = relu(W [o_j; a_j]), agent i attends to j != i, Q_i = head_i([e_i; x_i]).
-    e = th.relu(F.linear(th.cat([obs, actions], -1), params[f"{net}.embed.0.weight"], params[f"{net}.embed.0.bias"]))
-    embed_dim = e.shape[-1]
+    e = ref_embed(params, net, obs, actions)
+    return ref_mlp(params, f"{net}.heads", member, th.cat([e[:, i], ref_context(params, net, i, e, e)], -1))[:, 0]
+
+
+def ref_embed(params: dict, net: str, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    return th.relu(F.linear(th.cat([obs, actions], -1), params[f"{net}.embed.0.weight"], params[f"{net}.embed.0.bias"]))
+
+
+def ref_context(params: dict, net: str, i: int, e_query: th.Tensor, e_keys: th.Tensor) -> th.Tensor:
+    """Agent i's context x_i: its query from ``e_query``, keys and values from the other agents' ``e_keys``."""
+    batch, n_agents, embed_dim = e_query.shape
     head_dim = embed_dim // N_HEADS
     others = [j for j in range(n_agents) if j != i]
-    context = th.zeros(batch, embed_dim)
-    if others:
-        query = F.linear(e[:, i], params[f"{net}.query.weight"], params[f"{net}.query.bias"])
-        # key_value stacks the key projection (first embed_dim outputs) and the value projection.
-        kv_weight, kv_bias = params[f"{net}.key_value.weight"], params[f"{net}.key_value.bias"]
-        keys = [F.linear(e[:, j], kv_weight[:embed_dim], kv_bias[:embed_dim]) for j in others]
-        values = [F.linear(e[:, j], kv_weight[embed_dim:], kv_bias[embed_dim:]) for j in others]
-        heads = []
-        for h in range(N_HEADS):
-            part = slice(h * head_dim, (h + 1) * head_dim)
-            scores = th.stack([(query[:, part] * k[:, part]).sum(-1) / math.sqrt(head_dim) for k in keys], dim=1)
-            weights = th.softmax(scores, dim=1)
-            heads.append(sum(weights[:, n : n + 1] * v[:, part] for n, v in enumerate(values)))
-        context = F.linear(
-            th.cat(heads, -1), params[f"{net}.attention_out.weight"], params[f"{net}.attention_out.bias"]
-        )
-    return ref_mlp(params, f"{net}.heads", member, th.cat([e[:, i], context], -1))[:, 0]
+    if not others:  # nobody to attend to
+        return th.zeros(batch, embed_dim)
+    query = F.linear(e_query[:, i], params[f"{net}.query.weight"], params[f"{net}.query.bias"])
+    # key_value stacks the key projection (first embed_dim outputs) and the value projection.
+    kv_weight, kv_bias = params[f"{net}.key_value.weight"], params[f"{net}.key_value.bias"]
+    keys = [F.linear(e_keys[:, j], kv_weight[:embed_dim], kv_bias[:embed_dim]) for j in others]
+    values = [F.linear(e_keys[:, j], kv_weight[embed_dim:], kv_bias[embed_dim:]) for j in others]
+    heads = []
+    for h in range(N_HEADS):
+        part = slice(h * head_dim, (h + 1) * head_dim)
+        scores = th.stack([(query[:, part] * k[:, part]).sum(-1) / math.sqrt(head_dim) for k in keys], dim=1)
+        weights = th.softmax(scores, dim=1)
+        heads.append(sum(weights[:, n : n + 1] * v[:, part] for n, v in enumerate(values)))
+    return F.linear(th.cat(heads, -1), params[f"{net}.attention_out.weight"], params[f"{net}.attention_out.bias"])
 
 
 def clip(grads: list[th.Tensor], max_norm: float | None) -> list[th.Tensor]:
@@ -278,6 +284,21 @@ def test_two_updates_match_two_reference_updates():
     assert_params_match(model, expected, before)
 
 
+class Doubling:
+    """A stand-in for VecNormalize: what the buffer calls to normalize observations."""
+
+    def normalize_obs(self, obs):
+        return obs * 2
+
+
+def test_train_samples_observations_normalized_by_the_vec_normalize_env():
+    model = make_model()
+    model._vec_normalize_env = Doubling()
+    (data,) = train_recording(model)
+    stored = model.replay_buffer.observations[data.indices, 0]
+    np.testing.assert_allclose(data.observations.numpy(), 2 * stored)
+
+
 @pytest.mark.parametrize("policy", ["MlpPolicy", "AttentionPolicy"])
 def test_losses_match_the_reference_losses(policy):
     model = make_model(policy, actor_preactivation_penalty=0.0)
@@ -399,6 +420,18 @@ def test_q_with_own_actions_matches_the_reference_values_and_gradients(kind, sha
         th.testing.assert_close(grad[:, i], expected_grad, rtol=1e-5, atol=1e-6)
 
 
+def test_attention_attends_with_the_keys_it_is_given():
+    critic = make_critic("attention")
+    params = {f"critic.{key}": value for key, value in critic.state_dict().items()}
+    obs, actions, own = critic_inputs()
+    e_own, e_stored = critic.embed_agents(obs, own), critic.embed_agents(obs, actions)
+    th.testing.assert_close(e_own, ref_embed(params, "critic", obs, own))
+    contexts = {"self": critic.attend(e_own), "given": critic.attend(e_own, key_embeddings=e_stored)}
+    for i in range(N_AGENTS):
+        th.testing.assert_close(contexts["self"][:, i], ref_context(params, "critic", i, e_own, e_own))
+        th.testing.assert_close(contexts["given"][:, i], ref_context(params, "critic", i, e_own, e_stored))
+
+
 # ----------------------------------------------------------------------------------------------------------
 # Buffers: the sum-tree, proportional stratified sampling, IS weights, keys, stored fields.
 # ----------------------------------------------------------------------------------------------------------
@@ -431,6 +464,12 @@ def test_sum_tree_find_never_returns_an_empty_leaf_despite_rounding():
     tree = SumTree(3)
     tree.update(np.arange(3), np.array([0.24, 0.04, 0.56]))
     np.testing.assert_array_equal(tree.find(np.array([np.nextafter(tree.total, 0), 0.0, 0.25])), [2, 0, 1])
+    # Integer queries (a list) work too: find() works on a float64 copy, never on the caller's array.
+    tree.update(np.arange(3), np.array([1.0, 2.0, 3.0]))
+    queries = np.array([0, 1, 2, 3, 5])
+    np.testing.assert_array_equal(tree.find(queries), [0, 1, 1, 2, 2])
+    np.testing.assert_array_equal(queries, [0, 1, 2, 3, 5])
+    np.testing.assert_array_equal(tree.find([0, 3]), [0, 2])
 
 
 def test_sum_tree_rejects_bad_values_and_capacity():
@@ -565,10 +604,6 @@ def test_stored_fields_come_back_at_their_keys(memory_efficient):
 
 
 def test_samples_are_normalized_by_the_vec_normalize_env():
-    class Doubling:
-        def normalize_obs(self, obs):
-            return obs * 2
-
     buffer = MultiAgentReplayBuffer(8, OBS_SPACE, ACT_SPACE, device="cpu")
     add_keyed(buffer, 4)
     data = buffer._get_samples(np.array([3]), env=Doubling(), env_indices=np.array([0]))
