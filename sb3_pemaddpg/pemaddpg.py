@@ -29,7 +29,13 @@ from sb3_pemaddpg.demonstrations import Demonstrator, collect_demonstrations, da
 from sb3_pemaddpg.env_adapter import is_stacked_vec_env, make_stacked_vec_env
 from sb3_pemaddpg.noise import AdaptiveGaussianNoise
 from sb3_pemaddpg.policies import AttentionPolicy, MlpPolicy, MultiAgentPolicy
-from sb3_pemaddpg.runtime import flush_denormals, pin_malloc_mmap_threshold
+from sb3_pemaddpg.runtime import (
+    PRECISIONS,
+    check_compiler,
+    flush_denormals,
+    pin_malloc_mmap_threshold,
+    warn_without_fast_bf16,
+)
 
 SelfPEMADDPG = TypeVar("SelfPEMADDPG", bound="PEMADDPG")
 
@@ -121,6 +127,11 @@ class PEMADDPG(OffPolicyAlgorithm):
     :param flush_denormal: flush denormal floats to zero during ``learn()`` (see
         :func:`~sb3_pemaddpg.runtime.flush_denormals`: Adam's moments of weights with zero gradients decay
         into the slow subnormal range)
+    :param precision: ``"fp32"``, or ``"bf16"`` for bf16 autocast of the update (each critic head's last
+        layer, the TD targets and errors, the priorities, IS weights, losses' reductions, optimizer state
+        and soft updates stay fp32); warns where the device has no fast bf16 path
+    :param compile_losses: ``torch.compile`` the critic and actor losses (a cold compile takes minutes; needs
+        a C++ compiler on the CPU)
     :param n_episodes: the episode budget of ``learn()`` called without ``total_timesteps`` (the paper: 500)
     :param policy_kwargs: keyword arguments of the policy (``net_arch``, ``embed_dim``, ``n_heads``,
         ``share_actor_parameters``, ``share_critic_heads``, ``weights_init_std``, ...)
@@ -172,6 +183,8 @@ class PEMADDPG(OffPolicyAlgorithm):
         actor_preactivation_penalty: float = 1e-3,
         max_grad_norm: float | None = None,
         flush_denormal: bool = True,
+        precision: str = "fp32",
+        compile_losses: bool = False,
         n_episodes: int = 500,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -208,6 +221,8 @@ class PEMADDPG(OffPolicyAlgorithm):
             raise ValueError(f"actor_preactivation_penalty must be >= 0, got {actor_preactivation_penalty}.")
         if max_grad_norm is not None and not max_grad_norm > 0:
             raise ValueError(f"max_grad_norm must be > 0 or None, got {max_grad_norm}.")
+        if precision not in PRECISIONS:
+            raise ValueError(f"Unknown precision {precision!r}; choose one of {PRECISIONS}.")
         if replay_buffer_class is None:
             replay_buffer_class = PrioritizedMultiAgentReplayBuffer if prioritized_replay else MultiAgentReplayBuffer
         replay_buffer_kwargs = dict(replay_buffer_kwargs or {})
@@ -247,6 +262,7 @@ class PEMADDPG(OffPolicyAlgorithm):
         self.actor_preactivation_penalty = actor_preactivation_penalty
         self.max_grad_norm = max_grad_norm
         self.flush_denormal = flush_denormal
+        self.precision, self.compile_losses = precision, compile_losses
         self.adaptive_noise = adaptive_noise
         self.exploration_noise: AdaptiveGaussianNoise | None = None
         if action_noise is None:
@@ -261,6 +277,10 @@ class PEMADDPG(OffPolicyAlgorithm):
         self.agent_ids: list[str] = []
         if self.env is not None:
             self._check_env(self.env)
+        if precision == "bf16":
+            warn_without_fast_bf16(self.device)
+        if compile_losses:
+            check_compiler(self.device)
         if _init_setup_model:
             self._setup_model()
 
@@ -294,6 +314,9 @@ class PEMADDPG(OffPolicyAlgorithm):
         self.policy_kwargs["critic_lr_schedule"] = self.critic_lr_schedule
         super()._setup_model()
         self._create_aliases()
+        self._critic_loss_fn, self._actor_loss_fn = self._critic_loss, self._actor_loss
+        if self.compile_losses:
+            self._critic_loss_fn, self._actor_loss_fn = th.compile(self._critic_loss), th.compile(self._actor_loss)
 
     def _create_aliases(self) -> None:
         self.actor = self.policy.actor
@@ -314,37 +337,52 @@ class PEMADDPG(OffPolicyAlgorithm):
         :return: the loss (a scalar: the sum over agents of each agent's weighted mean squared TD error, so
             every head gets its own gradient) and the detached TD errors, shape ``(batch, n_agents)``
         """
-        with th.no_grad():
-            next_actions = self.actor_target(data.next_observations)
-            next_q = self.critic_target(data.next_observations, next_actions)
-            target_q = data.rewards + self.gamma * (1.0 - data.dones) * next_q
-        td_errors = self.critic(data.observations, data.actions) - target_q
+        # With precision="bf16" the matmuls run in bf16; the critics' last layers give fp32 Q values, so
+        # target_q, the TD errors (the priorities), the IS weights and the reductions stay fp32.
+        with self._autocast():
+            with th.no_grad():
+                next_actions = self.actor_target(data.next_observations)
+                next_q = self.critic_target(data.next_observations, next_actions)
+                target_q = data.rewards + self.gamma * (1.0 - data.dones) * next_q.float()
+            td_errors = self.critic(data.observations, data.actions).float() - target_q
         return (data.weights * td_errors.pow(2)).mean(dim=0).sum(), td_errors.detach()
 
-    def _actor_loss(self, data: MultiAgentReplayBufferSamples) -> th.Tensor:
+    def _actor_loss(
+        self,
+        data: MultiAgentReplayBufferSamples,
+        demo: MultiAgentReplayBufferSamples | None = None,
+        anchor_weight: th.Tensor | None = None,
+    ) -> th.Tensor:
         """
         Every actor's deterministic policy gradient loss: ``-Q_i`` with agent i's action replaced by
         ``mu_i(o_i)`` and the other agents' actions kept from the buffer, plus the pre-activation penalty
-        ``c * sum_i mean(pre_i^2)`` that keeps the Tanh outputs off their flat ends.
+        ``c * sum_i mean(pre_i^2)`` that keeps the Tanh outputs off their flat ends; with a demonstration
+        batch, TD3+BC's anchor ``-lambda_i Q_i + w * mean (mu_i(o_i) - a_i)^2``.
 
         :param data: a mini-batch of joint transitions
+        :param demo: a mini-batch of demonstrations (``None``: no anchor)
+        :param anchor_weight: the anchor's weight ``w``, a 0-d tensor (a tensor, so that a compiled loss is
+            not recompiled as it decays)
         :return: the loss, a scalar (summed over agents)
         """
-        pre_activation = self.actor.pre_activation(data.observations)
-        q = self.critic.q_with_own_actions(data.observations, data.actions, th.tanh(pre_activation))
-        anchor_weight = self._anchor_weight()
-        if anchor_weight > 0:
-            # TD3+BC's anchor per agent: lambda_i = alpha / mean|Q_i| (detached) makes the Q term scale-free,
-            # so the behaviour-cloning term keeps the same pull whatever the size of the returns.
-            demo = self.demonstration_buffer.sample(data.observations.shape[0])  # type: ignore[union-attr]
-            lambdas = self.anchor_alpha / q.abs().mean(dim=0).detach().clamp_min(1e-6)
-            cloning = (self.actor(demo.observations) - demo.actions).pow(2).mean(dim=(0, 2))
-            loss = -(lambdas * q.mean(dim=0)).sum() + anchor_weight * cloning.sum()
-        else:
-            loss = -q.mean(dim=0).sum()
+        with self._autocast():
+            pre_activation = self.actor.pre_activation(data.observations).float()
+            q = self.critic.q_with_own_actions(data.observations, data.actions, th.tanh(pre_activation)).float()
+            if demo is not None:
+                # lambda_i = alpha / mean|Q_i| (detached) makes the Q term scale-free, so the cloning term
+                # keeps the same pull whatever the size of the returns.
+                lambdas = self.anchor_alpha / q.abs().mean(dim=0).detach().clamp_min(1e-6)
+                cloning = (self.actor(demo.observations).float() - demo.actions).pow(2).mean(dim=(0, 2))
+                loss = -(lambdas * q.mean(dim=0)).sum() + anchor_weight * cloning.sum()
+            else:
+                loss = -q.mean(dim=0).sum()
         if self.actor_preactivation_penalty > 0:
             loss = loss + self.actor_preactivation_penalty * pre_activation.pow(2).mean(dim=(0, 2)).sum()
         return loss
+
+    def _autocast(self) -> th.autocast:
+        """bf16 autocast of the update's matmuls with ``precision="bf16"``; a no-op context otherwise."""
+        return th.autocast(self.device.type, dtype=th.bfloat16, enabled=self.precision == "bf16")
 
     def _anchor_weight(self) -> float:
         """The weight of the demonstration anchor now: 1, decayed linearly to 0 over ``anchor_decay_steps``."""
@@ -496,9 +534,15 @@ class PEMADDPG(OffPolicyAlgorithm):
         critic_losses, actor_losses = [], []
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            critic_loss, td_errors = self._critic_loss(data)
+            critic_loss, td_errors = self._critic_loss_fn(data)
             self._step(critic_loss, self.critic.optimizer, critic_params)
-            actor_loss = self._actor_loss(data)
+            anchor_weight = self._anchor_weight()
+            if anchor_weight > 0:
+                demo = self.demonstration_buffer.sample(batch_size)  # type: ignore[union-attr]
+                weight = th.tensor(anchor_weight, device=self.device)
+                actor_loss = self._actor_loss_fn(data, demo, weight)
+            else:
+                actor_loss = self._actor_loss_fn(data)
             self._step(actor_loss, self.actor.optimizer, actor_params)
             self.policy.soft_update_targets(self.tau)
             if prioritized:
@@ -658,6 +702,8 @@ class PEMADDPG(OffPolicyAlgorithm):
             "actor_target",
             "critic_target",
             "demonstration_buffer",
+            "_critic_loss_fn",
+            "_actor_loss_fn",
         ]
 
     def save_demonstration_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:

@@ -34,6 +34,8 @@ class EnsembleLinear(nn.Module):
     def __init__(self, n_members: int, in_features: int, out_features: int, weights_init_std: float | None = 0.1):
         super().__init__()
         self.n_members, self.in_features, self.out_features = n_members, in_features, out_features
+        # True: computed in fp32 even under autocast (the critics' Q outputs, whose errors are the priorities).
+        self.full_precision = False
         self.weight = nn.Parameter(th.empty(n_members, in_features, out_features))
         self.bias = nn.Parameter(th.empty(n_members, 1, out_features))
         if weights_init_std is None:
@@ -50,6 +52,12 @@ class EnsembleLinear(nn.Module):
             input to every member
         :return: shape ``(n_members, batch, out_features)``
         """
+        if self.full_precision and th.is_autocast_enabled(x.device.type):
+            with th.autocast(x.device.type, enabled=False):
+                return self._linear(x.float())
+        return self._linear(x)
+
+    def _linear(self, x: th.Tensor) -> th.Tensor:
         if x.dim() == 2:
             return th.matmul(x, self.weight) + self.bias
         return th.baddbmm(self.bias, x, self.weight)
@@ -195,6 +203,7 @@ class MlpCentralCritic(nn.Module):
         self.n_agents, self.share_heads = n_agents, share_heads
         in_dim = n_agents * (obs_dim + action_dim) + (n_agents if share_heads else 0)
         self.q = EnsembleMLP(1 if share_heads else n_agents, in_dim, net_arch, 1, activation_fn, None, weights_init_std)
+        self.q[-1].full_precision = True
         self.register_buffer("agent_ids", th.eye(n_agents), persistent=False)
 
     def _q_values(self, obs: th.Tensor, joint_actions: th.Tensor) -> th.Tensor:
@@ -278,6 +287,7 @@ class AttentionCentralCritic(nn.Module):
         self.heads = EnsembleMLP(
             1 if share_heads else n_agents, 2 * embed_dim, net_arch, 1, activation_fn, None, weights_init_std
         )
+        self.heads[-1].full_precision = True
         # True where agent i may attend to agent j: everyone but itself.
         self.register_buffer("others_mask", ~th.eye(n_agents, dtype=th.bool), persistent=False)
 
