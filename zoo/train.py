@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import ast
 import copy
-import csv
 import inspect
 import json
 import os
@@ -81,6 +80,9 @@ SCHEDULE_KEYS = ("learning_rate", "critic_learning_rate", "clip_range", "clip_ra
 KWARGS_KEYS = ("policy_kwargs", "replay_buffer_kwargs", "env_kwargs")
 #: Where the class names of those strings may come from (``nn.ReLU``, ``th.optim.Adam``), and their prefix.
 CLASS_MODULES = {"nn": nn, "th.optim": optim}
+#: The run folder's checkpoints (``--checkpoint-freq``), read by ``--resume`` and ``compare.py``.
+CHECKPOINT_DIR = "checkpoints"
+DEFAULT_CHECKPOINT_FREQ = 10_000
 #: The exit status after Ctrl-C, as a shell reports a process ended by SIGINT.
 EXIT_INTERRUPTED = 128 + signal.SIGINT
 VERSIONED_PACKAGES = ("sb3-pemaddpg", "stable_baselines3", "rl_zoo3", "torch", "numpy", "gymnasium", "pettingzoo",
@@ -421,17 +423,91 @@ def _defer_sigint() -> Callable[[], None]:
 
 
 def _copy_previous_episodes(previous_dir: Path, run_dir: Path, up_to_timesteps: int) -> tuple[int, float]:
-    """Start a resumed run's ``episodes.csv`` with the trained agent's rows up to its step counter."""
-    path = previous_dir / "episodes.csv"
-    if not path.is_file():
-        return 0, 0.0
-    with open(path, newline="") as file:
-        rows = [row for row in csv.DictReader(file) if int(row["timesteps"]) <= up_to_timesteps]
-    with open(run_dir / "episodes.csv", "w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=list(zoo_utils.EPISODE_COLUMNS))
-        writer.writeheader()
-        writer.writerows(rows)
+    """Start a run's ``episodes.csv`` with the rows of ``previous_dir``'s up to the step counter (a run trained
+    on with ``-i``, or a run resumed in its own folder); returns the episode count and wall time so far."""
+    rows = zoo_utils.keep_rows_up_to(previous_dir / "episodes.csv", run_dir / "episodes.csv", up_to_timesteps,
+                                     zoo_utils.EPISODE_COLUMNS)  # fmt: skip
     return len(rows), float(rows[-1]["wall_time_s"]) if rows else 0.0
+
+
+def _resume_target(resume: str, log_folder: str, algo: str, env_id: str) -> tuple[Path, Path]:
+    """
+    The run folder and checkpoint that ``--resume`` names: a run folder (its latest checkpoint), a checkpoint
+    folder inside one, or an exp id of ``-f``/``--algo``/``--env``.
+    """
+    from sb3_pemaddpg.checkpoints import PROGRESS_FILE, list_checkpoints
+
+    path = zoo_utils.find_run_dir(log_folder, algo, env_id, int(resume)) if resume.isdigit() else Path(resume)
+    if (path / PROGRESS_FILE).is_file():
+        return path.parent.parent, path
+    found = list_checkpoints(path / CHECKPOINT_DIR)
+    if not (path / "config.yml").is_file() or not found:
+        raise FileNotFoundError(
+            f"--resume {resume!r}: {path} is not a run folder with checkpoints ({CHECKPOINT_DIR}/checkpoint_*, written "
+            "with --checkpoint-freq) nor one of its checkpoints."
+        )
+    if (path / "training_complete.json").is_file():
+        raise ValueError(f"--resume {resume!r}: {path} finished its training; train on with -i and -n.")
+    return path, found[-1]
+
+
+def _move_monitor_files(run_dir: Path, steps: int) -> None:
+    """Keep a resumed run's Monitor files beside the new ones (SB3's Monitor truncates its file):
+    ``0.monitor.csv`` -> ``0.before_<steps>.monitor.csv``, which SB3's ``load_results`` reads with the rest."""
+    for path in run_dir.glob("*.monitor.csv"):
+        stem = path.name[: -len(".monitor.csv")]
+        if ".before_" not in stem:
+            path.rename(run_dir / f"{stem}.before_{steps}.monitor.csv")
+
+
+def _warm_start(model: BaseAlgorithm, demonstrator: Any, args: argparse.Namespace, spec: AlgoSpec, env_fn: Callable,
+                n_envs: int, seed: int) -> dict[str, Any]:  # fmt: skip
+    """
+    ``model.warm_start`` from the ``--warm-start`` demonstrator, recorded in its own env copies (no Monitor:
+    the training's files hold its own episodes only); returns what ``config.yml`` records.
+    """
+    from sb3_pemaddpg.demonstrations import collect_demonstrations
+
+    demo_env = make_vec_env_for(spec, env_fn, n_envs, seed=seed)
+    try:
+        demonstrations = collect_demonstrations(demo_env, demonstrator, args.demo_transitions, seed=seed)
+    finally:
+        demo_env.close()
+    settings = dict(n_transitions=args.demo_transitions, bc_steps=args.bc_steps,
+                    critic_warmup_steps=args.critic_warmup_steps, anchor_alpha=args.anchor_alpha,
+                    anchor_decay_steps=args.anchor_decay_steps, copy_to_replay=not args.no_demo_copy)  # fmt: skip
+    start = time.perf_counter()
+    model.warm_start(demonstrations, **{k: v for k, v in settings.items() if k != "n_transitions"})
+    if args.verbose > 0:
+        print(f"Warm start from the {args.warm_start} ({args.demo_transitions} transitions) in "
+              f"{time.perf_counter() - start:.1f} s")  # fmt: skip
+    # The demonstrations' env steps are not in the step counter (-n counts the learner's own steps).
+    return {"demonstrator": args.warm_start, "seed": seed, **settings}
+
+
+def _check_warm_start(args: argparse.Namespace, spec: AlgoSpec) -> None:
+    if not args.warm_start:
+        return
+    if not hasattr(spec.cls, "warm_start"):
+        able = sorted(name for name, entry in zoo_utils.ALGOS.items() if hasattr(entry.cls, "warm_start"))
+        raise ValueError(f"--warm-start: {args.algo} ({spec.cls.__name__}) cannot warm-start; use one of {able}.")
+    if args.trained_agent or args.resume:
+        raise ValueError("--warm-start starts a new training: it cannot go with -i or --resume.")
+    if args.demo_transitions < 1:
+        raise ValueError(f"--demo-transitions must be >= 1, got {args.demo_transitions}.")
+
+
+def _checkpoint_freq(args: argparse.Namespace, model_cls: type) -> int:
+    """``--checkpoint-freq`` in env steps (0: off); on-policy algorithms (no replay buffer) have none."""
+    resumable = hasattr(model_cls, "save_replay_buffer")
+    if args.checkpoint_freq is None:
+        return DEFAULT_CHECKPOINT_FREQ if resumable else 0
+    if args.checkpoint_freq > 0 and not resumable:
+        raise ValueError(
+            f"--checkpoint-freq: {model_cls.__name__} has no replay buffer to checkpoint (off-policy algorithms only); "
+            "use --save-freq for model snapshots."
+        )
+    return max(args.checkpoint_freq, 0)
 
 
 # -------------------------------------------------------------------------------------------- training
@@ -468,17 +544,37 @@ def _seed(args: argparse.Namespace, n_envs: int) -> int:
 
 def train(args: argparse.Namespace) -> TrainResult:
     """
-    Run one training and write its run folder.
+    Run one training and write its run folder; with ``args.resume``, continue an unfinished run in its own
+    folder from its latest checkpoint.
 
     :param args: the parsed command line (:func:`parse_args`)
     :return: the run folder, model, whether it completed, and the last evaluation's metrics
     """
+    resume_dir, checkpoint, previous_config = None, None, None
+    if args.resume:
+        if args.trained_agent or args.hyperparams or args.env_kwargs or args.trial_id is not None:
+            raise ValueError("--resume continues a run with its own settings: drop -i, -params, --env-kwargs, "
+                             "--trial-id.")  # fmt: skip
+        resume_dir, checkpoint = _resume_target(args.resume, args.log_folder, args.algo, args.env)
+        previous_config = _read_config(resume_dir / "config.yml")
+        # The run's own algorithm, task, seed, budget and evaluations.
+        args.algo, args.env, args.seed = previous_config["algo"], previous_config["env"], previous_config["seed"]
+        args.n_envs = previous_config["hyperparams"].get("n_envs")
+        for key, value in previous_config.get("eval", {}).items():
+            if key in ("eval_freq", "eval_episodes", "n_eval_envs"):
+                setattr(args, key, value)
+        if args.checkpoint_freq is None:
+            args.checkpoint_freq = previous_config.get("checkpoint_freq")
     spec: AlgoSpec = get_algo(args.algo)
     get_env_factory(args.env)  # an unknown env id fails before anything is written
+    _check_warm_start(args, spec)
+    checkpoint_freq = _checkpoint_freq(args, spec.cls)
     zoo_utils.set_num_threads(args.num_threads)
 
     base, previous_dir = None, None
-    if args.trained_agent:
+    if previous_config is not None:
+        base = previous_config.get("hyperparams")
+    elif args.trained_agent:
         if not (args.trained_agent.endswith(".zip") and os.path.isfile(args.trained_agent)):
             raise FileNotFoundError(f"--trained-agent {args.trained_agent!r} must be an existing .zip model file.")
         previous_dir = Path(args.trained_agent).parent
@@ -496,18 +592,32 @@ def train(args: argparse.Namespace) -> TrainResult:
     if args.n_envs is not None:
         hyperparams["n_envs"] = args.n_envs
     n_envs = int(hyperparams.get("n_envs", 1))
-    n_timesteps = args.n_timesteps if args.n_timesteps > 0 else int(hyperparams.get("n_timesteps", 0))
+    if previous_config is not None:
+        n_timesteps = int(previous_config["n_timesteps"])
+    else:
+        n_timesteps = args.n_timesteps if args.n_timesteps > 0 else int(hyperparams.get("n_timesteps", 0))
     if n_timesteps <= 0:
         raise ValueError(f"No n_timesteps in {source}; pass -n.")
     seed = _seed(args, n_envs)
+    n_eval_envs = args.n_eval_envs or args.eval_episodes
+    if args.eval_freq > 0:
+        zoo_utils.validation_seeds(args.eval_episodes)  # a count the validation seeds cannot hold fails now
     env_kwargs = hyperparams["env_kwargs"]
     recorded = recorded_hyperparams(hyperparams)
     env_fn = make_env_fn(args.env, env_kwargs)
     zoo_utils.check_env(spec, env_fn)  # an unknown env kwarg or an unsupported space: no empty run folder
+    # Built now, so that a task without this demonstrator fails before the run folder is made.
+    demonstrator = zoo_utils.DEMONSTRATORS[args.warm_start](env_fn) if args.warm_start else None
     if args.verbose > 0:
         print(f"Hyperparameters from {source}:\n{yaml.safe_dump(_yaml_safe(recorded), sort_keys=True)}")
 
-    run_dir = zoo_utils.new_run_dir(args.log_folder, args.algo, args.env)
+    if resume_dir is not None:
+        from sb3_pemaddpg.checkpoints import PROGRESS_FILE
+
+        run_dir = resume_dir
+        _move_monitor_files(run_dir, json.loads((checkpoint / PROGRESS_FILE).read_text())["num_timesteps"])
+    else:
+        run_dir = zoo_utils.new_run_dir(args.log_folder, args.algo, args.env)
     vec_env_cls = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}[args.vec_env]
     env = make_vec_env_for(spec, env_fn, n_envs, seed=seed, vec_env_cls=vec_env_cls, monitor_dir=str(run_dir))
     per_step = agents_per_step(spec, env)
@@ -517,12 +627,21 @@ def train(args: argparse.Namespace) -> TrainResult:
         tensorboard_log = str(run_dir) if args.tensorboard_log == "" else os.path.join(args.tensorboard_log,
                                                                                           env_name(args.env))
 
-    first_episode, wall_offset = 0, 0.0
-    if args.trained_agent:
+    first_episode, wall_offset, budget, warm_start = 0, 0.0, n_timesteps * per_step, None
+    load_kwargs = dict(seed=seed, device=args.device, tensorboard_log=tensorboard_log, verbose=args.verbose)
+    if checkpoint is not None:
+        from sb3_pemaddpg.checkpoints import load_checkpoint
+
+        if args.verbose > 0:
+            print(f"Resuming {run_dir} from {checkpoint}")
+        model, budget = load_checkpoint(spec.cls, checkpoint, env, **load_kwargs)
+        first_episode, wall_offset = _copy_previous_episodes(run_dir, run_dir, model.num_timesteps // per_step)
+        zoo_utils.keep_rows_up_to(run_dir / "eval_metrics.csv", run_dir / "eval_metrics.csv",
+                                  model.num_timesteps // per_step, zoo_utils.EVAL_METRICS_COLUMNS)  # fmt: skip
+    elif args.trained_agent:
         if args.verbose > 0:
             print(f"Loading the trained agent {args.trained_agent}")
-        model = spec.cls.load(args.trained_agent, env=env, seed=seed, device=args.device,
-                              tensorboard_log=tensorboard_log, verbose=args.verbose)  # fmt: skip
+        model = spec.cls.load(args.trained_agent, env=env, **load_kwargs)
         buffer_path = previous_dir / "replay_buffer.pkl"
         if buffer_path.is_file() and hasattr(model, "load_replay_buffer"):
             if args.verbose > 0:
@@ -531,26 +650,37 @@ def train(args: argparse.Namespace) -> TrainResult:
         first_episode, wall_offset = _copy_previous_episodes(previous_dir, run_dir, model.num_timesteps // per_step)
     else:
         model = create_model(args.algo, env, hyperparams, seed, args.device, tensorboard_log, args.verbose)
+        if demonstrator is not None:
+            warm_start = _warm_start(model, demonstrator, args, spec, env_fn, n_envs, seed)
 
-    config = {
-        "algo": args.algo,
-        "env": args.env,
-        "exp_id": int(run_dir.name.rsplit("_", 1)[1]),
-        "seed": seed,
-        "n_timesteps": n_timesteps,
-        "hyperparams": recorded,
-        "hyperparams_source": source,
-        "env_kwargs": env_kwargs,
-        "fixed_kwargs": spec.fixed_kwargs,
-        "env_kind": spec.env_kind,
-        "eval": {"eval_freq": args.eval_freq, "eval_episodes": args.eval_episodes, "n_eval_envs": args.n_eval_envs,
-                 "validation_seed": VALIDATION_SEED},
-        "trained_agent": args.trained_agent or None,
-        "initial_num_timesteps": model.num_timesteps // per_step,
-        "versions": package_versions(),
-        **git_commit(),
-        "command": zoo_utils.command_line(),
-    }
+    if previous_config is not None:
+        config = previous_config
+        config.setdefault("resumes", []).append({
+            "checkpoint": checkpoint.name, "num_timesteps": model.num_timesteps // per_step, **git_commit(),
+            "command": zoo_utils.command_line(),
+        })  # fmt: skip
+    else:
+        config = {
+            "algo": args.algo,
+            "env": args.env,
+            "exp_id": int(run_dir.name.rsplit("_", 1)[1]),
+            "seed": seed,
+            "n_timesteps": n_timesteps,
+            "hyperparams": recorded,
+            "hyperparams_source": source,
+            "env_kwargs": env_kwargs,
+            "fixed_kwargs": spec.fixed_kwargs,
+            "env_kind": spec.env_kind,
+            "eval": {"eval_freq": args.eval_freq, "eval_episodes": args.eval_episodes, "n_eval_envs": n_eval_envs,
+                     "validation_seed": VALIDATION_SEED},
+            "warm_start": warm_start,
+            "checkpoint_freq": checkpoint_freq,
+            "trained_agent": args.trained_agent or None,
+            "initial_num_timesteps": model.num_timesteps // per_step,
+            "versions": package_versions(),
+            **git_commit(),
+            "command": zoo_utils.command_line(),
+        }
     (run_dir / "config.yml").write_text(yaml.safe_dump(_yaml_safe(config), sort_keys=False))
     if args.verbose > 0:
         print(f"Log path: {run_dir}")
@@ -558,13 +688,22 @@ def train(args: argparse.Namespace) -> TrainResult:
     callbacks: list[BaseCallback] = [EpisodeLogCallback(run_dir / "episodes.csv", per_step, first_episode, wall_offset)]
     eval_callback = None
     if args.eval_freq > 0:
-        eval_env = make_vec_env_for(spec, env_fn, args.n_eval_envs, seed=VALIDATION_SEED)
+        eval_env = make_vec_env_for(spec, env_fn, n_eval_envs, seed=VALIDATION_SEED)
         eval_callback = MetricsEvalCallback(
             eval_env, seed=VALIDATION_SEED, agents_per_step=per_step, n_eval_episodes=args.eval_episodes,
             eval_freq=max(args.eval_freq // n_envs, 1), best_model_save_path=str(run_dir), log_path=str(run_dir),
             deterministic=True, verbose=args.verbose,
         )  # fmt: skip
+        if checkpoint is not None:
+            eval_callback.restore(model.num_timesteps // per_step)
         callbacks.append(eval_callback)
+    checkpoint_callback = None
+    if checkpoint_freq > 0:
+        from sb3_pemaddpg.checkpoints import ResumableCheckpointCallback
+
+        checkpoint_callback = ResumableCheckpointCallback(checkpoint_freq * per_step, run_dir / CHECKPOINT_DIR,
+                                                          verbose=args.verbose)  # fmt: skip
+        callbacks.append(checkpoint_callback)
     if args.save_freq > 0:
         callbacks.append(CheckpointCallback(max(args.save_freq // n_envs, 1), str(run_dir), name_prefix="rl_model",
                                             save_replay_buffer=args.save_replay_buffer, verbose=1))  # fmt: skip
@@ -579,7 +718,9 @@ def train(args: argparse.Namespace) -> TrainResult:
     allow_sigint = None
     start = time.perf_counter()
     try:
-        model.learn(n_timesteps * per_step, callback=callbacks, reset_num_timesteps=not args.trained_agent,
+        # A resumed run's budget is what its checkpoint has left; SB3 adds the steps done to it, so the
+        # schedules go on from where they were.
+        model.learn(budget, callback=callbacks, reset_num_timesteps=checkpoint is None and not args.trained_agent,
                     tb_log_name=args.algo, **learn_kwargs)  # fmt: skip
         completed = True
     except KeyboardInterrupt:
@@ -601,6 +742,12 @@ def train(args: argparse.Namespace) -> TrainResult:
     if args.verbose > 0:
         print(f"Saved the model to {run_dir / env_name(args.env)}.zip", flush=True)
     if not completed:
+        if checkpoint_callback is not None and model.num_timesteps > start_timesteps:
+            from sb3_pemaddpg.checkpoints import save_checkpoint
+
+            # The stop is a checkpoint too: --resume loses none of the steps done.
+            path = save_checkpoint(model, run_dir / CHECKPOINT_DIR)
+            print(f"Checkpoint {path}: continue with python zoo/train.py --resume {run_dir}", flush=True)
         if allow_sigint is not None:
             allow_sigint()
         return TrainResult(run_dir, model, False, None)
@@ -608,8 +755,7 @@ def train(args: argparse.Namespace) -> TrainResult:
     metrics = eval_callback.last_aggregate if eval_callback is not None else None
     if metrics is None:
         # No evaluation during training: a final one on the validation seeds, written like the others.
-        seeds = [VALIDATION_SEED + i for i in range(args.eval_episodes)]
-        records = zoo_utils.play_episodes(model, env_fn, seeds, spec=spec)
+        records = zoo_utils.play_episodes(model, env_fn, zoo_utils.validation_seeds(args.eval_episodes), spec=spec)
         metrics = {"timesteps": model.num_timesteps // per_step, **zoo_utils.aggregate(records)}
         writer = zoo_utils._CsvWriter(run_dir / "eval_metrics.csv", zoo_utils.EVAL_METRICS_COLUMNS)
         writer.write(metrics)
@@ -617,7 +763,8 @@ def train(args: argparse.Namespace) -> TrainResult:
     steps = (model.num_timesteps - start_timesteps) // per_step
     summary = {
         "num_timesteps": model.num_timesteps // per_step,
-        "wall_time_s": round(wall_time, 3),
+        # A resumed run's wall time includes the time to its checkpoint (a run trained on with -i: its own).
+        "wall_time_s": round(wall_time + (wall_offset if checkpoint is not None else 0.0), 3),
         "steps_per_second": round(steps / max(wall_time, 1e-9), 3),
         "algo": args.algo,
         "env": args.env,
@@ -644,11 +791,40 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="environment steps (further steps with -i); default: the YAML's n_timesteps")
     zoo_utils.add_num_threads_argument(parser)
     parser.add_argument("--log-interval", type=int, default=-1, help="log every N episodes/rollouts (-1: default)")
-    parser.add_argument("--eval-freq", type=int, default=25_000,
-                        help="evaluate every N environment steps (<= 0: only a final evaluation)")
-    parser.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")
-    parser.add_argument("--n-eval-envs", type=int, default=1, help="env copies of the evaluations")
-    parser.add_argument("--save-freq", type=int, default=-1, help="checkpoint every N environment steps")
+    parser.add_argument("--eval-freq", type=int, default=10_000,
+                        help="evaluate every N environment steps (<= 0: only a final evaluation); eval_metrics.csv "
+                             "is the learning curve (MCR against environment steps)")
+    parser.add_argument("--eval-episodes", type=int, default=20,
+                        help="episodes per evaluation, one per validation seed (500000, 500001, ...: disjoint from "
+                             "the training and the final evaluation seeds)")
+    parser.add_argument("--n-eval-envs", type=int, default=None,
+                        help="env copies of the evaluations (default: one per episode, so episode i is validation "
+                             "seed i; fewer copies play several episodes of one seed's stream)")
+    parser.add_argument("--save-freq", type=int, default=-1,
+                        help="SB3 model snapshot (rl_model_<steps>_steps.zip) every N environment steps")
+    parser.add_argument("--checkpoint-freq", type=int, default=None,
+                        help=f"resumable checkpoint (model, replay and demonstration buffers, budget; the last two "
+                             f"kept, in {CHECKPOINT_DIR}/) every N environment steps; 0: off (default "
+                             f"{DEFAULT_CHECKPOINT_FREQ:,} for off-policy algorithms, off for MAPPO)")
+    parser.add_argument("--resume", type=str, default="",
+                        help="continue an unfinished run in its own folder from its latest checkpoint: the run "
+                             "folder, one of its checkpoint folders, or its exp id under -f/--algo/--env (its own "
+                             "settings and budget; statistically, not bitwise, the same as an uninterrupted run)")
+    parser.add_argument("--warm-start", type=str, default="", choices=["", *zoo_utils.DEMONSTRATORS],
+                        help="before learning, record this demonstrator (planner: urban_uav's ScriptedPlanner "
+                             "on the training task), clone the actors from it, warm the critics up, then train "
+                             "with an anchor to it (PE-MADDPG and the MADDPG variants)")
+    parser.add_argument("--demo-transitions", type=int, default=10_000, help="--warm-start: joint transitions recorded")
+    parser.add_argument("--bc-steps", type=int, default=5_000, help="--warm-start: behaviour-cloning steps")
+    parser.add_argument("--critic-warmup-steps", type=int, default=5_000,
+                        help="--warm-start: critic steps on the demonstrations before any actor update")
+    parser.add_argument("--anchor-alpha", type=float, default=2.5, help="--warm-start: the anchor's alpha (TD3+BC)")
+    parser.add_argument("--anchor-decay-steps", type=int, default=None,
+                        help="--warm-start: the anchor's weight falls from 1 to 0 over this many updates (default: "
+                             "stays 1)")
+    parser.add_argument("--no-demo-copy", action="store_true",
+                        help="--warm-start: keep the demonstrations in their own buffer only, not also in the replay "
+                             "buffer")
     parser.add_argument("--save-replay-buffer", action="store_true", help="save the replay buffer too")
     parser.add_argument("-f", "--log-folder", type=str, default="logs", help="the log folder")
     parser.add_argument("--seed", type=int, default=-1, help=f"random seed (-1: random; below {MAX_TRAIN_SEED})")

@@ -13,8 +13,11 @@ Run folder (``zoo/train.py`` writes it, ``zoo/evaluate.py`` and ``zoo/compare.py
         *.monitor.csv             SB3 Monitor (stacked algorithms: one team row per episode and env copy;
                                   agents-as-envs algorithms: VecMonitor, one row per agent and episode)
         evaluations.npz           SB3 EvalCallback's (timesteps, results, ep_lengths)
-        eval_metrics.csv          EVAL_METRICS_COLUMNS, one row per evaluation
+        eval_metrics.csv          EVAL_METRICS_COLUMNS, one row per evaluation: the learning curve (MCR
+                                  against environment steps, one deterministic episode per validation seed)
         episodes.csv              EPISODE_COLUMNS, one row per finished training episode of the team
+        checkpoints/              checkpoint_<steps>/ folders (--checkpoint-freq; the last two), for --resume
+        *.before_<steps>.monitor.csv  the Monitor files of a run resumed at <steps> (SB3's load_results reads all)
         training_complete.json    only when training finished normally (not on Ctrl-C)
         <algo>_1/                 TensorBoard events with ``-tb`` and no folder
 
@@ -36,7 +39,7 @@ import re
 import signal
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -52,6 +55,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from sb3_pemaddpg import MADDPG, PEMADDPG, ParallelEnvToGymEnv, make_stacked_vec_env
 from sb3_pemaddpg.agents_as_envs import AgentsVecEnv, make_agents_vec_env
 from sb3_pemaddpg.mappo import MAPPO
+from urban_uav.metrics import END_CAUSES, END_DETAILS
 
 # ---------------------------------------------------------------------------------------------- seeds
 #: Final evaluations (``zoo/evaluate.py``) play one episode per seed of this list, the same for every
@@ -65,13 +69,36 @@ VALIDATION_SEED = 500_000
 #: seed must stay below this bound, so training, validation and final evaluation never share a seed.
 MAX_TRAIN_SEED = 100_000
 
+
+def validation_seeds(n_episodes: int) -> list[int]:
+    """
+    The seeds of an evaluation during training with ``n_episodes`` episodes: ``VALIDATION_SEED + i``, one
+    env copy and one episode each (the learning curve), disjoint from the training seeds and
+    :data:`EVAL_SEEDS`.
+
+    :param n_episodes: episodes per evaluation
+    :return: the seeds
+    """
+    if not 1 <= n_episodes <= EVAL_SEEDS[0] - VALIDATION_SEED:
+        raise ValueError(f"Evaluation episodes must be in [1, {EVAL_SEEDS[0] - VALIDATION_SEED}], got {n_episodes}.")
+    return list(range(VALIDATION_SEED, VALIDATION_SEED + n_episodes))
+
 # ------------------------------------------------------------------------------------------- metrics
 METRIC_KEYS = ("MCR", "OAR", "FKR", "FT", "FD", "EP")
+#: Metrics averaged over successful episodes only (compared paired against the planner).
+SUCCESS_KEYS = ("FT", "FD", "EP")
+#: Episode counts by end: ``end_<cause>`` for every ``urban_uav`` end cause, then ``end_<detail>`` for what
+#: was hit (building, uav) or which side of the airspace was left (floor, ceiling, wall).
+END_COUNT_KEYS = tuple(f"end_{cause}" for cause in END_CAUSES) + tuple(
+    f"end_{detail}" for details in END_DETAILS.values() for detail in details if detail
+)
 #: Columns of ``episodes.csv``: per-episode metrics as the env reports them (MCR and OAR 0/1, FKR a fraction).
-EPISODE_COLUMNS = ("episode", "timesteps", "team_reward", "is_success", *METRIC_KEYS, "end_cause", "wall_time_s")
-#: Columns of ``eval_metrics.csv``: ``urban_uav.aggregate_metrics`` of the evaluation's episodes (MCR, OAR,
-#: FKR in %; FT, FD, EP means over the successful episodes, NaN when none succeeded).
-EVAL_METRICS_COLUMNS = ("timesteps", "mean_reward", "std_reward", *METRIC_KEYS, "n_episodes", "n_success")
+EPISODE_COLUMNS = ("episode", "timesteps", "team_reward", "is_success", *METRIC_KEYS, "end_cause", "end_detail",
+                   "wall_time_s")  # fmt: skip
+#: Columns of ``eval_metrics.csv``: :func:`summarize_episodes` of the evaluation's episodes (MCR, OAR, BVR,
+#: FKR in %; FT, FD, EP means over the successful episodes, NaN when none succeeded; end counts).
+EVAL_METRICS_COLUMNS = ("timesteps", "mean_reward", "std_reward", *METRIC_KEYS, "BVR", "n_episodes", "n_success",
+                        *END_COUNT_KEYS)  # fmt: skip
 
 
 # ------------------------------------------------------------------------------------------ registries
@@ -114,6 +141,31 @@ ENVS: dict[str, str] = {
     "urban_inspection_v0": "urban_uav.urban_inspection_v0:parallel_env",
     "urban_inspection_v1": "urban_uav.urban_inspection_v1:parallel_env",
 }
+
+
+def scripted_planner(env_fn: Callable[[], ParallelEnv]) -> Any:
+    """
+    ``urban_uav.ScriptedPlanner`` for the env ``env_fn`` builds (its settings, task version included): the
+    classical baseline of the evaluations and the demonstrator of ``train.py --warm-start planner``.
+
+    :param env_fn: builds one PettingZoo parallel env
+    :return: the planner (SB3's ``predict`` on stacked observations)
+    :raises ValueError: for an env that is not an ``urban_uav`` task
+    """
+    from urban_uav import EnvConfig, ScriptedPlanner
+
+    env = env_fn()
+    try:
+        if not isinstance(getattr(env.unwrapped, "config", None), EnvConfig):
+            name = type(env.unwrapped).__name__
+            raise ValueError(f"The scripted planner flies the urban_uav tasks only, not {name}: no demonstrator.")
+        return ScriptedPlanner(env)
+    finally:
+        env.close()
+
+
+#: Demonstrators of ``train.py --warm-start``: name -> function of the env factory.
+DEMONSTRATORS: dict[str, Callable[[Callable[[], ParallelEnv]], Any]] = {"planner": scripted_planner}
 
 
 def get_algo(algo: str) -> AlgoSpec:
@@ -334,7 +386,56 @@ def load_model(run_dir: str | Path, algo: str, env_id: str, best: bool = False, 
     if not path.is_file():
         hint = " (the run did not evaluate during training: drop --load-best)" if best else ""
         raise FileNotFoundError(f"No model at {path}{hint}.")
-    return get_algo(algo).cls.load(path, device=device)
+    return load_model_file(path, algo, device)
+
+
+#: The entry of a policy-only zip (``zoo/export_policy.py``) that records where it came from.
+POLICY_ONLY_ENTRY = "zoo_policy_only.json"
+
+
+def load_model_file(path: str | Path, algo: str, device: str = "auto") -> BaseAlgorithm:
+    """
+    Load a model ``.zip``: a full SB3 save, or a policy-only zip of ``zoo/export_policy.py`` (SB3's ``load``
+    insists on the optimizers' state, which such a zip leaves out: its networks are loaded as SB3 would,
+    without the optimizers; it can predict, not train on).
+
+    :param path: the ``.zip`` (a pickle: load only files you trust)
+    :param algo: the algorithm that trained it
+    :param device: the torch device
+    :return: the model (no env attached)
+    """
+    import zipfile
+
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    cls = get_algo(algo).cls
+    with zipfile.ZipFile(path) as archive:
+        policy_only = POLICY_ONLY_ENTRY in archive.namelist()
+    if not policy_only:
+        return cls.load(path, device=device)
+    data, params, pytorch_variables = load_from_zip_file(path, device=device)
+    # SB3's load, up to set_parameters, which here loads only the networks the zip has.
+    model = cls(policy=data["policy_class"], env=None, device=device, _init_setup_model=False)
+    model.__dict__.update(data)
+    model._setup_model()
+    model.set_parameters(params, exact_match=False, device=device)
+    for name, value in (pytorch_variables or {}).items():
+        if value is not None:
+            from stable_baselines3.common.utils import recursive_setattr
+
+            recursive_setattr(model, f"{name}.data", value.data)
+    return model
+
+
+def read_policy_only_info(path: str | Path) -> dict[str, Any] | None:
+    """What ``zoo/export_policy.py`` recorded in a policy-only zip (algo, env, env_kwargs, source), else ``None``."""
+    import json
+    import zipfile
+
+    with zipfile.ZipFile(path) as archive:
+        if POLICY_ONLY_ENTRY not in archive.namelist():
+            return None
+        return json.loads(archive.read(POLICY_ONLY_ENTRY))
 
 
 # ------------------------------------------------------------------------------------------ episodes
@@ -349,6 +450,7 @@ def _episode_record(seed: int, agents: Sequence[str], returns: np.ndarray, lengt
     for key in METRIC_KEYS:
         record[key] = float(metrics[key]) if key in metrics else float("nan")
     record["end_cause"] = str(metrics.get("end_cause", ""))
+    record["end_detail"] = str(metrics.get("end_detail", ""))
     record.update({f"return_{agent}": float(value) for agent, value in zip(agents, returns)})
     return record
 
@@ -373,8 +475,8 @@ def play_episodes(
     :param on_episode_end: called as ``f(index, record, history)`` after each episode, ``history`` the env's
         ``EpisodeHistory`` of it (``None`` when the env keeps none), e.g. to render it
     :return: one record per episode: seed, team_reward (mean of the agents' returns), is_success, length,
-        MCR, OAR, FKR, FT, FD, EP (NaN when the env reports no ``episode_metrics``), end_cause, and
-        ``return_<agent>`` for every agent
+        MCR, OAR, FKR, FT, FD, EP (NaN when the env reports no ``episode_metrics``), end_cause, end_detail,
+        and ``return_<agent>`` for every agent
     """
     if spec is not None and spec.env_kind == "agents":
         # The agents-as-envs VecEnv itself builds each agent's observation, as in training.
@@ -416,26 +518,93 @@ def play_episodes(
     return records
 
 
-def aggregate(records: Sequence[dict[str, Any]]) -> dict[str, float]:
+def summarize_episodes(episode_metrics: Sequence[Mapping[str, Any]]) -> dict[str, float]:
     """
-    The paper's aggregation (``urban_uav.aggregate_metrics``) plus the team reward's mean and std; the
-    metrics are NaN when the env reports none (non-urban envs).
+    ``urban_uav.aggregate_metrics`` (MCR, OAR, BVR, FKR in %; FT, FD, EP over the successful episodes) plus
+    the episode counts by end (:data:`END_COUNT_KEYS`), so that a summary shows why episodes ended.
+
+    :param episode_metrics: the episodes' ``episode_metrics`` (or :func:`play_episodes` records)
+    :return: the aggregate
     """
     from urban_uav import aggregate_metrics
 
+    out = aggregate_metrics(episode_metrics)
+    counts = dict.fromkeys(END_COUNT_KEYS, 0.0)
+    for episode in episode_metrics:
+        for value in (episode.get("end_cause"), episode.get("end_detail")):
+            if value and f"end_{value}" in counts:
+                counts[f"end_{value}"] += 1.0
+    return {**out, **counts}
+
+
+def aggregate(records: Sequence[dict[str, Any]]) -> dict[str, float]:
+    """
+    :func:`summarize_episodes` of :func:`play_episodes` records plus the team reward's mean and std; the
+    metrics are NaN when the env reports none (non-urban envs).
+    """
     rewards = np.array([r["team_reward"] for r in records], dtype=float)
     out = {"mean_reward": float(rewards.mean()), "std_reward": float(rewards.std())}
     with_metrics = [r for r in records if not np.isnan(r["MCR"])]
     if with_metrics:
-        out.update(aggregate_metrics(with_metrics))
+        out.update(summarize_episodes(with_metrics))
     else:
         out.update({key: float("nan") for key in METRIC_KEYS})
         out.update(n_episodes=float(len(records)), n_success=float("nan"))
     return out
 
 
+def paired_differences(
+    records: Sequence[Mapping[str, Any]], reference: Sequence[Mapping[str, Any]]
+) -> dict[str, float]:
+    """
+    FT, FD and EP of ``records`` against ``reference`` (e.g. the scripted planner's) on the seeds where both
+    succeeded: paired, so that a policy that only solves the easy seeds cannot look faster.
+
+    :param records: episodes with ``seed``, ``MCR`` and the metrics (:func:`play_episodes` records)
+    :param reference: the reference's episodes, matched by seed
+    :return: ``n_common`` (seeds where both succeeded), and for each of FT, FD, EP ``d<key>`` (mean of
+        records - reference), ``d<key>_std`` and ``<key>_ref`` (the reference's mean on those seeds); NaN
+        without a common success
+    """
+    succeeded = {int(r["seed"]): r for r in reference if float(r["MCR"]) > 0.5}
+    pairs = [(r, succeeded[int(r["seed"])]) for r in records if float(r["MCR"]) > 0.5 and int(r["seed"]) in succeeded]
+    out: dict[str, float] = {"n_common": float(len(pairs))}
+    for key in SUCCESS_KEYS:
+        diff = np.array([float(a[key]) - float(b[key]) for a, b in pairs])
+        ref = np.array([float(b[key]) for _, b in pairs])
+        out[f"d{key}"] = float(diff.mean()) if pairs else float("nan")
+        out[f"d{key}_std"] = float(diff.std()) if pairs else float("nan")
+        out[f"{key}_ref"] = float(ref.mean()) if pairs else float("nan")
+    return out
+
+
+def format_end_causes(agg: Mapping[str, float]) -> str:
+    """The end counts of an aggregate on one line, e.g. ``success 3, timeout 1, collision 2 (building 2, uav
+    0), out_of_bounds 4 (floor 3, ceiling 0, wall 1)``; ``""`` when it has none."""
+    if not all(key in agg for key in END_COUNT_KEYS):
+        return ""
+    parts = []
+    for cause in END_CAUSES:
+        text = f"{cause} {int(agg[f'end_{cause}'])}"
+        details = [detail for detail in END_DETAILS[cause] if detail]
+        if details:
+            text += " (" + ", ".join(f"{detail} {int(agg[f'end_{detail}'])}" for detail in details) + ")"
+        parts.append(text)
+    return ", ".join(parts)
+
+
+def format_paired(paired: Mapping[str, float], reference: str = "the planner") -> str:
+    """:func:`paired_differences` as one line."""
+    n = int(paired["n_common"])
+    if n == 0:
+        return f"paired vs {reference}: no seed where both succeeded"
+    cells = [f"d{key} {paired[f'd{key}']:+.2f} (vs {paired[f'{key}_ref']:.2f})" for key in SUCCESS_KEYS]
+    return f"paired vs {reference} on the {n} seeds where both succeeded (mean difference): " + ", ".join(cells)
+
+
 def format_metrics(agg: dict[str, float]) -> str:
-    """The paper-style table of an aggregate: MCR, OAR, FKR in %, FT, FD, EP over successful episodes."""
+    """The paper-style table of an aggregate: MCR, OAR (BVR beside it), FKR in %, FT, FD, EP over successful
+    episodes, and the end causes."""
     def cell(key: str, unit: str = "") -> str:
         std = agg.get(f"{key}_std")
         value = agg[key]
@@ -444,18 +613,46 @@ def format_metrics(agg: dict[str, float]) -> str:
     rows = [
         ("MCR (mission completion rate, %)", cell("MCR")),
         ("OAR (obstacle avoidance rate, %)", cell("OAR")),
+        *([("BVR (boundary violation rate, %)", cell("BVR"))] if "BVR" in agg else []),
         ("FKR (formation keeping rate, %)", cell("FKR")),
         ("FT  (flight time, steps; successful episodes)", cell("FT")),
         ("FD  (flight distance, m; successful episodes)", cell("FD")),
         ("EP  (energy proxy; successful episodes)", cell("EP")),
         ("team reward (mean of the agents' returns)", cell("mean_reward")),
     ]
+    ends = format_end_causes(agg)
+    if ends:
+        rows.append(("end causes (episodes)", ends))
     n_success = agg.get("n_success", float("nan"))
     header = f"{int(agg.get('n_episodes', 0))} episodes"
     if not np.isnan(n_success):
         header += f", {int(n_success)} successful"
     width = max(len(name) for name, _ in rows)
     return "\n".join([header] + [f"  {name:<{width}}  {value}" for name, value in rows])
+
+
+def keep_rows_up_to(source: str | Path, target: str | Path, up_to_timesteps: int, columns: Sequence[str]) -> list[dict]:
+    """
+    Write to ``target`` the rows of the CSV file ``source`` with ``timesteps <= up_to_timesteps`` (a resumed
+    run's ``episodes.csv`` and ``eval_metrics.csv`` continue from its checkpoint; ``target`` may be
+    ``source``).
+
+    :param source: the CSV file (missing: nothing written)
+    :param target: the file written, with ``columns``
+    :param up_to_timesteps: the last step count kept
+    :param columns: the columns written
+    :return: the rows kept
+    """
+    source = Path(source)
+    if not source.is_file():
+        return []
+    with open(source, newline="") as file:
+        rows = [row for row in csv.DictReader(file) if float(row["timesteps"]) <= up_to_timesteps]
+    with open(target, "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(columns), extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    return rows
 
 
 # ------------------------------------------------------------------------------------------ callbacks
@@ -521,6 +718,7 @@ class EpisodeLogCallback(BaseCallback):
                 "team_reward": float(np.mean([info["episode"]["r"] for info in team])),
                 "is_success": int(bool(team[0].get("is_success", False))),
                 "end_cause": metrics.get("end_cause", ""),
+                "end_detail": metrics.get("end_detail", ""),
                 "wall_time_s": round(self.wall_time_offset + time.perf_counter() - self._start, 3),
             }
             row.update({key: metrics.get(key, "") for key in METRIC_KEYS})
@@ -536,9 +734,11 @@ class EpisodeLogCallback(BaseCallback):
 
 class MetricsEvalCallback(EvalCallback):
     """
-    SB3's ``EvalCallback`` (``evaluations.npz``, ``best_model.zip``) that also writes the six metrics of
-    each evaluation to ``eval_metrics.csv`` and reseeds the eval env before each evaluation, so that all
-    evaluations play the same episodes.
+    SB3's ``EvalCallback`` (``evaluations.npz``, ``best_model.zip``) that also writes the metrics and end
+    counts of each evaluation to ``eval_metrics.csv`` and reseeds the eval env before each evaluation, so
+    that all evaluations play the same episodes. With one env copy per episode (``train.py``'s default),
+    each copy plays exactly one episode, so episode ``i`` is seed ``VALIDATION_SEED + i``
+    (:func:`validation_seeds`), as the final evaluation plays one episode per seed.
 
     :param eval_env: the eval VecEnv (from :func:`make_vec_env_for`)
     :param seed: seed of the eval env's first copy at every evaluation (:data:`VALIDATION_SEED`)
@@ -576,8 +776,6 @@ class MetricsEvalCallback(EvalCallback):
             self.episode_metrics = []
         continue_training = super()._on_step()
         if evaluating:
-            from urban_uav import aggregate_metrics
-
             if self.agents_per_step > 1 and self.log_path is not None:
                 # evaluations.npz in environment steps, as every other file of the run.
                 self.evaluations_timesteps[-1] = self.num_timesteps // self.agents_per_step
@@ -591,11 +789,30 @@ class MetricsEvalCallback(EvalCallback):
                                      "mean_reward": float(self.last_mean_reward),
                                      "std_reward": std_reward}  # fmt: skip
             if self.episode_metrics:
-                agg.update(aggregate_metrics(self.episode_metrics))
+                agg.update(summarize_episodes(self.episode_metrics))
             self.last_aggregate = agg
             if self._writer is not None:
                 self._writer.write(agg)
         return continue_training
+
+    def restore(self, up_to_timesteps: int) -> None:
+        """
+        Continue a resumed run's evaluations: ``evaluations.npz`` (read back, cut to the checkpoint) goes on
+        growing, and ``best_model.zip`` is replaced only by a model better than the best before.
+
+        :param up_to_timesteps: the checkpoint's environment steps (later evaluations are dropped)
+        """
+        if self.log_path is None or not os.path.isfile(self.log_path + ".npz"):
+            return
+        with np.load(self.log_path + ".npz") as saved:
+            keep = saved["timesteps"] <= up_to_timesteps
+            self.evaluations_timesteps = saved["timesteps"][keep].tolist()
+            self.evaluations_results = saved["results"][keep].tolist()
+            self.evaluations_length = saved["ep_lengths"][keep].tolist()
+            if "successes" in saved:
+                self.evaluations_successes = saved["successes"][keep].tolist()
+        if self.evaluations_results:
+            self.best_mean_reward = float(max(np.mean(results) for results in self.evaluations_results))
 
     def _on_training_end(self) -> None:
         if self._writer is not None:
