@@ -7,12 +7,16 @@ Usage::
     python zoo/evaluate.py --algo pemaddpg --env urban_inspection_v0 -f logs            # latest run, 100 episodes
     python zoo/evaluate.py --algo pemaddpg -f logs --exp-id 2 --load-best --render 3 --gif
     python zoo/evaluate.py --algo scripted --env urban_inspection_v0 -f logs
+    python zoo/evaluate.py --algo pemaddpg --env urban_inspection_v1 -f logs --paired-with planner
+    python zoo/evaluate.py --model results/pemaddpg.zip          # a policy-only zip of zoo/export_policy.py
 
 Every algorithm plays the same episodes: episode ``k`` resets a fresh env with ``zoo_utils.EVAL_SEEDS[k]``,
 and actions are deterministic. The env settings are the run's (its ``config.yml``), with ``--env-kwargs``
 merged over them. Writes ``eval_metrics.json`` ({"aggregate", "episodes", "algo", "env", "n_episodes", ...};
 NaN written as null) and ``eval_episodes.csv`` to the output dir, and PNG/GIF trajectories with ``--render``.
-The model ``.zip`` is a pickle: evaluate only runs you trust.
+The summary shows the end causes and BVR beside OAR; ``--paired-with planner`` also flies the scripted
+planner on the same seeds and compares FT, FD and EP on the seeds where both succeeded (``"paired"`` in
+``eval_metrics.json``). The model ``.zip`` is a pickle: evaluate only runs you trust.
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ from train import StoreDict
 from zoo_utils import EVAL_SEEDS, aggregate, env_name, find_run_dir, format_metrics, get_algo, make_env_fn
 
 SCRIPTED = "scripted"
+#: ``--paired-with`` references: name -> how to build it from the env factory.
+PAIRED_REFERENCES = {"planner": zoo_utils.scripted_planner}
 
 
 def _json_safe(value: Any) -> Any:
@@ -54,14 +60,20 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     if not 1 <= args.n_episodes <= len(EVAL_SEEDS):
         raise ValueError(f"-n must be in [1, {len(EVAL_SEEDS)}] (the fixed evaluation seeds), got {args.n_episodes}.")
     env_kwargs = dict(args.env_kwargs or {})
-    run_dir = None
-    if args.algo == SCRIPTED:
-        from urban_uav import ScriptedPlanner
-
-        if args.env != "urban_inspection_v0":
-            raise ValueError(f"The scripted planner flies urban_inspection_v0 only, not {args.env!r}.")
+    run_dir, model_file = None, None
+    if args.model:
+        info = zoo_utils.read_policy_only_info(args.model) or {}
+        # A policy-only zip knows its algo, task and settings; the flags name them for a plain SB3 zip.
+        args.algo, args.env = info.get("algo", args.algo), info.get("env", args.env)
+        env_kwargs = {**info.get("env_kwargs", {}), **env_kwargs}
         env_fn = make_env_fn(args.env, env_kwargs)
-        agent, spec = ScriptedPlanner(env_fn()), None
+        spec = get_algo(args.algo)
+        agent = zoo_utils.load_model_file(args.model, args.algo, device=args.device)
+        model_file = Path(args.model)
+        output_dir = Path(args.output_dir or model_file.with_suffix(""))
+    elif args.algo == SCRIPTED:
+        env_fn = make_env_fn(args.env, env_kwargs)
+        agent, spec = zoo_utils.scripted_planner(env_fn), None
         output_dir = Path(args.output_dir or Path(args.folder) / SCRIPTED / f"{env_name(args.env)}_eval")
     else:
         spec = get_algo(args.algo)
@@ -85,8 +97,19 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         if args.gif:
             save_trajectory_gif(history, stem.with_suffix(".gif"))
 
-    records = zoo_utils.play_episodes(agent, env_fn, EVAL_SEEDS[: args.n_episodes], spec=spec, on_episode_end=render)
+    model_name = None
+    if model_file is not None:
+        model_name = str(model_file)
+    elif run_dir is not None:
+        model_name = "best_model.zip" if args.load_best else f"{env_name(args.env)}.zip"
+    seeds = EVAL_SEEDS[: args.n_episodes]
+    records = zoo_utils.play_episodes(agent, env_fn, seeds, spec=spec, on_episode_end=render)
     agg = aggregate(records)
+    paired = None
+    if args.paired_with:
+        reference = zoo_utils.play_episodes(PAIRED_REFERENCES[args.paired_with](env_fn), env_fn, seeds)
+        paired = {"reference": args.paired_with, "reference_aggregate": aggregate(reference),
+                  **zoo_utils.paired_differences(records, reference)}  # fmt: skip
     result = {
         "aggregate": agg,
         "episodes": records,
@@ -95,16 +118,19 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         "n_episodes": len(records),
         "env_kwargs": env_kwargs,
         "run_dir": None if run_dir is None else str(run_dir),
-        "model": None if run_dir is None else ("best_model.zip" if args.load_best else f"{env_name(args.env)}.zip"),
+        "model": model_name,
         "seeds": [r["seed"] for r in records],
+        "paired": paired,
     }
     (output_dir / "eval_metrics.json").write_text(json.dumps(_json_safe(result), indent=2) + "\n")
     with open(output_dir / "eval_episodes.csv", "w", newline="") as file:
         writer = csv.DictWriter(file, fieldnames=list(records[0]))
         writer.writeheader()
         writer.writerows(records)
-    source = "scripted planner" if run_dir is None else str(run_dir)
+    source = str(model_file or run_dir or "scripted planner")
     print(f"{args.algo} on {args.env} ({source}), evaluation seeds {EVAL_SEEDS[0]}...: {format_metrics(agg)}")
+    if paired is not None:
+        print(zoo_utils.format_paired(paired, f"the {args.paired_with}"))
     print(f"Wrote {output_dir / 'eval_metrics.json'} and eval_episodes.csv")
     return {**result, "output_dir": output_dir}
 
@@ -116,6 +142,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("-f", "--folder", type=str, default="logs", help="the log folder of train.py")
     parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
     parser.add_argument("--run-dir", type=str, default=None, help="the run folder itself (instead of -f/--exp-id)")
+    parser.add_argument("--model", type=str, default=None,
+                        help="a model .zip itself, e.g. a policy-only zip of zoo/export_policy.py (its algo, env and "
+                             "env settings are recorded in it); default output dir: the zip's name without .zip")
+    parser.add_argument("--paired-with", type=str, default="", choices=["", *PAIRED_REFERENCES],
+                        help="also fly this reference on the same seeds and compare FT, FD, EP where both succeed")
     parser.add_argument("-n", "--n-episodes", type=int, default=100, help="episodes (the first N evaluation seeds)")
     parser.add_argument("--env-kwargs", type=str, nargs="+", action=StoreDict, help="env settings over the run's")
     parser.add_argument("--output-dir", type=str, default=None,
