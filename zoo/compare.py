@@ -15,13 +15,15 @@ Every run is ``train.py`` then ``evaluate.py`` in its own subprocess with one to
 ``<output-dir>/runs/<setting>/<algo>/seed_<seed>/`` (``setting`` is ``base`` or ``n_followers_<k>``).
 A run counts as complete when its ``training_complete.json`` and its ``eval/eval_metrics.json`` exist;
 complete runs are skipped, so rerunning the same command resumes an interrupted study. A run that
-trained but was not evaluated is only evaluated; a partial training run is deleted and trained again.
+trained but was not evaluated is only evaluated; a partial training run with a checkpoint (``train.py
+--checkpoint-freq``, on by default for the off-policy algorithms, and written on Ctrl-C) goes on from its
+latest checkpoint in its own folder (``train.py --resume``); one without is deleted and trained again.
 A failed run is reported and left out of the tables; the others go on. Tables and figures are
 written by :mod:`report`.
 
 Ctrl-C (SIGINT) cancels the queued runs and stops the live ones (each run is in its own process group, so
 this process forwards one SIGINT to it: ``train.py`` saves its model and exits), then exits with status
-130 without a report; the same command resumes the study (interrupted runs are trained again).
+130 without a report; the same command resumes the study (interrupted runs go on from their checkpoints).
 """
 
 from __future__ import annotations
@@ -53,11 +55,16 @@ MAIN_ALGOS = ("ddpg", "mappo", BASELINE, "pemaddpg")
 ABLATION_ALGOS = (BASELINE, "maddpg_noise", "maddpg_per", "maddpg_attention", "pemaddpg")
 #: Algorithms ``train.py`` trains.
 LEARNED_ALGOS = ("ddpg", "mappo", "maddpg", "pemaddpg", "maddpg_per", "maddpg_noise", "maddpg_attention")
+#: Algorithms ``train.py --warm-start`` can warm-start (those with ``warm_start``: PE-MADDPG and MADDPG).
+WARM_STARTABLE = ("maddpg", "pemaddpg", "maddpg_per", "maddpg_noise", "maddpg_attention")
 SCRIPTED = "scripted"
 EVAL_FILE = "eval_metrics.json"
 DONE_FILE = "training_complete.json"
 #: compare.py's own record of the budget a run was trained with.
 BUDGET_FILE = "compare_budget.json"
+#: A run folder's complete checkpoints (``train.CHECKPOINT_DIR`` and ``sb3_pemaddpg.checkpoints``' layout,
+#: written here so that this module stays free of torch).
+CHECKPOINT_GLOB = "checkpoints/checkpoint_*/progress.json"
 #: The exit status after Ctrl-C (``train.EXIT_INTERRUPTED``; this module stays free of torch, which
 #: would slow every start by seconds).
 EXIT_INTERRUPTED = 128 + signal.SIGINT
@@ -75,6 +82,7 @@ class Job:
     :param setting: folder name of the env setting (``base`` or ``n_followers_<k>``).
     :param env_kwargs: ``key:value`` env settings of this run.
     :param root: the study's ``runs`` folder.
+    :param env: the env id.
     """
 
     algo: str
@@ -82,6 +90,7 @@ class Job:
     setting: str
     env_kwargs: tuple[str, ...]
     root: Path
+    env: str = ENV_ID
 
     @property
     def log_folder(self) -> Path:
@@ -103,8 +112,14 @@ class Job:
 
     def run_dir(self) -> Path | None:
         """The newest run folder whose training finished normally, or None."""
-        done = sorted((self.log_folder / self.algo).glob(f"{ENV_ID}_*/{DONE_FILE}"), key=lambda p: _exp_id(p.parent))
+        done = sorted((self.log_folder / self.algo).glob(f"{self.env}_*/{DONE_FILE}"), key=lambda p: _exp_id(p.parent))
         return done[-1].parent if done else None
+
+    def resumable_run_dir(self) -> Path | None:
+        """The newest unfinished run folder that has a checkpoint to go on from, or None."""
+        runs = {p.parents[2] for p in (self.log_folder / self.algo).glob(f"{self.env}_*/{CHECKPOINT_GLOB}")}
+        unfinished = sorted((r for r in runs if not (r / DONE_FILE).exists()), key=_exp_id)
+        return unfinished[-1] if unfinished else None
 
     def is_complete(self) -> bool:
         """Trained (when it needs training) and evaluated."""
@@ -160,7 +175,7 @@ def build_grid(args: argparse.Namespace) -> Grid:
 
     def job(algo: str, seed: int | None, n_followers: int | None = None) -> Job:
         setting, kwargs = _setting_kwargs(args.env_kwargs, n_followers)
-        return jobs.setdefault((algo, seed, setting), Job(algo, seed, setting, kwargs, root))
+        return jobs.setdefault((algo, seed, setting), Job(algo, seed, setting, kwargs, root, args.env))
 
     def group(algos: Sequence[str], seeds: Sequence[int], n_followers: int | None = None) -> dict:
         out = {algo: tuple(job(algo, s, n_followers) for s in seeds) for algo in algos}
@@ -179,7 +194,7 @@ def build_grid(args: argparse.Namespace) -> Grid:
 
 
 def _train_command(job: Job, args: argparse.Namespace) -> list[str]:
-    cmd = [sys.executable, str(ZOO_DIR / "train.py"), "--algo", job.algo, "--env", ENV_ID]
+    cmd = [sys.executable, str(ZOO_DIR / "train.py"), "--algo", job.algo, "--env", job.env]
     cmd += ["-n", str(args.n_timesteps), "--seed", str(job.seed), "-f", str(job.log_folder)]
     cmd += ["--num-threads", str(args.num_threads)]
     if job.env_kwargs:
@@ -190,11 +205,18 @@ def _train_command(job: Job, args: argparse.Namespace) -> list[str]:
         cmd += ["--eval-freq", str(args.train_eval_freq)]
     if args.train_eval_episodes is not None:
         cmd += ["--eval-episodes", str(args.train_eval_episodes)]
+    if args.warm_start:
+        cmd += ["--warm-start", args.warm_start]
     return cmd
 
 
+def _resume_command(run_dir: Path, args: argparse.Namespace) -> list[str]:
+    # Its own settings and budget come from the run folder.
+    return [sys.executable, str(ZOO_DIR / "train.py"), "--resume", str(run_dir), "--num-threads", str(args.num_threads)]
+
+
 def _eval_command(job: Job, args: argparse.Namespace, run_dir: Path | None) -> list[str]:
-    cmd = [sys.executable, str(ZOO_DIR / "evaluate.py"), "--algo", job.algo, "--env", ENV_ID]
+    cmd = [sys.executable, str(ZOO_DIR / "evaluate.py"), "--algo", job.algo, "--env", job.env]
     cmd += ["--run-dir", str(run_dir)] if run_dir is not None else ["-f", str(job.log_folder)]
     cmd += ["-n", str(args.eval_episodes), "--output-dir", str(job.eval_dir), "--num-threads", str(args.num_threads)]
     if job.env_kwargs:
@@ -278,12 +300,17 @@ def run_job(job: Job, args: argparse.Namespace, runner: Runner) -> Outcome:
     start = time.perf_counter()
     run_dir = job.run_dir() if job.trained else None
     if job.trained and run_dir is None:
-        # a partial run of an interrupted study: train.py would open a new exp folder beside it
-        shutil.rmtree(job.log_folder / job.algo, ignore_errors=True)
-        job.log_folder.mkdir(parents=True, exist_ok=True)
-        (job.log_folder / BUDGET_FILE).write_text(json.dumps(_job_budget(job, args)))
+        partial = job.resumable_run_dir()
         log = job.log_folder / "train.log"
-        rc = runner(_train_command(job, args), log)
+        if partial is not None:
+            # an interrupted run with a checkpoint goes on in its own folder instead of training from zero
+            rc = runner(_resume_command(partial, args), log)
+        else:
+            # a partial run without a checkpoint: train.py would open a new exp folder beside it
+            shutil.rmtree(job.log_folder / job.algo, ignore_errors=True)
+            job.log_folder.mkdir(parents=True, exist_ok=True)
+            (job.log_folder / BUDGET_FILE).write_text(json.dumps(_job_budget(job, args)))
+            rc = runner(_train_command(job, args), log)
         run_dir = job.run_dir()
         if rc != 0 or run_dir is None:
             return Outcome(job, "failed", time.perf_counter() - start, f"train.py exit {rc}, see {log}")
@@ -296,7 +323,14 @@ def run_job(job: Job, args: argparse.Namespace, runner: Runner) -> Outcome:
 
 def _job_budget(job: Job, args: argparse.Namespace) -> dict:
     """What a trained run was asked for; a rerun must ask for the same to reuse it."""
-    return {"n_timesteps": args.n_timesteps, "env_kwargs": list(job.env_kwargs), "hyperparams": list(args.hyperparams)}
+    budget = {"n_timesteps": args.n_timesteps, "env_kwargs": list(job.env_kwargs),
+              "hyperparams": list(args.hyperparams)}  # fmt: skip
+    # Only when set, so that the studies recorded before these options stay resumable.
+    if job.env != ENV_ID:
+        budget["env"] = job.env
+    if args.warm_start:
+        budget["warm_start"] = args.warm_start
+    return budget
 
 
 def check_budgets(jobs: Sequence[Job], args: argparse.Namespace) -> None:
@@ -424,6 +458,11 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("-n", "--n-timesteps", type=_positive(int), default=30_000, help="env steps per training run")
     parser.add_argument("--n-jobs", type=_positive(int), default=1, help="runs at a time (one torch thread each)")
     parser.add_argument("--output-dir", default="results/compare", help="where runs, tables and figures go")
+    parser.add_argument("--env", default=ENV_ID, choices=["urban_inspection_v0", "urban_inspection_v1"],
+                        help=f"the task of every run (default {ENV_ID})")
+    parser.add_argument("--warm-start", default="", choices=["", "planner"],
+                        help="passed to train.py: warm-start every learned run from the scripted planner (PE-MADDPG "
+                             "and the MADDPG variants only)")
     parser.add_argument("--env-kwargs", nargs="+", default=[], metavar="KEY:VALUE", help="env settings of every run")
     parser.add_argument(
         "-params", "--hyperparams", nargs="+", default=[], metavar="KEY:VALUE", help="hyperparameters of every run"
@@ -450,6 +489,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         unknown = [a for a in getattr(args, option) if a not in LEARNED_ALGOS]
         if unknown:
             parser.error(f"--{option.replace('_', '-')}: unknown algo(s) {unknown}; choose from {list(LEARNED_ALGOS)}")
+    if args.warm_start:
+        algos = [*args.algos, *(ABLATION_ALGOS if args.ablation else ()), *(args.scalability_algos if args.scalability
+                                                                          else ())]  # fmt: skip
+        cannot = sorted(set(algos) - set(WARM_STARTABLE))
+        if cannot:
+            parser.error(f"--warm-start: {cannot} cannot warm-start; pass --algos among {list(WARM_STARTABLE)}")
     for option in ("algos", "seeds", "scalability", "scalability_algos", "scalability_seeds"):
         values = getattr(args, option)
         if len(set(values)) != len(values):

@@ -31,6 +31,7 @@ from typing import Any
 import yaml
 
 import zoo_utils
+from report import paired_differences
 from train import StoreDict
 from zoo_utils import EVAL_SEEDS, aggregate, env_name, find_run_dir, format_metrics, get_algo, make_env_fn
 
@@ -109,7 +110,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     if args.paired_with:
         reference = zoo_utils.play_episodes(PAIRED_REFERENCES[args.paired_with](env_fn), env_fn, seeds)
         paired = {"reference": args.paired_with, "reference_aggregate": aggregate(reference),
-                  **zoo_utils.paired_differences(records, reference)}  # fmt: skip
+                  **paired_differences(records, reference)}  # fmt: skip
     result = {
         "aggregate": agg,
         "episodes": records,

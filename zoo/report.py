@@ -27,16 +27,23 @@ from typing import Any
 
 import numpy as np
 
+from urban_uav.metrics import END_CAUSES, END_DETAILS
+
 __all__ = [
+    "END_COUNT_KEYS",
     "METRICS",
     "Budget",
     "RunResult",
     "Study",
     "convergence_episode",
     "display_name",
+    "end_counts",
     "load_run",
     "mean_std",
     "moving_average",
+    "paired_differences",
+    "plot_learning_curves",
+    "read_learning_curve",
     "write_report",
 ]
 
@@ -45,7 +52,51 @@ METRICS = ("MCR", "OAR", "FKR", "FT", "FD", "EP")
 _HEADERS = {"MCR": "MCR (%)", "OAR": "OAR (%)", "FKR": "FKR (%)", "FT": "FT (Step)", "FD": "FD (m)", "EP": "EP"}
 _DIGITS = {"MCR": 1, "OAR": 1, "FKR": 1, "FT": 1, "FD": 1, "EP": 2}
 #: Metrics averaged over successful episodes only, so a seed without success has no value for them.
-_SUCCESS_ONLY = ("FT", "FD", "EP")
+SUCCESS_ONLY = ("FT", "FD", "EP")
+#: Episode counts by end: ``end_<cause>`` for every ``urban_uav`` end cause, then ``end_<detail>`` for what
+#: was hit (building, uav) or which side of the airspace was left (floor, ceiling, wall).
+END_COUNT_KEYS = tuple(f"end_{cause}" for cause in END_CAUSES) + tuple(
+    f"end_{detail}" for details in END_DETAILS.values() for detail in details if detail
+)
+#: The learning curve of a run: ``train.py``'s evaluations during training, one row per evaluation.
+CURVE_FILE = "eval_metrics.csv"
+
+
+def end_counts(episodes: Sequence[Mapping[str, Any]]) -> dict[str, float]:
+    """How many episodes ended by each cause and detail (keys :data:`END_COUNT_KEYS`).
+
+    :param episodes: ``episode_metrics`` dicts or evaluation records (``end_cause``, ``end_detail``).
+    """
+    counts = dict.fromkeys(END_COUNT_KEYS, 0.0)
+    for episode in episodes:
+        for value in (episode.get("end_cause"), episode.get("end_detail")):
+            if value and f"end_{value}" in counts:
+                counts[f"end_{value}"] += 1.0
+    return counts
+
+
+def paired_differences(
+    records: Sequence[Mapping[str, Any]], reference: Sequence[Mapping[str, Any]]
+) -> dict[str, float]:
+    """FT, FD and EP of ``records`` against ``reference`` (e.g. the scripted planner's) on the seeds where both
+    succeeded: paired, so that a policy that solves only the easy seeds cannot look faster.
+
+    :param records: evaluation episodes with ``seed``, ``MCR`` and the metrics.
+    :param reference: the reference's episodes, matched by seed.
+    :return: ``n_common`` (seeds where both succeeded), and for each of FT, FD, EP ``d<key>`` (mean of
+        records - reference), ``d<key>_std`` and ``<key>_ref`` (the reference's mean on those seeds); NaN
+        without a common success.
+    """
+    succeeded = {int(r["seed"]): r for r in reference if float(r["MCR"]) > 0.5}
+    pairs = [(r, succeeded[int(r["seed"])]) for r in records if float(r["MCR"]) > 0.5 and int(r["seed"]) in succeeded]
+    out: dict[str, float] = {"n_common": float(len(pairs))}
+    for key in SUCCESS_ONLY:
+        diff = np.array([float(a[key]) - float(b[key]) for a, b in pairs])
+        ref = np.array([float(b[key]) for _, b in pairs])
+        out[f"d{key}"] = float(diff.mean()) if pairs else math.nan
+        out[f"d{key}_std"] = float(diff.std()) if pairs else math.nan
+        out[f"{key}_ref"] = float(ref.mean()) if pairs else math.nan
+    return out
 
 _NAMES = {
     "ddpg": "DDPG",
@@ -122,6 +173,9 @@ class RunResult:
     :param rewards: team reward of each finished training episode, in order (empty when not trained).
     :param wall_time_s: training wall time (None when not trained).
     :param num_timesteps: training environment steps (None when not trained).
+    :param episodes: the evaluation's episodes (seed, MCR, FT, ..., end_cause, end_detail), for the end
+        causes and the paired comparison with the planner.
+    :param run_dir: the ``train.py`` run folder (None when not trained), read for the learning curves.
     """
 
     algo: str
@@ -130,6 +184,8 @@ class RunResult:
     rewards: np.ndarray = field(default_factory=lambda: np.zeros(0))
     wall_time_s: float | None = None
     num_timesteps: int | None = None
+    episodes: list[dict] = field(default_factory=list)
+    run_dir: Path | None = None
 
     @property
     def seconds_per_1000_steps(self) -> float:
@@ -187,6 +243,8 @@ def load_run(eval_json: Path, run_dir: Path | None = None, seed: int | None = No
     if missing:
         raise ValueError(f"{eval_json}: aggregate lacks {missing}")
     result = RunResult(algo=str(ev.get("algo", "?")), seed=seed, metrics={m: _metric(aggregate[m]) for m in METRICS})
+    result.metrics["BVR"] = _metric(aggregate.get("BVR"))
+    result.episodes = list(ev.get("episodes") or [])
     if run_dir is None:
         return result
     run_dir = Path(run_dir)
@@ -200,7 +258,24 @@ def load_run(eval_json: Path, run_dir: Path | None = None, seed: int | None = No
         if "team_reward" not in (reader.fieldnames or []):
             raise ValueError(f"{run_dir / 'episodes.csv'} has no team_reward column (columns: {reader.fieldnames})")
         result.rewards = np.array([float(row["team_reward"]) for row in reader])
+    result.run_dir = run_dir
     return result
+
+
+def read_learning_curve(run_dir: str | Path, metric: str = "MCR") -> dict[str, np.ndarray]:
+    """A run's learning curve: ``metric`` of each evaluation during training against environment steps.
+
+    :param run_dir: a ``train.py`` run folder (its ``eval_metrics.csv``).
+    :param metric: a column of ``eval_metrics.csv`` (MCR, OAR, BVR, FKR, ..., mean_reward).
+    :return: ``{"timesteps": ..., metric: ...}`` (empty arrays without evaluations).
+    """
+    path = Path(run_dir) / CURVE_FILE
+    rows = []
+    if path.is_file():
+        with open(path, newline="") as f:
+            rows = [row for row in csv.DictReader(f) if row.get(metric) not in (None, "")]
+    return {"timesteps": np.array([float(r["timesteps"]) for r in rows]),
+            metric: np.array([float(r[metric]) for r in rows])}  # fmt: skip
 
 
 def mean_std(values: Sequence[float]) -> tuple[float, float, int]:
@@ -417,6 +492,64 @@ def scalability_table(scal: Mapping[int, Mapping[str, Sequence[RunResult]]]) -> 
     return _markdown(header, rows), records
 
 
+def end_causes_table(groups: Mapping[str, Sequence[RunResult]]) -> tuple[str, list[dict]]:
+    """Why the evaluation episodes ended: BVR (mean ± std over seeds) beside OAR, and the episodes of all
+    seeds by end cause and detail.
+
+    :param groups: algo -> runs, in row order.
+    :return: (markdown table, one record per row).
+    """
+    rows, records = [], []
+    for algo, runs in groups.items():
+        if not runs:
+            continue
+        counts = end_counts([e for r in runs for e in r.episodes])
+        oar, bvr = mean_std([r.metrics["OAR"] for r in runs]), mean_std([r.metrics.get("BVR", math.nan) for r in runs])
+        n = sum(len(r.episodes) for r in runs)
+        record = {"algo": algo, "n_episodes": n, "OAR": oar[0], "OAR_std": oar[1], "BVR": bvr[0], "BVR_std": bvr[1],
+                  **counts}  # fmt: skip
+        cells = []
+        for cause in END_CAUSES:
+            cell = str(int(counts[f"end_{cause}"]))
+            details = [d for d in END_DETAILS[cause] if d]
+            if details:
+                cell += " (" + ", ".join(f"{d} {int(counts[f'end_{d}'])}" for d in details) + ")"
+            cells.append(cell)
+        rows.append([display_name(algo), _fmt(*oar[:2], 1), _fmt(*bvr[:2], 1), str(n), *cells])
+        records.append(record)
+    header = ["Algorithm", "OAR (%)", "BVR (%)", "Episodes", *(c.replace("_", " ") for c in END_CAUSES)]
+    return _markdown(header, rows), records
+
+
+def paired_table(groups: Mapping[str, Sequence[RunResult]], reference: RunResult) -> tuple[str, list[dict]]:
+    """FT, FD, EP against the reference (the scripted planner) on the evaluation seeds where both succeeded.
+
+    Per seed: the mean paired difference (run - reference) over the common successes; mean ± std over training
+    seeds of those, and the common successes of all seeds together.
+
+    :param groups: algo -> runs, in row order (the reference's own row is skipped).
+    :param reference: the reference run (its ``episodes``).
+    :return: (markdown table, one record per row).
+    """
+    rows, records = [], []
+    for algo, runs in groups.items():
+        if not runs or algo == reference.algo:
+            continue
+        per_seed = [paired_differences(r.episodes, reference.episodes) for r in runs]
+        record: dict[str, Any] = {"algo": algo, "n_common": int(sum(p["n_common"] for p in per_seed)),
+                                  "n_seeds_with_common": sum(p["n_common"] > 0 for p in per_seed)}  # fmt: skip
+        row = [display_name(algo), f"{record['n_common']} ({record['n_seeds_with_common']}/{len(runs)} seeds)"]
+        for m in SUCCESS_ONLY:
+            mean, std, _ = mean_std([p[f"d{m}"] for p in per_seed])
+            ref, _, _ = mean_std([p[f"{m}_ref"] for p in per_seed])
+            record.update({f"d{m}": mean, f"d{m}_std": std, f"{m}_ref": ref})
+            row.append(_fmt(mean, std, _DIGITS[m]) + (f" (vs {ref:.{_DIGITS[m]}f})" if math.isfinite(ref) else ""))
+        rows.append(row)
+        records.append(record)
+    header = ["Algorithm", "Common successes", *(f"Δ{_HEADERS[m]}" for m in SUCCESS_ONLY)]
+    return _markdown(header, rows), records
+
+
 # --------------------------------------------------------------------------------------------- figures
 
 
@@ -474,6 +607,43 @@ def plot_training_curves(path: Path, study: Study) -> None:
     b = study.budget
     title = f"Budget: {b.n_timesteps:,} steps per run, seeds {list(b.seeds)} (band: ± 1 std over seeds)"
     _save_figure(fig, path, title)
+
+
+def plot_learning_curves(
+    path: str | Path, groups: Mapping[str, Sequence[RunResult | str | Path]], metric: str = "MCR", title: str = ""
+) -> None:
+    """Learning curves of several runs: ``metric`` of the evaluations during training against environment
+    steps, each seed a thin line, the mean over seeds (at the steps all of them evaluated) a thick one.
+
+    :param path: PNG to write.
+    :param groups: label (an ``--algo`` id or any name) -> runs: :class:`RunResult` or ``train.py`` run folders.
+    :param metric: a column of ``eval_metrics.csv``.
+    :param title: the figure's title.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for label, runs in groups.items():
+        folders = [r.run_dir if isinstance(r, RunResult) else r for r in runs]
+        curves = [read_learning_curve(folder, metric) for folder in folders if folder is not None]
+        curves = [c for c in curves if c["timesteps"].size]
+        if not curves:
+            continue
+        color = _COLORS.get(label)
+        for c in curves:
+            ax.plot(c["timesteps"], c[metric], color=color, alpha=0.3, linewidth=0.8)
+        common = sorted(set.intersection(*(set(c["timesteps"].tolist()) for c in curves)))
+        if common:
+            mean = [np.mean([c[metric][c["timesteps"] == t][0] for c in curves]) for t in common]
+            ax.plot(common, mean, color=color, linewidth=2, label=f"{display_name(label)} ({len(curves)} seeds)")
+    ax.set_xlabel("Environment steps")
+    ax.set_ylabel(f"{metric} (%)" if metric in ("MCR", "OAR", "BVR", "FKR") else metric)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    _save_figure(fig, Path(path), title or f"{metric} of the evaluations during training (thin: one seed)")
 
 
 def plot_scalability(path: Path, study: Study) -> None:
@@ -598,6 +768,27 @@ def write_report(out_dir: Path, study: Study) -> list[Path]:
         intro = _METRIC_NOTE + ' The paper\'s "MADDPG-Entropy" row is left out: the paper never defines it.'
         emit("ablation", "Ablation experiment (paper section 5.6)", intro, table, records)
 
+    with_episodes = {a: runs for a, runs in study.main.items() if any(r.episodes for r in runs)}
+    if with_episodes:
+        table, records = end_causes_table(with_episodes)
+        intro = (
+            "How the evaluation episodes ended, all seeds together: success, collision (with a building or another "
+            "UAV), out of bounds (through the floor, the ceiling or a side wall), timeout. OAR counts both "
+            "collisions and airspace exits as failures; BVR is the share of episodes ended by an airspace exit "
+            "(mean ± std over seeds)."
+        )
+        emit("end_causes", "End causes of the evaluation episodes", intro, table, records)
+    reference = next((r for r in study.main.get("scripted", []) if r.episodes), None)
+    if reference is not None and len(with_episodes) > 1:
+        table, records = paired_table(with_episodes, reference)
+        intro = (
+            "FT, FD and EP against the scripted planner, paired: only the evaluation seeds where both the run and "
+            "the planner completed the mission count (the column Common successes: all seeds together, and how "
+            "many seeds had one). Δ = run − planner, averaged over those seeds per training seed; mean ± std over "
+            "training seeds; the planner's own mean on them in brackets. Negative ΔFT: shorter missions."
+        )
+        emit("paired", "Paired comparison with the scripted planner", intro, table, records)
+
     # one table for both parts, the full algorithm last as in the paper
     groups = {**study.main, **(study.ablation or {})}
     order = sorted(groups, key=lambda a: a == "pemaddpg")
@@ -616,6 +807,17 @@ def write_report(out_dir: Path, study: Study) -> list[Path]:
         emit("training", "Comparative analysis of the training process (paper section 5.1)", intro, table, records)
         plot_training_curves(out_dir / "training_curves.png", study)
         written.append(out_dir / "training_curves.png")
+
+    trained_runs = {a: [r for r in runs if r.run_dir is not None] for a, runs in groups.items()}
+    if any(read_learning_curve(r.run_dir)["timesteps"].size for runs in trained_runs.values() for r in runs):
+        b = study.budget
+        plot_learning_curves(out_dir / "learning_curves.png", {a: r for a, r in trained_runs.items() if r},
+                             title=f"MCR of the evaluations during training, budget {b.n_timesteps:,} steps, "
+                                   f"seeds {list(b.seeds)} (thin: one seed)")  # fmt: skip
+        written.append(out_dir / "learning_curves.png")
+        sections.append(("Learning curves", "learning_curves.png", (
+            "MCR of the deterministic evaluations during training (`train.py --eval-freq`, one episode per "
+            "validation seed, disjoint from the final evaluation's seeds) against environment steps.")))
 
     if study.scalability:
         table, records = scalability_table(study.scalability)
@@ -639,7 +841,8 @@ def write_report(out_dir: Path, study: Study) -> list[Path]:
     if study.missing:
         lines += ["**Runs without results** (failed, interrupted or not run; left out of the tables):", ""]
         lines += [f"- {m}" for m in study.missing] + [""]
-    figures = {"training.md": "training_curves.png", "scalability.md": "scalability.png"}
+    figures = {"training.md": "training_curves.png", "scalability.md": "scalability.png",
+               "learning_curves.png": "learning_curves.png"}  # fmt: skip
     for title, name, body in sections:
         lines += [f"## {title}", "", body.replace(budget + "\n\n", ""), ""]
         if name in figures:
@@ -647,3 +850,28 @@ def write_report(out_dir: Path, study: Study) -> list[Path]:
     _write(out_dir / "report.md", "\n".join(lines))
     written.append(out_dir / "report.md")
     return written
+
+
+def main(argv: Sequence[str] | None = None) -> Path:
+    """``python zoo/report.py -o curves.png PE-MADDPG=logs/pemaddpg/urban_inspection_v1_1,logs/... MADDPG=...``:
+    the learning curves of several runs (:func:`plot_learning_curves`)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description="Learning curves (a metric against environment steps) of runs.")
+    parser.add_argument("groups", nargs="+", metavar="LABEL=RUN_DIR[,RUN_DIR...]", help="one curve group per label")
+    parser.add_argument("-o", "--output", required=True, help="the PNG to write")
+    parser.add_argument("--metric", default="MCR", help="a column of eval_metrics.csv (default MCR)")
+    args = parser.parse_args(argv)
+    groups = {}
+    for item in args.groups:
+        label, sep, folders = item.partition("=")
+        if not sep or not folders:
+            parser.error(f"{item!r} is not LABEL=RUN_DIR[,RUN_DIR...]")
+        groups[label] = [Path(folder) for folder in folders.split(",")]
+    plot_learning_curves(args.output, groups, metric=args.metric)
+    print(f"Wrote {args.output}")
+    return Path(args.output)
+
+
+if __name__ == "__main__":
+    main()

@@ -52,6 +52,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
+from report import END_COUNT_KEYS, SUCCESS_ONLY, end_counts
 from sb3_pemaddpg import MADDPG, PEMADDPG, ParallelEnvToGymEnv, make_stacked_vec_env
 from sb3_pemaddpg.agents_as_envs import AgentsVecEnv, make_agents_vec_env
 from sb3_pemaddpg.mappo import MAPPO
@@ -85,13 +86,6 @@ def validation_seeds(n_episodes: int) -> list[int]:
 
 # ------------------------------------------------------------------------------------------- metrics
 METRIC_KEYS = ("MCR", "OAR", "FKR", "FT", "FD", "EP")
-#: Metrics averaged over successful episodes only (compared paired against the planner).
-SUCCESS_KEYS = ("FT", "FD", "EP")
-#: Episode counts by end: ``end_<cause>`` for every ``urban_uav`` end cause, then ``end_<detail>`` for what
-#: was hit (building, uav) or which side of the airspace was left (floor, ceiling, wall).
-END_COUNT_KEYS = tuple(f"end_{cause}" for cause in END_CAUSES) + tuple(
-    f"end_{detail}" for details in END_DETAILS.values() for detail in details if detail
-)
 #: Columns of ``episodes.csv``: per-episode metrics as the env reports them (MCR and OAR 0/1, FKR a fraction).
 EPISODE_COLUMNS = ("episode", "timesteps", "team_reward", "is_success", *METRIC_KEYS, "end_cause", "end_detail",
                    "wall_time_s")  # fmt: skip
@@ -528,13 +522,7 @@ def summarize_episodes(episode_metrics: Sequence[Mapping[str, Any]]) -> dict[str
     """
     from urban_uav import aggregate_metrics
 
-    out = aggregate_metrics(episode_metrics)
-    counts = dict.fromkeys(END_COUNT_KEYS, 0.0)
-    for episode in episode_metrics:
-        for value in (episode.get("end_cause"), episode.get("end_detail")):
-            if value and f"end_{value}" in counts:
-                counts[f"end_{value}"] += 1.0
-    return {**out, **counts}
+    return {**aggregate_metrics(episode_metrics), **end_counts(episode_metrics)}
 
 
 def aggregate(records: Sequence[dict[str, Any]]) -> dict[str, float]:
@@ -550,31 +538,6 @@ def aggregate(records: Sequence[dict[str, Any]]) -> dict[str, float]:
     else:
         out.update({key: float("nan") for key in METRIC_KEYS})
         out.update(n_episodes=float(len(records)), n_success=float("nan"))
-    return out
-
-
-def paired_differences(
-    records: Sequence[Mapping[str, Any]], reference: Sequence[Mapping[str, Any]]
-) -> dict[str, float]:
-    """
-    FT, FD and EP of ``records`` against ``reference`` (e.g. the scripted planner's) on the seeds where both
-    succeeded: paired, so that a policy that only solves the easy seeds cannot look faster.
-
-    :param records: episodes with ``seed``, ``MCR`` and the metrics (:func:`play_episodes` records)
-    :param reference: the reference's episodes, matched by seed
-    :return: ``n_common`` (seeds where both succeeded), and for each of FT, FD, EP ``d<key>`` (mean of
-        records - reference), ``d<key>_std`` and ``<key>_ref`` (the reference's mean on those seeds); NaN
-        without a common success
-    """
-    succeeded = {int(r["seed"]): r for r in reference if float(r["MCR"]) > 0.5}
-    pairs = [(r, succeeded[int(r["seed"])]) for r in records if float(r["MCR"]) > 0.5 and int(r["seed"]) in succeeded]
-    out: dict[str, float] = {"n_common": float(len(pairs))}
-    for key in SUCCESS_KEYS:
-        diff = np.array([float(a[key]) - float(b[key]) for a, b in pairs])
-        ref = np.array([float(b[key]) for _, b in pairs])
-        out[f"d{key}"] = float(diff.mean()) if pairs else float("nan")
-        out[f"d{key}_std"] = float(diff.std()) if pairs else float("nan")
-        out[f"{key}_ref"] = float(ref.mean()) if pairs else float("nan")
     return out
 
 
@@ -598,7 +561,7 @@ def format_paired(paired: Mapping[str, float], reference: str = "the planner") -
     n = int(paired["n_common"])
     if n == 0:
         return f"paired vs {reference}: no seed where both succeeded"
-    cells = [f"d{key} {paired[f'd{key}']:+.2f} (vs {paired[f'{key}_ref']:.2f})" for key in SUCCESS_KEYS]
+    cells = [f"d{key} {paired[f'd{key}']:+.2f} (vs {paired[f'{key}_ref']:.2f})" for key in SUCCESS_ONLY]
     return f"paired vs {reference} on the {n} seeds where both succeeded (mean difference): " + ", ".join(cells)
 
 
