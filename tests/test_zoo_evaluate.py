@@ -51,3 +51,72 @@ def test_scripted_planner_needs_no_run(tmp_path, capsys):
 def test_missing_run_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="No run of maddpg"):
         evaluate.main(["--algo", "maddpg", "-f", str(tmp_path)])
+
+
+@pytest.mark.parametrize("algo", ["pemaddpg", "mappo"])
+def test_a_policy_only_zip_reproduces_the_full_model(algo, tmp_path, capsys):
+    import zipfile
+
+    import numpy as np
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    import export_policy
+
+    run = train.main(["--algo", algo, "-f", str(tmp_path), *TINY, "-params", *PARAMS[algo]])
+    path = export_policy.main(["--algo", algo, "--env", "urban_inspection_v0", "-f", str(tmp_path), "-o",
+                               str(tmp_path / "policy.zip"), "--label", "best of 3 seeds"])  # fmt: skip
+    full_zip = run.run_dir / "urban_inspection_v0.zip"
+    with zipfile.ZipFile(path) as archive:
+        names = archive.namelist()
+    assert not [name for name in names if "optimizer" in name] and "policy.pth" in names
+    assert path.stat().st_size < full_zip.stat().st_size
+    # SB3's own load expects the optimizers' state; the zoo's loader does without it.
+    with pytest.raises(KeyError, match="optimizer"):
+        zoo_utils.get_algo(algo).cls.load(path)
+    assert load_from_zip_file(path)[1].keys() == {"policy"} | {k for k in load_from_zip_file(full_zip)[1]
+                                                               if "optimizer" not in k}  # fmt: skip
+    policy, full = zoo_utils.load_model_file(path, algo), zoo_utils.load_model_file(full_zip, algo)
+    obs = np.random.default_rng(0).uniform(-1, 1, (5, *full.observation_space.shape)).astype(np.float32)
+    np.testing.assert_array_equal(policy.predict(obs, deterministic=True)[0], full.predict(obs, deterministic=True)[0])
+
+    capsys.readouterr()
+    exported = evaluate.main(["--model", str(path), "-n", "3"])  # algo, env and env settings from the zip
+    original = evaluate.main(["--algo", algo, "--run-dir", str(run.run_dir), "-n", "3"])
+    assert exported["episodes"] == original["episodes"] and exported["env_kwargs"] == {"max_steps": 40}
+    for metric in ("MCR", "OAR", "FKR"):
+        assert exported["aggregate"][metric] == original["aggregate"][metric]
+
+
+def test_paired_with_the_planner_and_end_causes(tmp_path, capsys):
+    train.main(["--algo", "pemaddpg", "-f", str(tmp_path), *TINY, "-params", *PARAMS["pemaddpg"]])
+    capsys.readouterr()
+    result = evaluate.main(["--algo", "pemaddpg", "-f", str(tmp_path), "-n", "2", "--paired-with", "planner"])
+    out = capsys.readouterr().out
+    assert "BVR (boundary violation rate, %)" in out and "end causes (episodes)" in out and "paired vs the planner" in out
+    assert result["paired"]["reference"] == "planner" and "dFT" in result["paired"]
+    saved = json.loads((result["output_dir"] / "eval_metrics.json").read_text())
+    assert saved["paired"]["n_common"] == result["paired"]["n_common"]
+    counts = saved["aggregate"]
+    assert sum(counts[f"end_{cause}"] for cause in ("success", "collision", "out_of_bounds", "timeout")) == 2
+    assert {e["end_detail"] for e in saved["episodes"]} <= {"", "building", "uav", "floor", "ceiling", "wall"}
+
+
+def test_paired_differences_use_only_the_seeds_where_both_succeed():
+    from report import paired_differences
+
+    def episode(seed, mcr, ft):
+        return {"seed": seed, "MCR": mcr, "FT": ft, "FD": 10.0 * ft, "EP": 1.0}
+
+    model = [episode(1, 1.0, 100), episode(2, 1.0, 50), episode(3, 0.0, 1000), episode(4, 1.0, 80)]
+    planner = [episode(1, 1.0, 150), episode(2, 0.0, 1000), episode(3, 1.0, 300), episode(4, 1.0, 100)]
+    paired = paired_differences(model, planner)
+    assert paired["n_common"] == 2  # seeds 1 and 4
+    assert paired["dFT"] == pytest.approx(((100 - 150) + (80 - 100)) / 2)
+    assert paired["FT_ref"] == pytest.approx(125.0) and paired["dFD"] == pytest.approx(-350.0)
+    assert paired_differences(model[2:3], planner)["n_common"] == 0
+
+
+def test_scripted_planner_on_task_v1(tmp_path, capsys):
+    evaluate.main(["--algo", "scripted", "--env", "urban_inspection_v1", "-f", str(tmp_path), "-n", "1",
+                   "--env-kwargs", "max_steps:30"])  # fmt: skip
+    check_outputs(capsys.readouterr().out, tmp_path / "scripted" / "urban_inspection_v1_eval", 1)

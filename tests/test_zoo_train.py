@@ -68,6 +68,7 @@ def test_each_algo_writes_the_run_folder(algo, tmp_path, capsys):
     out = capsys.readouterr().out
     for metric in zoo_utils.METRIC_KEYS:
         assert metric in out
+    assert "BVR" in out and "end causes (episodes)" in out and "out_of_bounds" in out
 
 
 def test_resume_continues_the_step_counter_and_the_episodes(tmp_path):
@@ -264,3 +265,132 @@ def test_third_party_env_by_module_factory(tmp_path):
     assert (result.run_dir / "mpe2.simple_spread_v3-parallel_env.zip").is_file()
     assert np.isnan(result.metrics["MCR"])  # no urban metrics, but a team reward
     assert np.isfinite(result.metrics["mean_reward"])
+
+
+# ------------------------------------------------------------------------------ checkpoints and resume
+def _stop_at(monkeypatch, steps: int, error: type[BaseException]) -> None:
+    """Make the training stop once it has done ``steps`` env steps (Ctrl-C, or a crash that saves nothing)."""
+    original = zoo_utils.EpisodeLogCallback._on_step
+
+    def stop(self):
+        if self.num_timesteps >= steps:
+            raise error("stop")
+        return original(self)
+
+    monkeypatch.setattr(zoo_utils.EpisodeLogCallback, "_on_step", stop)
+
+
+def test_a_run_stopped_by_ctrl_c_resumes_in_its_folder_to_the_full_budget(tmp_path, monkeypatch):
+    _stop_at(monkeypatch, 130, KeyboardInterrupt)
+    stopped = train.main(tiny_args("maddpg", tmp_path, 200, "--checkpoint-freq", "100"))
+    assert not stopped.completed
+    # The periodic checkpoint and the one written on Ctrl-C; the budget is recorded in them.
+    checkpoints = stopped.run_dir / train.CHECKPOINT_DIR
+    assert sorted(p.name for p in checkpoints.iterdir()) == ["checkpoint_100", "checkpoint_130"]
+    assert json.loads((checkpoints / "checkpoint_130" / "progress.json").read_text())["total_timesteps"] == 200
+    before = read_csv(stopped.run_dir / "episodes.csv")
+    monkeypatch.undo()
+
+    # By exp id under -f/--algo/--env; the run's own settings and budget.
+    resumed = train.main(["--resume", "1", "--algo", "maddpg", "-f", str(tmp_path), "--verbose", "0"])
+    assert resumed.completed and resumed.run_dir == stopped.run_dir
+    assert resumed.model.num_timesteps == 200
+    assert json.loads((resumed.run_dir / "training_complete.json").read_text())["num_timesteps"] == 200
+    assert not (tmp_path / "maddpg" / "urban_inspection_v0_2").exists()
+    episodes = read_csv(resumed.run_dir / "episodes.csv")
+    assert episodes[: len(before)] == before and len(episodes) > len(before)
+    assert [int(row["episode"]) for row in episodes] == list(range(len(episodes)))
+    assert [int(row["timesteps"]) for row in read_csv(resumed.run_dir / "eval_metrics.csv")] == [100, 200]
+    # The first segment's Monitor file is kept beside the new one, both read by SB3's load_results.
+    assert (resumed.run_dir / "0.before_130.monitor.csv").is_file() and (resumed.run_dir / "0.monitor.csv").is_file()
+    config = yaml.safe_load((resumed.run_dir / "config.yml").read_text())
+    assert config["resumes"][0]["checkpoint"] == "checkpoint_130" and config["resumes"][0]["num_timesteps"] == 130
+
+
+def test_a_crashed_run_resumes_from_its_last_checkpoint_dropping_the_later_logs(tmp_path, monkeypatch):
+    _stop_at(monkeypatch, 150, RuntimeError)  # no Ctrl-C handler: only the periodic checkpoint survives
+    with pytest.raises(RuntimeError):
+        train.main(tiny_args("pemaddpg", tmp_path, 200, "--checkpoint-freq", "100"))
+    run_dir = tmp_path / "pemaddpg" / "urban_inspection_v0_1"
+    assert sorted(p.name for p in (run_dir / train.CHECKPOINT_DIR).iterdir()) == ["checkpoint_100"]
+    assert not (run_dir / "urban_inspection_v0.zip").exists()
+    monkeypatch.undo()
+
+    resumed = train.main(["--resume", str(run_dir / train.CHECKPOINT_DIR / "checkpoint_100"), "--verbose", "0"])
+    assert resumed.completed and resumed.run_dir == run_dir and resumed.model.num_timesteps == 200
+    episodes = read_csv(run_dir / "episodes.csv")
+    # The episodes logged between the checkpoint and the crash are dropped: the resumed run replays those steps.
+    steps = [int(row["timesteps"]) for row in episodes]
+    assert steps == sorted(steps) and steps[-1] <= 200 and 150 not in steps
+    assert [int(row["episode"]) for row in episodes] == list(range(len(episodes)))
+    assert np.load(run_dir / "evaluations.npz")["timesteps"].tolist() == [100, 200]
+
+
+def test_resume_refuses_a_finished_run_and_a_folder_without_checkpoints(tmp_path):
+    done = train.main(tiny_args("maddpg", tmp_path, 100, "--checkpoint-freq", "50", "--eval-freq", "-1"))
+    with pytest.raises(ValueError, match="finished its training"):
+        train.main(["--resume", str(done.run_dir)])
+    with pytest.raises(FileNotFoundError, match="not a run folder with checkpoints"):
+        train.main(["--resume", str(tmp_path)])
+    with pytest.raises(ValueError, match="no replay buffer to checkpoint"):
+        train.main(tiny_args("mappo", tmp_path, 100, "--checkpoint-freq", "50"))
+
+
+# ---------------------------------------------------------------------------------------- warm start
+def test_warm_start_from_the_planner_is_recorded_and_fills_the_demonstration_buffer(tmp_path):
+    warm = ["--warm-start", "planner", "--demo-transitions", "120", "--bc-steps", "5", "--critic-warmup-steps", "5",
+            "--anchor-decay-steps", "40", "--eval-freq", "-1"]  # fmt: skip
+    result = train.main(tiny_args("pemaddpg", tmp_path, 60, "--env", "urban_inspection_v1", *warm))
+    assert result.completed and result.model.num_timesteps == 60  # the demonstrations' steps are not counted
+    assert result.model.demonstration_buffer.size() == 120
+    assert result.model.replay_buffer.size() == 120 + 60  # copied into the replay buffer too, by default
+    config = yaml.safe_load((result.run_dir / "config.yml").read_text())
+    assert config["warm_start"] == {"demonstrator": "planner", "seed": 0, "n_transitions": 120, "bc_steps": 5,
+                                    "critic_warmup_steps": 5, "anchor_alpha": 2.5, "anchor_decay_steps": 40,
+                                    "copy_to_replay": True}  # fmt: skip
+    # The training's files hold its own episodes only, not the demonstrator's.
+    assert all(int(row["timesteps"]) <= 60 for row in read_csv(result.run_dir / "episodes.csv"))
+    monitor_rows = (result.run_dir / "0.monitor.csv").read_text().splitlines()[2:]
+    assert sum(int(row.split(",")[1]) for row in monitor_rows) <= 60
+
+    own = train.main(tiny_args("maddpg", tmp_path, 30, "--env", "urban_inspection_v1", *warm, "--no-demo-copy"))
+    assert own.model.demonstration_buffer.size() == 120 and own.model.replay_buffer.size() == 30
+
+
+@pytest.mark.parametrize(
+    ("algo", "extra", "match"),
+    [
+        ("mappo", [], r"mappo \(MAPPO\) cannot warm-start"),
+        ("ddpg", [], r"ddpg \(DDPG\) cannot warm-start"),
+        ("maddpg", ["--env", "mpe2.simple_spread_v3:parallel_env", "--env-kwargs", "continuous_actions:True"],
+         "urban_uav tasks only"),
+        ("maddpg", ["-i", "model.zip"], "cannot go with -i"),
+    ],
+)
+def test_warm_start_refuses_what_it_cannot_do(algo, extra, match, tmp_path):
+    with pytest.raises(ValueError, match=match):
+        train.main(tiny_args(algo, tmp_path, 50, "--warm-start", "planner", *extra))
+    assert not (tmp_path / algo).exists()
+
+
+# --------------------------------------------------------------------------------------- evaluations
+def test_validation_seeds_are_disjoint_from_training_and_evaluation_seeds():
+    seeds = zoo_utils.validation_seeds(20)
+    assert len(set(seeds)) == 20 and not set(seeds) & set(zoo_utils.EVAL_SEEDS)
+    assert min(seeds) >= zoo_utils.MAX_TRAIN_SEED
+    with pytest.raises(ValueError, match="Evaluation episodes"):
+        zoo_utils.validation_seeds(0)
+
+
+def test_each_evaluation_plays_one_episode_per_validation_seed(tmp_path):
+    # No learning (learning_starts above the budget): every evaluation is of the same policy.
+    result = train.main(tiny_args("maddpg", tmp_path, 100, "--eval-freq", "50", "--eval-episodes", "3",
+                                  "-params", *OFF_POLICY, "learning_starts:1000"))  # fmt: skip
+    env_fn = zoo_utils.make_env_fn("urban_inspection_v0", {"max_steps": 50})
+    records = zoo_utils.play_episodes(result.model, env_fn, zoo_utils.validation_seeds(3))
+    evaluations = np.load(result.run_dir / "evaluations.npz")
+    np.testing.assert_allclose(evaluations["results"][-1], [r["team_reward"] for r in records], rtol=1e-5)
+    curve = read_csv(result.run_dir / "eval_metrics.csv")[-1]
+    assert float(curve["n_episodes"]) == 3 and float(curve["end_timeout"]) + float(curve["end_collision"]) + float(
+        curve["end_out_of_bounds"]) + float(curve["end_success"]) == 3  # fmt: skip
+    assert {"BVR", *zoo_utils.END_COUNT_KEYS} <= set(curve)
