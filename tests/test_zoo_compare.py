@@ -352,3 +352,89 @@ def test_a_real_sigint_cancels_queued_runs_stops_live_ones_and_a_rerun_resumes(t
         assert "Interrupted: saving the model" in (first.log_folder / "train.log").read_text()
         assert model.is_file() and not (run_dir / DONE_FILE).exists()
         assert not queued.log_folder.exists()
+
+
+# ------------------------------------------------------------------------------ resume and new reports
+
+
+def test_partial_run_with_a_checkpoint_is_resumed_not_retrained(tmp_path):
+    argv = _argv(tmp_path, "--algos", "maddpg", "--seeds", "0")
+    (job,) = build_grid(parse_args(argv)).jobs
+    partial = job.log_folder / "maddpg" / f"{ENV_ID}_1"
+    checkpoint = partial / "checkpoints" / "checkpoint_100"
+    checkpoint.mkdir(parents=True)
+    (checkpoint / "progress.json").write_text(json.dumps({"num_timesteps": 100, "total_timesteps": 500}))
+    (partial / "episodes.csv").write_text("episode,timesteps,team_reward\n0,50,1.0\n")
+    (job.log_folder / BUDGET_FILE).write_text(json.dumps(_job_budget(job, parse_args(argv))))
+
+    class ResumingRunner(FakeRunner):
+        def __call__(self, cmd, log):
+            if "--resume" in cmd:
+                self.calls.append(list(cmd))
+                run = Path(_flag(cmd, "--resume"))
+                done = {"num_timesteps": 500, "wall_time_s": 2.0, "algo": "maddpg", "seed": 0}
+                (run / DONE_FILE).write_text(json.dumps(done))
+                return 0
+            return super().__call__(cmd, log)
+
+    runner = ResumingRunner()
+    assert main(argv, runner=runner) == 0
+    assert runner.calls[0][1].endswith("train.py") and _flag(runner.calls[0], "--resume") == str(partial)
+    assert "--algo" not in runner.calls[0]  # the run's own settings, from its folder
+    assert (partial / "episodes.csv").is_file() and job.run_dir() == partial  # kept, not deleted
+    assert [Path(c[1]).name for c in runner.calls] == ["train.py", "evaluate.py"]
+
+
+class EpisodeRunner(FakeRunner):
+    """FakeRunner whose evaluations have episodes (seeds, ends) and whose runs have a learning curve."""
+
+    def __call__(self, cmd, log):
+        rc = super().__call__(cmd, log)
+        algo = _flag(cmd, "--algo")
+        if cmd[1].endswith("train.py"):
+            run = Path(_flag(cmd, "-f")) / algo / f"{ENV_ID}_1"
+            mcr = 10.0 if algo == "maddpg" else 30.0
+            (run / "eval_metrics.csv").write_text(f"timesteps,MCR\n100,0.0\n200,{mcr}\n")
+            return rc
+        out = Path(_flag(cmd, "--output-dir"))
+        ev = json.loads((out / EVAL_FILE).read_text())
+        ft = {"scripted": 300.0, "maddpg": 200.0, "pemaddpg": 150.0}[algo]
+        ends = [("success", ""), ("success", ""), ("collision", "building"), ("out_of_bounds", "floor")]
+        if algo == "scripted":
+            ends = [("success", ""), ("timeout", ""), ("success", ""), ("success", "")]
+        ev["episodes"] = [
+            {"seed": 1_000_000 + i, "MCR": float(cause == "success"), "FT": ft + i, "FD": 900.0, "EP": 4.0,
+             "end_cause": cause, "end_detail": detail}
+            for i, (cause, detail) in enumerate(ends)
+        ]  # fmt: skip
+        ev["aggregate"]["BVR"] = 25.0
+        (out / EVAL_FILE).write_text(json.dumps(ev))
+        return rc
+
+
+def test_reports_show_end_causes_paired_differences_and_learning_curves(tmp_path):
+    argv = _argv(tmp_path, "--algos", "maddpg", "pemaddpg", "--seeds", "0", "1", "--scripted")
+    assert main(argv, runner=EpisodeRunner()) == 0
+    ends = (tmp_path / "end_causes.md").read_text()
+    row = next(line for line in ends.splitlines() if line.startswith("| MADDPG |"))
+    # Two seeds of 4 episodes: 4 successes, 2 building collisions, 2 floor exits; BVR beside OAR.
+    assert "| 100.0 ± 0.0 | 25.0 ± 0.0 | 8 | 4 |" in row
+    assert "2 (building 2, uav 0)" in row and "2 (floor 2, ceiling 0, wall 0)" in row
+    paired = (tmp_path / "paired.md").read_text()
+    row = next(line for line in paired.splitlines() if line.startswith("| PE-MADDPG |"))
+    # Each run succeeds on seeds 1000000 and 1000001, the planner only on the first of them: FT 150 vs 300.
+    assert "| 2 (2/2 seeds) |" in row and "-150.0 (vs 300.0)" in row
+    assert "| Scripted planner |" not in paired
+    assert (tmp_path / "learning_curves.png").is_file()
+    report = (tmp_path / "report.md").read_text()
+    assert "![Learning curves](learning_curves.png)" in report and "## End causes" in report
+
+
+def test_warm_start_is_passed_on_and_refused_for_algorithms_that_cannot(tmp_path, capsys):
+    runner = FakeRunner()
+    assert main(_argv(tmp_path, "--algos", "pemaddpg", "--seeds", "0", "--warm-start", "planner",
+                      "--env", "urban_inspection_v0"), runner=runner) == 0  # fmt: skip
+    assert _flag(runner.calls[0], "--warm-start") == "planner"
+    with pytest.raises(SystemExit):
+        parse_args(_argv(tmp_path, "--algos", "mappo", "--warm-start", "planner"))
+    assert "cannot warm-start" in capsys.readouterr().err

@@ -2,12 +2,17 @@
 
 import csv
 import json
+import zipfile
 
+import export_policy
+import numpy as np
 import pytest
+from stable_baselines3.common.save_util import load_from_zip_file
 
 import evaluate
 import train
 import zoo_utils
+from report import paired_differences
 
 TINY = ["-n", "100", "--seed", "0", "--verbose", "0", "--eval-freq", "-1", "--eval-episodes", "1",
         "--env-kwargs", "max_steps:40"]  # fmt: skip
@@ -55,13 +60,6 @@ def test_missing_run_is_a_clear_error(tmp_path):
 
 @pytest.mark.parametrize("algo", ["pemaddpg", "mappo"])
 def test_a_policy_only_zip_reproduces_the_full_model(algo, tmp_path, capsys):
-    import zipfile
-
-    import numpy as np
-    from stable_baselines3.common.save_util import load_from_zip_file
-
-    import export_policy
-
     run = train.main(["--algo", algo, "-f", str(tmp_path), *TINY, "-params", *PARAMS[algo]])
     path = export_policy.main(["--algo", algo, "--env", "urban_inspection_v0", "-f", str(tmp_path), "-o",
                                str(tmp_path / "policy.zip"), "--label", "best of 3 seeds"])  # fmt: skip
@@ -92,7 +90,8 @@ def test_paired_with_the_planner_and_end_causes(tmp_path, capsys):
     capsys.readouterr()
     result = evaluate.main(["--algo", "pemaddpg", "-f", str(tmp_path), "-n", "2", "--paired-with", "planner"])
     out = capsys.readouterr().out
-    assert "BVR (boundary violation rate, %)" in out and "end causes (episodes)" in out and "paired vs the planner" in out
+    assert "BVR (boundary violation rate, %)" in out and "end causes (episodes)" in out
+    assert "paired vs the planner" in out
     assert result["paired"]["reference"] == "planner" and "dFT" in result["paired"]
     saved = json.loads((result["output_dir"] / "eval_metrics.json").read_text())
     assert saved["paired"]["n_common"] == result["paired"]["n_common"]
@@ -102,8 +101,6 @@ def test_paired_with_the_planner_and_end_causes(tmp_path, capsys):
 
 
 def test_paired_differences_use_only_the_seeds_where_both_succeed():
-    from report import paired_differences
-
     def episode(seed, mcr, ft):
         return {"seed": seed, "MCR": mcr, "FT": ft, "FD": 10.0 * ft, "EP": 1.0}
 
