@@ -423,7 +423,7 @@ def test_reports_show_end_causes_paired_differences_and_learning_curves(tmp_path
     paired = (tmp_path / "paired.md").read_text()
     row = next(line for line in paired.splitlines() if line.startswith("| PE-MADDPG |"))
     # Each run succeeds on seeds 1000000 and 1000001, the planner only on the first of them: FT 150 vs 300.
-    assert "| 2 (2/2 seeds) |" in row and "-150.0 (vs 300.0)" in row
+    assert "| 2 (2/2 seeds) | -150.0 ± 0.0 (vs 300.0) |" in row
     assert "| Scripted planner |" not in paired
     assert (tmp_path / "learning_curves.png").is_file()
     report = (tmp_path / "report.md").read_text()
