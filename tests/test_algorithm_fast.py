@@ -18,6 +18,7 @@ import torch as th
 import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_pemaddpg import PEMADDPG
@@ -106,11 +107,14 @@ def clip(grads: list[th.Tensor], max_norm: float | None) -> list[th.Tensor]:
 
 
 def ref_update(params: dict, data, *, gamma: float, tau: float, actor_lr: float, critic_lr: float,
-               penalty: float, optimizer: str = "sgd", max_grad_norm: float | None = None):  # fmt: skip
+               penalty: float, optimizer: str = "sgd", max_grad_norm: float | None = None, demo=None,
+               anchor_weight: float = 0.0, anchor_alpha: float = 2.5):  # fmt: skip
     """
     One PE-MADDPG update, per agent: critic step on sum_i mean_b w_b (Q_i - y_i)^2 with y_i from the target
     networks; actor step (against the updated critics) on sum_i [-mean_b Q_i(o, a with a_i = mu_i(o_i))
-    + penalty mean(pre_i^2)], the other agents' actions kept from the buffer; Polyak target update.
+    + penalty mean(pre_i^2)], the other agents' actions kept from the buffer (with a demonstration batch,
+    TD3+BC's anchor: -lambda_i Q_i + w mean (mu_i(o_i) - a_i)^2, lambda_i = alpha / mean|Q_i| detached);
+    Polyak target update.
 
     :return: the new parameters and the TD errors (batch, n_agents) of the batch before the update
     """
@@ -145,7 +149,15 @@ def ref_update(params: dict, data, *, gamma: float, tau: float, actor_lr: float,
             pre = ref_actor_pre(p, "actor", i, obs)
             replaced = actions.clone()
             replaced[:, i] = th.tanh(pre)
-            loss = loss - ref_q(p, "critic", i, obs, replaced).mean() + penalty * (pre**2).mean()
+            q = ref_q(p, "critic", i, obs, replaced)
+            if demo is None:
+                loss = loss - q.mean()
+            else:
+                cloning = ((th.tanh(ref_actor_pre(p, "actor", i, demo.observations)) - demo.actions[:, i]) ** 2).mean()
+                loss = (
+                    loss - anchor_alpha / q.abs().mean().detach().clamp_min(1e-6) * q.mean() + anchor_weight * cloning
+                )
+            loss = loss + penalty * (pre**2).mean()
         return loss
 
     step([key for key in params if key.startswith("critic.")], critic_loss, critic_lr)
@@ -275,12 +287,42 @@ def test_one_update_with_the_defaults_matches_the_reference():
 def test_two_updates_match_two_reference_updates():
     # The second step must not see the first step's gradients (kept buffers are zeroed, not accumulated).
     model = make_model(learning_rate=0.05, critic_learning_rate=0.1, actor_preactivation_penalty=0.0)
+    model._n_updates = 7  # as after an earlier train(): the counter adds up
     before = snapshot(model)
     batches = train_recording(model, gradient_steps=2)
-    assert len(batches) == 2 and model._n_updates == 2
+    assert len(batches) == 2 and model._n_updates == 9
     expected = before
     for data in batches:
         expected, _ = ref_update(expected, data, gamma=0.9, tau=0.2, actor_lr=0.05, critic_lr=0.1, penalty=0.0)
+    assert_params_match(model, expected, before)
+
+
+def test_one_update_with_the_demonstration_anchor_matches_the_reference():
+    model = make_model(learning_rate=0.05, critic_learning_rate=0.1)
+    demonstrations = MultiAgentReplayBuffer(64, OBS_SPACE, ACT_SPACE, device="cpu")
+    fill(demonstrations, 20, seed=5)
+    # As after warm_start(anchor_alpha=1.5, anchor_decay_steps=4) and one update since: w = 1 - 1/4.
+    model.demonstration_buffer, model.anchor_alpha, model.anchor_decay_steps = demonstrations, 1.5, 4
+    model._n_updates, model._warm_start_updates = 3, 2
+    demo_batches = []
+    sample = demonstrations.sample
+    demonstrations.sample = lambda *args, **kwargs: demo_batches.append(sample(*args, **kwargs)) or demo_batches[-1]
+    before = snapshot(model)
+    (data,) = train_recording(model)
+    (demo,) = demo_batches
+    assert demo.observations.shape[0] == BATCH
+    expected, _ = ref_update(before, data, gamma=0.9, tau=0.2, actor_lr=0.05, critic_lr=0.1, penalty=1e-3, demo=demo,
+                             anchor_weight=0.75, anchor_alpha=1.5)  # fmt: skip
+    assert_params_match(model, expected, before)
+
+
+def test_train_with_an_sb3_action_noise_instead_of_the_adaptive_one():
+    noise = NormalActionNoise(np.zeros(ACT_DIM), np.full(ACT_DIM, 0.1))
+    model = make_model(adaptive_noise=False, action_noise=noise, learning_rate=0.05, critic_learning_rate=0.1)
+    assert model.exploration_noise is None
+    before = snapshot(model)
+    (data,) = train_recording(model)
+    expected, _ = ref_update(before, data, gamma=0.9, tau=0.2, actor_lr=0.05, critic_lr=0.1, penalty=1e-3)
     assert_params_match(model, expected, before)
 
 
@@ -528,6 +570,14 @@ def test_importance_weights_and_stratified_proportional_sampling(n_envs):
     np.testing.assert_array_equal(data.observations[:, 0, 1].numpy(), keys % n_envs)
 
 
+def test_each_slice_of_the_mass_gets_its_own_uniform_draw():
+    buffer = prioritized_buffer(rows=64)
+    add_keyed(buffer, 64)  # 64 equal masses, 8 per slice of a batch of 8
+    np.random.seed(0)
+    offsets = buffer.sample(8).indices % 8  # where in its slice each sample fell
+    assert len(np.unique(offsets)) > 2  # one shared draw would put every sample at the same offset
+
+
 def test_proportional_sampling_frequencies():
     buffer = prioritized_buffer(alpha=1.0)
     add_keyed(buffer, 4)
@@ -538,7 +588,7 @@ def test_proportional_sampling_frequencies():
 
 
 def test_sampling_an_empty_buffer_fails_clearly():
-    with pytest.raises(RuntimeError, match="empty"):
+    with pytest.raises(RuntimeError, match=r"^Cannot sample from an empty replay buffer\.$"):
         prioritized_buffer().sample(4)
 
 
