@@ -19,6 +19,24 @@ urban_inspection_v0:
   noise_type: normal
   noise_std: 0.2
 
+# Task v1: gamma 0.99 as every algorithm of a v1 comparison; buffer 600 000 and warm-up 15 000 agent transitions
+# are MADDPG's v1 200 000 and 5 000 joint steps with the default 3 agents.
+urban_inspection_v1:
+  n_timesteps: 100000
+  policy: MlpPolicy
+  policy_kwargs: "dict(net_arch=[256, 256])"
+  n_envs: 1
+  env_kwargs:
+    max_steps: 1000
+  learning_rate: 1.0e-4
+  buffer_size: 600000
+  batch_size: 128
+  learning_starts: 15000
+  tau: 0.005
+  gamma: 0.99
+  noise_type: normal
+  noise_std: 0.2
+
 default:
   n_timesteps: 100000
   policy: MlpPolicy

@@ -19,6 +19,28 @@ urban_inspection_v0:
   noise_sigma_max: 0.5
   noise_sigma_step: 0.02
 
+# Task v1: as maddpg.yml's v1 entry (gamma 0.99 for every algorithm of a comparison, 200 000-transition buffer,
+# 5 000-step random warm-up, actor pre-activation penalty 1e-3).
+urban_inspection_v1:
+  n_timesteps: 100000
+  policy: MlpPolicy
+  policy_kwargs: "dict(net_arch=[256, 256])"
+  n_envs: 1
+  env_kwargs:
+    max_steps: 1000
+  learning_rate: 1.0e-4
+  critic_learning_rate: 2.0e-4
+  buffer_size: 200000
+  batch_size: 128
+  learning_starts: 5000
+  tau: 0.005
+  gamma: 0.99
+  noise_sigma: 0.2
+  noise_sigma_min: 0.02
+  noise_sigma_max: 0.5
+  noise_sigma_step: 0.02
+  actor_preactivation_penalty: 1.0e-3
+
 default:
   n_timesteps: 100000
   policy: MlpPolicy

@@ -19,6 +19,25 @@ urban_inspection_v0:
   max_grad_norm: 10.0
   normalize_value: true
 
+# Task v1: the same settings (MAPPO already trains with gamma 0.99, as every algorithm of a v1 comparison).
+urban_inspection_v1:
+  n_timesteps: 100000
+  policy: MlpPolicy
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]))"
+  n_envs: 1
+  env_kwargs:
+    max_steps: 1000
+  learning_rate: 5.0e-4
+  n_steps: 400
+  n_epochs: 5
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  clip_range_vf: 0.2
+  ent_coef: 0.01
+  max_grad_norm: 10.0
+  normalize_value: true
+
 default:
   n_timesteps: 100000
   policy: MlpPolicy

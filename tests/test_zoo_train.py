@@ -394,3 +394,11 @@ def test_each_evaluation_plays_one_episode_per_validation_seed(tmp_path):
     assert float(curve["n_episodes"]) == 3 and float(curve["end_timeout"]) + float(curve["end_collision"]) + float(
         curve["end_out_of_bounds"]) + float(curve["end_success"]) == 3  # fmt: skip
     assert {"BVR", *zoo_utils.END_COUNT_KEYS} <= set(curve)
+
+
+def test_every_algorithm_trains_task_v1_with_one_gamma():
+    # A comparison on v1 optimizes one objective: the same discount for every algorithm.
+    gammas = {algo: train.resolve_hyperparams(algo, "urban_inspection_v1")[0]["gamma"] for algo in zoo_utils.ALGOS}
+    assert set(gammas.values()) == {0.99}, gammas
+    sources = {train.resolve_hyperparams(algo, "urban_inspection_v1")[1] for algo in zoo_utils.ALGOS}
+    assert all(source.endswith("[urban_inspection_v1]") for source in sources)
