@@ -325,11 +325,16 @@ def test_a_real_sigint_cancels_queued_runs_stops_live_ones_and_a_rerun_resumes(t
     run_dir = first.log_folder / "maddpg" / f"{ENV_ID}_1"
     model = run_dir / f"{ENV_ID}.zip"
 
-    def training(fresh: bool) -> bool:
-        # An episode logged by a run that has not saved a model yet (a rerun trains the partial run again).
+    def training(rerun: bool) -> bool:
+        # An episode logged (by the first attempt; by the rerun, which resumes the run from the checkpoint the
+        # first one wrote on Ctrl-C, an episode after the resume).
         episodes = run_dir / "episodes.csv"
-        return episodes.is_file() and len(episodes.read_text().splitlines()) >= 2 and not (fresh and model.exists())
+        if not episodes.is_file() or len(episodes.read_text().splitlines()) < 2:
+            return False
+        log = (first.log_folder / "train.log").read_text()
+        return not rerun or ("Resuming" in log and len(episodes.read_text().splitlines()) > first_rows)
 
+    first_rows = 0
     for attempt in ("first", "rerun"):
         log = tmp_path / f"compare_{attempt}.log"
         with open(log, "w") as out:
@@ -352,6 +357,11 @@ def test_a_real_sigint_cancels_queued_runs_stops_live_ones_and_a_rerun_resumes(t
         assert "Interrupted: saving the model" in (first.log_folder / "train.log").read_text()
         assert model.is_file() and not (run_dir / DONE_FILE).exists()
         assert not queued.log_folder.exists()
+        # The stop wrote a checkpoint: the rerun goes on from it in the same run folder.
+        assert list((run_dir / "checkpoints").glob("checkpoint_*/progress.json"))
+        assert not (first.log_folder / "maddpg" / f"{ENV_ID}_2").exists()
+        first_rows = len((run_dir / "episodes.csv").read_text().splitlines())
+    assert (first.log_folder / "train.log").read_text().count("Resuming") == 1
 
 
 # ------------------------------------------------------------------------------ resume and new reports
