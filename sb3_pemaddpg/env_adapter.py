@@ -73,6 +73,11 @@ class ParallelEnvToGymEnv(gym.Env):
 
     def __init__(self, env: ParallelEnv, pad_spaces: bool = False):
         check_parallel_env(env)
+        # Each agent's own sizes, before any padding: `predict` pads and unpads with them.
+        self.agent_observation_sizes = {
+            agent: int(np.prod(env.observation_space(agent).shape)) for agent in env.possible_agents
+        }
+        self.agent_action_sizes = {agent: int(np.prod(env.action_space(agent).shape)) for agent in env.possible_agents}
         if pad_spaces:
             env = pad_parallel_env(env)
         self.parallel_env = env
@@ -107,7 +112,9 @@ class ParallelEnvToGymEnv(gym.Env):
             dtype=np.float32,
         )
         self.render_mode = getattr(env, "render_mode", None)
-        self._has_state = True
+        # PettingZoo's base `state()` raises NotImplementedError; any other error inside it is the env's bug
+        # and surfaces (it must not silently switch the global state off for the rest of the run).
+        self._has_state = callable(getattr(env, "state", None))
 
     @property
     def n_agents(self) -> int:
@@ -133,7 +140,7 @@ class ParallelEnvToGymEnv(gym.Env):
             return None
         try:
             return np.asarray(self.parallel_env.state())
-        except (NotImplementedError, AttributeError):
+        except NotImplementedError:
             self._has_state = False
             return None
 
@@ -152,6 +159,12 @@ class ParallelEnvToGymEnv(gym.Env):
             raise ValueError(
                 f"Expected a stacked action of shape {self.action_space.shape} (n_agents, act_dim), got {action.shape}."
             )
+        if not np.all(np.isfinite(action)):
+            bad = [agent for i, agent in enumerate(self.possible_agents) if not np.all(np.isfinite(action[i]))]
+            raise ValueError(
+                f"NaN or infinite actions for agents {bad}: the policy diverged or its input holds NaN. Check the "
+                "observations and the learning rates (max_grad_norm clips exploding gradients)."
+            )
         live_agents = list(self.parallel_env.agents)
         observations, rewards, terminations, truncations, agent_infos = self.parallel_env.step(
             {agent: action[i] for i, agent in enumerate(self.possible_agents) if agent in live_agents}
@@ -169,8 +182,9 @@ class ParallelEnvToGymEnv(gym.Env):
                 "Some agents ended their episode while others go on; wrap the env with "
                 "`supersuit.black_death_v3` so that all agents end together."
             )
-        # A timeout of any agent is a truncation (bootstrapped), not a terminal state.
-        terminated = all(ended) and not any(truncations[agent] for agent in self.possible_agents)
+        # As in gymnasium, a termination takes precedence over a truncation on the same step; a timeout alone is
+        # a truncation (bootstrapped), not a terminal state.
+        terminated = all(ended) and any(terminations[agent] for agent in self.possible_agents)
         truncated = all(ended) and not terminated
         info: dict[str, Any] = {
             "agent_rewards": agent_rewards,

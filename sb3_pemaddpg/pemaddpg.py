@@ -304,6 +304,14 @@ class PEMADDPG(OffPolicyAlgorithm):
             self.agent_ids = list(env.get_attr("possible_agents")[0])
         except AttributeError:
             self.agent_ids = [f"agent_{i}" for i in range(env.action_space.shape[0])]
+        n_agents, obs_dim = env.observation_space.shape
+        act_dim = env.action_space.shape[1]
+        try:  # the agents' own sizes, which differ from the stacked ones when the adapter pads (pad_spaces=True)
+            self.agent_observation_sizes = dict(env.get_attr("agent_observation_sizes")[0])
+            self.agent_action_sizes = dict(env.get_attr("agent_action_sizes")[0])
+        except AttributeError:
+            self.agent_observation_sizes = dict.fromkeys(self.agent_ids, obs_dim)
+            self.agent_action_sizes = dict.fromkeys(self.agent_ids, act_dim)
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         super().set_env(self._wrap_env(env, self.verbose), force_reset=force_reset)
@@ -626,9 +634,25 @@ class PEMADDPG(OffPolicyAlgorithm):
             raise ValueError(
                 f"The observation dict has agents {sorted(observation)}, the model was built for {self.agent_ids}."
             )
-        stacked = np.stack([np.asarray(observation[agent]) for agent in self.agent_ids], axis=-2)
+        stacked = np.stack([self._padded_observation(agent, observation[agent]) for agent in self.agent_ids], axis=-2)
         actions, state = super().predict(stacked, state, episode_start, deterministic)
-        return {agent: actions[..., i, :] for i, agent in enumerate(self.agent_ids)}, state
+        # Each agent's action in its own space (padded models drop the padding's extra components).
+        sizes = getattr(self, "agent_action_sizes", {})
+        return {agent: actions[..., i, : sizes.get(agent)] for i, agent in enumerate(self.agent_ids)}, state
+
+    def _padded_observation(self, agent: str, observation: np.ndarray) -> np.ndarray:
+        """One agent's observation ``(..., own_dim)`` zero-padded to the stacked width, as SuperSuit pads it."""
+        observation = np.asarray(observation)
+        width = self.observation_space.shape[-1]  # type: ignore[index]
+        own = getattr(self, "agent_observation_sizes", {}).get(agent, width)
+        if observation.shape[-1:] not in ((own,), (width,)):
+            raise ValueError(
+                f"Agent {agent!r}'s observation has shape {observation.shape}; the model expects (..., {own})."
+            )
+        if observation.shape[-1] == width:
+            return observation
+        padding = [(0, 0)] * (observation.ndim - 1) + [(0, width - own)]
+        return np.pad(observation, padding)
 
     def _default_total_timesteps(self) -> int:
         assert self.env is not None
