@@ -7,12 +7,19 @@ the same run (interleaved) since shared machines are noisy. The load average is 
 
     python zoo/bench_train_step.py                 # the full table
     python zoo/bench_train_step.py --agents 3 --threads 1 --steps 50
+    python zoo/bench_train_step.py --after-updates 1500 --threads 1   # what a long run sees (see below)
+
+``--after-updates N`` measures what users see after the start: PE-MADDPG and MADDPG train N updates of
+real training on the urban task (3 agents, 105 observations each), then one update is timed (wall and CPU
+time) inside ``learn()``'s settings (denormals flushed); fresh optimizers, as in the table, never show the
+denormal slowdown that Adam's decaying moments bring after ~800 updates.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import time
 
 import numpy as np
@@ -117,18 +124,56 @@ def time_ms(fn, steps: int) -> float:
     return 1000 * (time.perf_counter() - start) / steps
 
 
+def cpu_time_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
+def after_updates(n_updates: int, steps: int, repeats: int, precision: str | None, compile_losses: bool) -> None:
+    """Time one update of PE-MADDPG and MADDPG after ``n_updates`` updates of real training on the urban task."""
+    from sb3_pemaddpg import MADDPG
+    from sb3_pemaddpg.runtime import flush_denormals
+    from urban_uav import urban_inspection_v0
+
+    extra = {"precision": precision} if precision else {}
+    if compile_losses:
+        extra["compile_losses"] = True
+    print(f"{'algo':>9} {'updates':>7} {'wall ms':>8} {'cpu ms':>7}  {extra or 'defaults'}")
+    for algo in (PEMADDPG, MADDPG):
+        model = algo(urban_inspection_v0.parallel_env(), seed=0, device="cpu", **extra)
+        model.learn(n_updates + model.learning_starts)
+        model.set_logger(configure(None, []))
+        walls, cpus = [], []
+        with flush_denormals(model.flush_denormal):
+            for _ in range(repeats):
+                wall, cpu = time.perf_counter(), cpu_time_s()
+                model.train(gradient_steps=steps, batch_size=model.batch_size)
+                walls.append(1000 * (time.perf_counter() - wall) / steps)
+                cpus.append(1000 * (cpu_time_s() - cpu) / steps)
+        name = algo.__name__
+        print(f"{name:>9} {model._n_updates:>7} {np.median(walls):>8.2f} {np.median(cpus):>7.2f}", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--agents", type=int, nargs="+", default=[3, 5, 9])
     parser.add_argument("--critics", nargs="+", default=["attention", "mlp"], choices=["attention", "mlp"])
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--obs-dim", type=int, default=80, help="one agent's observation width")
+    parser.add_argument("--obs-dim", type=int, default=105, help="one agent's observation width (urban task: 105)")
     parser.add_argument("--batch-size", type=int, default=128)
     parser.add_argument("--steps", type=int, default=30, help="timed gradient steps per measurement")
     parser.add_argument("--repeats", type=int, default=3, help="interleaved repeats; the median is reported")
+    parser.add_argument("--after-updates", type=int, default=0, help="time after this many real training updates")
+    parser.add_argument("--precision", choices=["fp32", "bf16"], default=None, help="with --after-updates")
+    parser.add_argument("--compile", action="store_true", help="with --after-updates: torch.compile the losses")
     args = parser.parse_args()
     act_dim = 3
     print(f"load average (1, 5, 15 min): {os.getloadavg()}; torch {th.__version__}; cpus {os.cpu_count()}")
+    if args.after_updates:
+        th.set_num_threads(args.threads[0])
+        after_updates(args.after_updates, args.steps, args.repeats, args.precision, args.compile)
+        print(f"load average after: {os.getloadavg()}")
+        return
     print(f"{'threads':>7} {'agents':>6} {'critic':>9} {'batched ms':>10} {'loop ms':>8} {'loop/batched':>12}")
     for threads in args.threads:
         th.set_num_threads(threads)
