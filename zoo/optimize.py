@@ -236,14 +236,23 @@ class TrialEvalCallback(MetricsEvalCallback):
     :param trial: the Optuna trial
     :param metric: ``"reward"`` (mean episode reward) or ``"mcr"`` (mission completion rate in %: the
         share of evaluation episodes whose last info says ``is_success``)
+    :param n_evaluations: the trial's number of evaluations: the last one is never pruned (the trial has
+        done all its work then; pruning it would only throw its result away). ``None``: any may be pruned
     :param kwargs: the arguments of :class:`zoo_utils.MetricsEvalCallback`
     """
 
-    def __init__(self, eval_env: VecEnv, trial: optuna.Trial, metric: str = "reward", **kwargs: Any):
+    def __init__(
+        self,
+        eval_env: VecEnv,
+        trial: optuna.Trial,
+        metric: str = "reward",
+        n_evaluations: int | None = None,
+        **kwargs: Any,
+    ):
         if metric not in METRICS:
             raise ValueError(f"Unknown metric {metric!r}; choose from {', '.join(METRICS)}.")
         super().__init__(eval_env, **kwargs)
-        self.trial, self.metric = trial, metric
+        self.trial, self.metric, self.n_evaluations = trial, metric, n_evaluations
         self.eval_idx = 0
         self.last_value = float("nan")
         self.is_pruned = False
@@ -267,7 +276,8 @@ class TrialEvalCallback(MetricsEvalCallback):
         self.eval_idx += 1
         self.last_value = value
         self.trial.report(value, self.eval_idx)
-        if self.trial.should_prune():
+        last = self.n_evaluations is not None and self.eval_idx >= self.n_evaluations
+        if not last and self.trial.should_prune():
             self.is_pruned = True
             return False
         return True
@@ -316,7 +326,7 @@ class Objective:
         n_copies = max(model.get_env().num_envs // per_step, 1)  # type: ignore[union-attr]
         # rl-zoo's spacing: n_evaluations evaluations over the trial, in calls of the vectorized env.
         eval_freq = max(self.n_timesteps // (self.n_evaluations * n_copies), 1)
-        callback = TrialEvalCallback(built.eval_env, trial, self.metric, agents_per_step=per_step,
+        callback = TrialEvalCallback(built.eval_env, trial, self.metric, self.n_evaluations, agents_per_step=per_step,
                                      n_eval_episodes=self.n_eval_episodes, eval_freq=eval_freq,
                                      log_path=os.path.join(path, "evaluations"),
                                      best_model_save_path=path if keep else None, deterministic=True,
