@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from test_pemaddpg import FAST
 
 from sb3_pemaddpg import MADDPG, PEMADDPG
 from sb3_pemaddpg.checkpoints import ResumableCheckpointCallback, list_checkpoints, load_checkpoint
@@ -12,17 +13,6 @@ from sb3_pemaddpg.demonstrations import collect_demonstrations
 from sb3_pemaddpg.env_adapter import make_stacked_vec_env
 from sb3_pemaddpg.probe_envs import ConstantTargetProbe, FixedOutcomeProbe, TargetActionProbe
 from sb3_pemaddpg.runtime import pin_malloc_mmap_threshold
-
-FAST = dict(
-    learning_rate=1e-3,
-    critic_learning_rate=2e-3,
-    batch_size=64,
-    learning_starts=256,
-    buffer_size=5_000,
-    tau=0.05,
-    policy_kwargs=dict(net_arch=[64, 64], embed_dim=16, n_heads=2, weights_init_std=None),
-    device="cpu",
-)
 
 
 def saturate(model, pre_activation=-10.0):

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from gymnasium import spaces
-from pettingzoo import ParallelEnv
+from pettingzoo import AECEnv, ParallelEnv
+from pettingzoo.utils import wrappers
+from pettingzoo.utils.conversions import parallel_to_aec
 
 from urban_uav.city import (
     Airspace,
@@ -25,7 +28,7 @@ from urban_uav.metrics import EpisodeMetricsTracker
 from urban_uav.observation import NEIGHBOR_FEATURES, ObservationLayout
 from urban_uav.rewards import compute_rewards, terms_dict
 
-__all__ = ["STATE_FEATURES", "UrbanInspectionEnv"]
+__all__ = ["STATE_FEATURES", "UrbanInspectionEnv", "aec_factories"]
 
 #: Features per UAV in :meth:`UrbanInspectionEnv.state`.
 STATE_FEATURES = 8
@@ -441,3 +444,28 @@ class UrbanInspectionEnv(ParallelEnv):
             lay.squash_relative(obs, cfg.relative_scale)
         np.minimum(np.maximum(obs, -1.0, out=obs), 1.0, out=obs)
         return obs.astype(np.float32)
+
+
+def aec_factories(parallel_env: Callable[..., ParallelEnv]) -> tuple[Callable[..., AECEnv], Callable[..., AECEnv]]:
+    """PettingZoo's ``raw_env`` and ``env`` of a task module, made from its ``parallel_env``.
+
+    :param parallel_env: the module's ``parallel_env(**kwargs)``.
+    :return: ``raw_env(**kwargs)`` (the AEC form, ``parallel_to_aec``) and ``env(**kwargs)`` (the same in
+        PettingZoo's order-enforcing checks).
+    """
+
+    def raw_env(**kwargs) -> AECEnv:
+        """The AEC form without PettingZoo's checking wrappers.
+
+        :param kwargs: env settings.
+        """
+        return parallel_to_aec(parallel_env(**kwargs))
+
+    def env(**kwargs) -> AECEnv:
+        """The AEC form (``parallel_to_aec``) wrapped in PettingZoo's order-enforcing checks.
+
+        :param kwargs: env settings.
+        """
+        return wrappers.OrderEnforcingWrapper(raw_env(**kwargs))
+
+    return raw_env, env

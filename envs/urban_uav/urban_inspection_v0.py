@@ -6,10 +6,7 @@ setting of :class:`~urban_uav.config.EnvConfig` is a keyword argument.
 
 from __future__ import annotations
 
-from pettingzoo.utils import wrappers
-from pettingzoo.utils.conversions import parallel_to_aec
-
-from urban_uav.urban_inspection import UrbanInspectionEnv
+from urban_uav.urban_inspection import UrbanInspectionEnv, aec_factories
 
 __all__ = ["UrbanInspectionEnv", "env", "parallel_env", "raw_env"]
 
@@ -22,17 +19,4 @@ def parallel_env(**kwargs) -> UrbanInspectionEnv:
     return UrbanInspectionEnv(**kwargs)
 
 
-def raw_env(**kwargs):
-    """The AEC form without PettingZoo's checking wrappers.
-
-    :param kwargs: env settings.
-    """
-    return parallel_to_aec(parallel_env(**kwargs))
-
-
-def env(**kwargs):
-    """The AEC form (``parallel_to_aec``) wrapped in PettingZoo's order-enforcing checks.
-
-    :param kwargs: env settings.
-    """
-    return wrappers.OrderEnforcingWrapper(raw_env(**kwargs))
+raw_env, env = aec_factories(parallel_env)

@@ -26,11 +26,8 @@ from __future__ import annotations
 
 from dataclasses import asdict
 
-from pettingzoo.utils import wrappers
-from pettingzoo.utils.conversions import parallel_to_aec
-
 from urban_uav.rewards import RewardWeights
-from urban_uav.urban_inspection import UrbanInspectionEnv
+from urban_uav.urban_inspection import UrbanInspectionEnv, aec_factories
 
 __all__ = ["REWARD_WEIGHTS", "SETTINGS", "UrbanInspectionV1Env", "env", "parallel_env", "raw_env"]
 
@@ -73,17 +70,4 @@ def parallel_env(**kwargs) -> UrbanInspectionV1Env:
     return UrbanInspectionV1Env(**kwargs)
 
 
-def raw_env(**kwargs):
-    """The AEC form without PettingZoo's checking wrappers.
-
-    :param kwargs: env settings.
-    """
-    return parallel_to_aec(parallel_env(**kwargs))
-
-
-def env(**kwargs):
-    """The AEC form (``parallel_to_aec``) wrapped in PettingZoo's order-enforcing checks.
-
-    :param kwargs: env settings.
-    """
-    return wrappers.OrderEnforcingWrapper(raw_env(**kwargs))
+raw_env, env = aec_factories(parallel_env)
