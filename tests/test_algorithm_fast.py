@@ -516,7 +516,7 @@ def test_sum_tree_find_never_returns_an_empty_leaf_despite_rounding():
 
 def test_sum_tree_rejects_bad_values_and_capacity():
     for bad in (-1.0, np.nan, np.inf):
-        with pytest.raises(ValueError):
+        with pytest.raises(ValueError, match=r"^Sum-tree values must be finite and non-negative\.$"):
             SumTree(4).update([0], [bad])
     with pytest.raises(ValueError):
         SumTree(0)
@@ -614,6 +614,10 @@ def test_update_priorities_takes_tensors_and_checks_shapes():
     add_keyed(buffer, 4)
     buffer.update_priorities(np.array([2]), th.tensor([[-1.0, 2.0, -3.0]], requires_grad=True))
     assert buffer.tree[2] == pytest.approx(2.01)  # |td| before aggregating: mean(1, 2, 3) + eps
+    # float32 TD errors are aggregated in float64, as the tree stores them.
+    td = th.tensor([[0.1, 0.7, 0.3]], dtype=th.float32)
+    buffer.update_priorities(np.array([3]), td)
+    assert buffer.tree[3] == np.abs(td.numpy().astype(np.float64)).mean() + 0.01
     with pytest.raises(ValueError, match="shape"):
         buffer.update_priorities(np.array([0, 1]), np.ones((2, N_AGENTS + 1)))
 
