@@ -667,5 +667,9 @@ def test_samples_are_normalized_by_the_vec_normalize_env():
 def test_add_without_agent_rewards_fails_clearly():
     buffer = MultiAgentReplayBuffer(8, OBS_SPACE, ACT_SPACE, device="cpu")
     obs = np.zeros((1, N_AGENTS, OBS_DIM), np.float32)
-    with pytest.raises(KeyError, match="agent_rewards"):
+    with pytest.raises(KeyError) as error:
         buffer.add(obs, obs, np.zeros((1, N_AGENTS, ACT_DIM)), np.zeros(1), np.zeros(1), [{}])
+    assert error.value.args[0] == (
+        "The infos have no 'agent_rewards': the multi-agent buffer needs the stacked env adapter "
+        "(sb3_pemaddpg.make_stacked_vec_env), which reports each agent's reward."
+    )
