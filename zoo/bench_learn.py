@@ -79,9 +79,10 @@ def make_env(name: str):
         from mpe2 import simple_spread_v3
 
         return simple_spread_v3.parallel_env(N=3, continuous_actions=True, max_cycles=25)
-    from urban_uav import urban_inspection_v0, urban_inspection_v1
+    import importlib
 
-    return {"urban_v0": urban_inspection_v0, "urban_v1": urban_inspection_v1}[name].parallel_env()
+    # Imported by name: an older checkout of the package has no task v1.
+    return importlib.import_module(f"urban_uav.urban_inspection_{name[len('urban_'):]}").parallel_env()
 
 
 def main() -> None:
