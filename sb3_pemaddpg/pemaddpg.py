@@ -31,9 +31,10 @@ from sb3_pemaddpg.noise import AdaptiveGaussianNoise
 from sb3_pemaddpg.policies import AttentionPolicy, MlpPolicy, MultiAgentPolicy
 from sb3_pemaddpg.runtime import (
     PRECISIONS,
+    TRIM_EVERY_UPDATES,
     check_compiler,
     flush_denormals,
-    pin_malloc_mmap_threshold,
+    release_freed_memory,
     warn_without_fast_bf16,
 )
 
@@ -557,6 +558,8 @@ class PEMADDPG(OffPolicyAlgorithm):
                 self.replay_buffer.update_priorities(data.indices, td_errors)  # type: ignore[union-attr]
             critic_losses.append(critic_loss.item() / self.n_agents)
             actor_losses.append(actor_loss.item() / self.n_agents)
+        if self._n_updates // TRIM_EVERY_UPDATES != (self._n_updates + gradient_steps) // TRIM_EVERY_UPDATES:
+            release_freed_memory()
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/critic_loss", float(np.mean(critic_losses)))
@@ -707,7 +710,6 @@ class PEMADDPG(OffPolicyAlgorithm):
                 callback = CallbackList(
                     [callback if isinstance(callback, BaseCallback) else ConvertCallback(callback), stop]
                 )
-        pin_malloc_mmap_threshold()
         with flush_denormals(self.flush_denormal):
             return super().learn(
                 total_timesteps=total_timesteps,

@@ -1,4 +1,4 @@
-"""Process settings that keep long CPU trainings fast and small: glibc's mmap threshold, denormal flushing."""
+"""Process settings that keep long CPU trainings fast and small: freed memory returned, denormals flushed."""
 
 from __future__ import annotations
 
@@ -16,38 +16,41 @@ import torch as th
 #: The update's numeric precisions.
 PRECISIONS = ("fp32", "bf16")
 
-#: glibc's default ``M_MMAP_THRESHOLD`` (128 KiB), pinned so that glibc stops raising it.
-MMAP_THRESHOLD_BYTES = 128 * 1024
-_M_MMAP_THRESHOLD = -3  # from glibc's malloc.h
-_mmap_threshold_pinned = False
+#: Updates between two :func:`release_freed_memory` calls of ``train()``.
+TRIM_EVERY_UPDATES = 250
+
+_libc_malloc_trim = None
 
 
-def pin_malloc_mmap_threshold(threshold: int = MMAP_THRESHOLD_BYTES) -> bool:
+def release_freed_memory() -> bool:
     """
-    Fix glibc's mmap threshold so that freed tensor memory goes back to the system.
+    Hand the memory that glibc keeps after tensors are freed back to the system (``malloc_trim(0)``).
 
-    glibc raises its mmap threshold to the size of each freed mmapped block (up to 32 MiB); from then on
-    the update's large temporaries come from the heap, which fragments: with fused Adam, resident
-    memory grew by ~0.75 MB per update (3.7 GB after 3 000 updates on mpe2 simple_spread), and stayed
-    flat at 410 MB with the threshold fixed at its default of 128 KiB (the same speed, measured side by
-    side). It is a process-wide setting, made once; a no-op where the C library is not glibc.
+    The update's temporaries are freed every step, but glibc keeps the freed heap pages (its mmap
+    threshold rises to the size of the blocks it sees freed, so later blocks come from a heap that
+    fragments): with fused Adam, resident memory grew by ~0.75 MB per update (3.7 GB after 3 000
+    updates on mpe2 simple_spread). Trimming every few hundred updates kept it flat (373 -> 388 MB over
+    1 500 updates) at the same speed, while fixing the mmap threshold instead cost ~20 % of the env
+    steps/s on the urban task (every large temporary then costs an mmap and its page faults). A no-op
+    where the C library is not glibc.
 
-    :param threshold: the threshold in bytes
-    :return: whether glibc accepted it (``False`` on other C libraries)
+    :return: whether the C library has ``malloc_trim`` (glibc)
     """
-    global _mmap_threshold_pinned
-    if _mmap_threshold_pinned:
-        return True
-    if not sys.platform.startswith("linux"):
+    global _libc_malloc_trim
+    if _libc_malloc_trim is None:
+        try:
+            libc = (
+                ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6") if sys.platform.startswith("linux") else None
+            )
+            _libc_malloc_trim = libc.malloc_trim if libc is not None else False
+        except (OSError, AttributeError):  # musl and others have no malloc_trim
+            _libc_malloc_trim = False
+        if _libc_malloc_trim:
+            _libc_malloc_trim.argtypes, _libc_malloc_trim.restype = (ctypes.c_size_t,), ctypes.c_int
+    if not _libc_malloc_trim:
         return False
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):  # musl and others have no mallopt
-        return False
-    mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
-    _mmap_threshold_pinned = bool(mallopt(_M_MMAP_THRESHOLD, threshold))
-    return _mmap_threshold_pinned
+    _libc_malloc_trim(0)
+    return True
 
 
 @contextlib.contextmanager

@@ -12,7 +12,7 @@ from sb3_pemaddpg.checkpoints import ResumableCheckpointCallback, list_checkpoin
 from sb3_pemaddpg.demonstrations import collect_demonstrations
 from sb3_pemaddpg.env_adapter import make_stacked_vec_env
 from sb3_pemaddpg.probe_envs import ConstantTargetProbe, FixedOutcomeProbe, TargetActionProbe
-from sb3_pemaddpg.runtime import pin_malloc_mmap_threshold
+from sb3_pemaddpg.runtime import release_freed_memory
 
 
 def saturate(model, pre_activation=-10.0):
@@ -53,7 +53,7 @@ def test_denormals_are_flushed_inside_learn_only():
     assert (th.tensor([1e-39]) * 0.5).item() > 0  # reset at the end of learn()
     MADDPG(TargetActionProbe(n_agents=2, obs_dim=3), seed=0, flush_denormal=False, **FAST).learn(10, callback=Probe())
     assert seen[-1] > 0
-    assert pin_malloc_mmap_threshold()  # glibc (Linux) accepts the pinned threshold
+    assert release_freed_memory()  # glibc (Linux) has malloc_trim
 
 
 def test_the_episode_budget_holds_with_a_plain_callable_and_on_resume():
