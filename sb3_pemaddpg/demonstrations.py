@@ -118,3 +118,36 @@ def dataset_to_buffer(dataset: Mapping[str, np.ndarray], env: VecEnv) -> MultiAg
             [info],
         )
     return buffer
+
+
+def copy_demonstrations(demonstrations: MultiAgentReplayBuffer, replay_buffer: MultiAgentReplayBuffer) -> None:
+    """
+    Add every demonstration transition to a replay buffer (at the max priority with PER). The replay
+    buffer stores rows of ``n_envs`` transitions: the demonstrations fill whole rows, the last one completed
+    with the first demonstrations again.
+
+    :param demonstrations: the demonstration buffer
+    :param replay_buffer: the algorithm's replay buffer (any number of env copies)
+    """
+    size = demonstrations.buffer_size if demonstrations.full else demonstrations.pos
+    # Every stored transition as (row, env copy) keys of the demonstration buffer.
+    keys = [(pos, env) for pos in range(size) for env in range(demonstrations.n_envs)]
+    width = replay_buffer.n_envs
+    keys += keys[: -len(keys) % width]
+    for start in range(0, len(keys), width):
+        rows, envs = map(np.array, zip(*keys[start : start + width]))
+        infos = [
+            {
+                "agent_rewards": demonstrations.rewards[row, env],
+                "TimeLimit.truncated": bool(demonstrations.timeouts[row, env]),
+            }
+            for row, env in zip(rows, envs)
+        ]
+        replay_buffer.add(
+            demonstrations.observations[rows, envs],
+            demonstrations.next_observations[rows, envs],
+            demonstrations.actions[rows, envs],
+            np.zeros(width),
+            demonstrations.dones[rows, envs],
+            infos,
+        )

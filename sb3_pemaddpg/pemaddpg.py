@@ -25,7 +25,7 @@ from sb3_pemaddpg.buffers import (
     MultiAgentReplayBufferSamples,
     PrioritizedMultiAgentReplayBuffer,
 )
-from sb3_pemaddpg.demonstrations import Demonstrator, collect_demonstrations, dataset_to_buffer
+from sb3_pemaddpg.demonstrations import Demonstrator, collect_demonstrations, copy_demonstrations, dataset_to_buffer
 from sb3_pemaddpg.env_adapter import is_stacked_vec_env, make_stacked_vec_env
 from sb3_pemaddpg.noise import AdaptiveGaussianNoise
 from sb3_pemaddpg.policies import AttentionPolicy, MlpPolicy, MultiAgentPolicy
@@ -434,7 +434,8 @@ class PEMADDPG(OffPolicyAlgorithm):
         :param anchor_decay_steps: the anchor's weight ``w`` falls linearly from 1 to 0 over this many updates
             after the warm start; ``None``: ``w`` stays 1
         :param copy_to_replay: also add the demonstrations to the replay buffer (there they age out like any
-            transition; the demonstration buffer keeps them all)
+            transition; the demonstration buffer keeps them all). With ``n_envs`` env copies they fill whole
+            rows of ``n_envs`` transitions, the last row completed with the first demonstrations again
         :param seed: seed of the env's first reset while recording
         :return: the warm-started model
         """
@@ -462,35 +463,13 @@ class PEMADDPG(OffPolicyAlgorithm):
         self.demonstration_buffer = buffer
         self.anchor_alpha, self.anchor_decay_steps = anchor_alpha, anchor_decay_steps
         if copy_to_replay:
-            self._copy_to_replay(buffer)
+            copy_demonstrations(buffer, self.replay_buffer)  # type: ignore[arg-type]
         self.policy.set_training_mode(True)
         self._clone_actors(buffer, bc_steps, bc_learning_rate)
         self._warm_up_critics(buffer, critic_warmup_steps)
         self._warm_start_updates = self._n_updates
         self.learning_starts = 0
         return self
-
-    def _copy_to_replay(self, demonstrations: MultiAgentReplayBuffer) -> None:
-        """Add every demonstration transition to the replay buffer (at the max priority with PER)."""
-        size = demonstrations.buffer_size if demonstrations.full else demonstrations.pos
-        for pos in range(size):
-            rows = slice(pos, pos + 1)
-            infos = [
-                {
-                    "agent_rewards": demonstrations.rewards[pos, env],
-                    "TimeLimit.truncated": demonstrations.timeouts[pos, env],
-                }
-                for env in range(demonstrations.n_envs)
-            ]
-            for env, info in enumerate(infos):
-                self.replay_buffer.add(  # type: ignore[union-attr]
-                    demonstrations.observations[rows, env],
-                    demonstrations.next_observations[rows, env],
-                    demonstrations.actions[rows, env],
-                    np.zeros(1),
-                    demonstrations.dones[rows, env],
-                    [info],
-                )
 
     def _clone_actors(self, demonstrations: MultiAgentReplayBuffer, steps: int, learning_rate: float) -> None:
         """Behaviour cloning: the actors regress onto the demonstrated actions; the targets are synced after."""

@@ -180,3 +180,16 @@ def test_a_warm_start_from_a_dataset_or_without_the_replay_copy():
         model.warm_start({"observations": dataset["observations"]})
     with pytest.raises(ValueError, match="shape"):
         model.warm_start(lambda obs: np.zeros((1, 2, 5)), n_transitions=10)
+
+
+def test_demonstrations_fill_whole_rows_of_a_multi_env_replay_buffer():
+    probe = TargetActionProbe(n_agents=2, obs_dim=3)
+    recorded = collect_demonstrations(make_stacked_vec_env(lambda: probe), planner_for(probe), 5, seed=0)
+    model = MADDPG(make_stacked_vec_env(lambda: TargetActionProbe(n_agents=2, obs_dim=3), n_envs=2), seed=0, **FAST)
+    model.warm_start(recorded, bc_steps=1, critic_warmup_steps=1)
+    replay = model.replay_buffer
+    assert replay.pos == 3  # 5 transitions in rows of 2, the last row completed with the first again
+    stored = replay.observations[:3].reshape(6, 2, 3)
+    np.testing.assert_array_equal(stored[:5], recorded.observations[:5, 0])
+    np.testing.assert_array_equal(stored[5], recorded.observations[0, 0])
+    np.testing.assert_array_equal(replay.rewards[:3].reshape(6, 2)[:5], recorded.rewards[:5, 0])
