@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
 
-from urban_uav import RewardWeights, ScriptedPlanner, aggregate_metrics, urban_inspection_v0, urban_inspection_v1
+from urban_uav import RewardWeights, ScriptedPlanner, urban_inspection_v0, urban_inspection_v1
 from urban_uav.dynamics import AltitudeHold, UAVLimits, integrate, wrap_angle
 
 #: The 27 corner and centre actions of [-1, 1]^3.
@@ -214,20 +214,6 @@ def test_observations_stay_in_the_box_under_random_actions():
             assert all(space.contains(o) for o in obs.values()) and all(map(np.isfinite, rewards.values()))
             if not env.agents:
                 break
-
-
-def test_planner_completes_missions_on_v1():
-    # 100 seeds: 91 % (v0: 93 %), measured with zoo/bench_env.py-style code; the test plays 12.
-    env = urban_inspection_v1.parallel_env()
-    planner = ScriptedPlanner(env)
-    results = []
-    for seed in range(12):
-        obs, _ = env.reset(seed=seed)
-        while env.agents:
-            obs, _, _, _, infos = env.step(planner.act(obs))
-        results.append(infos["leader"]["episode_metrics"])
-    agg = aggregate_metrics(results)
-    assert agg["MCR"] >= 80.0 and agg["OAR"] >= 90.0 and agg["BVR"] == 0.0, agg
 
 
 def test_v1_refuses_non_finite_actions_and_too_many_followers():
