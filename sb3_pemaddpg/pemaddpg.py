@@ -125,6 +125,12 @@ class PEMADDPG(OffPolicyAlgorithm):
         off the bound of its action range. 0 turns it off
     :param max_grad_norm: clip the critics' and the actors' gradient norms (each network as a whole) to
         this value; ``None``: no clipping
+    :param policy_delay: update the actors and the target networks once every ``policy_delay`` critic updates
+        (TD3's delayed policy updates; MATD3: 2 with ``policy_kwargs=dict(n_critics=2)``)
+    :param target_policy_noise: the std of TD3's target policy smoothing: Gaussian noise added to every
+        agent's target action (in the normalized action space, clipped to ``[-1, 1]`` after), 0 turns it off
+        (MATD3: 0.2)
+    :param target_noise_clip: the smoothing noise is clipped to ``[-target_noise_clip, target_noise_clip]``
     :param flush_denormal: flush denormal floats to zero during ``learn()`` (see
         :func:`~sb3_pemaddpg.runtime.flush_denormals`: Adam's moments of weights with zero gradients decay
         into the slow subnormal range)
@@ -183,6 +189,9 @@ class PEMADDPG(OffPolicyAlgorithm):
         pad_spaces: bool = False,
         actor_preactivation_penalty: float = 1e-3,
         max_grad_norm: float | None = None,
+        policy_delay: int = 1,
+        target_policy_noise: float = 0.0,
+        target_noise_clip: float = 0.5,
         flush_denormal: bool = True,
         precision: str = "fp32",
         compile_losses: bool = False,
@@ -222,6 +231,13 @@ class PEMADDPG(OffPolicyAlgorithm):
             raise ValueError(f"actor_preactivation_penalty must be >= 0, got {actor_preactivation_penalty}.")
         if max_grad_norm is not None and not max_grad_norm > 0:
             raise ValueError(f"max_grad_norm must be > 0 or None, got {max_grad_norm}.")
+        if policy_delay < 1:
+            raise ValueError(f"policy_delay must be >= 1, got {policy_delay}.")
+        if target_policy_noise < 0 or target_noise_clip <= 0:
+            raise ValueError(
+                f"target_policy_noise must be >= 0 and target_noise_clip > 0, got {target_policy_noise} and "
+                f"{target_noise_clip}."
+            )
         if precision not in PRECISIONS:
             raise ValueError(f"Unknown precision {precision!r}; choose one of {PRECISIONS}.")
         if replay_buffer_class is None:
@@ -262,6 +278,8 @@ class PEMADDPG(OffPolicyAlgorithm):
         self.n_episodes = n_episodes
         self.actor_preactivation_penalty = actor_preactivation_penalty
         self.max_grad_norm = max_grad_norm
+        self.policy_delay = policy_delay
+        self.target_policy_noise, self.target_noise_clip = target_policy_noise, target_noise_clip
         self.flush_denormal = flush_denormal
         self.precision, self.compile_losses = precision, compile_losses
         self.adaptive_noise = adaptive_noise
@@ -332,6 +350,7 @@ class PEMADDPG(OffPolicyAlgorithm):
         self.actor_target = self.policy.actor_target
         self.critic = self.policy.critic
         self.critic_target = self.policy.critic_target
+        self.critic_twin, self.critic_twin_target = self.policy.critic_twin, self.policy.critic_twin_target
 
     @property
     def n_agents(self) -> int:
@@ -340,21 +359,39 @@ class PEMADDPG(OffPolicyAlgorithm):
     def _critic_loss(self, data: MultiAgentReplayBufferSamples) -> tuple[th.Tensor, th.Tensor]:
         """
         The critics' importance-weighted TD loss, with per-agent targets
-        ``y_i = r_i + gamma (1 - done) Q'_i(o', mu'(o'))`` from the target networks.
+        ``y_i = r_i + gamma (1 - done) Q'_i(o', mu'(o'))`` from the target networks. With twin critics
+        (MATD3) ``Q'_i`` is the smaller of the two target critics' values, both critics regress onto the same
+        ``y_i`` and their losses add up; with ``target_policy_noise`` every agent's target action is smoothed.
 
         :param data: a mini-batch of joint transitions
-        :return: the loss (a scalar: the sum over agents of each agent's weighted mean squared TD error, so
-            every head gets its own gradient) and the detached TD errors, shape ``(batch, n_agents)``
+        :return: the loss (a scalar: the sum over agents (and critics) of each agent's weighted mean squared TD
+            error, so every head gets its own gradient) and the detached TD errors, shape
+            ``(batch, n_agents)``; with twin critics the mean of the two critics' absolute TD errors (the
+            priorities)
         """
         # With precision="bf16" the matmuls run in bf16; the critics' last layers give fp32 Q values, so
         # target_q, the TD errors (the priorities), the IS weights and the reductions stay fp32.
         with self._autocast():
             with th.no_grad():
                 next_actions = self.actor_target(data.next_observations)
-                next_q = self.critic_target(data.next_observations, next_actions)
-                target_q = data.rewards + self.gamma * (1.0 - data.dones) * next_q.float()
+                if self.target_policy_noise > 0:
+                    # th.randn, not randn_like: the actions are a transposed view, randn_like would lay the
+                    # draws out in its stride order.
+                    noise = th.randn(next_actions.shape, device=next_actions.device) * self.target_policy_noise
+                    noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+                    next_actions = (next_actions + noise).clamp(-1.0, 1.0)
+                next_q = self.critic_target(data.next_observations, next_actions).float()
+                if self.critic_twin_target is not None:
+                    twin_q = self.critic_twin_target(data.next_observations, next_actions).float()
+                    next_q = th.minimum(next_q, twin_q)
+                target_q = data.rewards + self.gamma * (1.0 - data.dones) * next_q
             td_errors = self.critic(data.observations, data.actions).float() - target_q
-        return (data.weights * td_errors.pow(2)).mean(dim=0).sum(), td_errors.detach()
+            loss = (data.weights * td_errors.pow(2)).mean(dim=0).sum()
+            if self.critic_twin is not None:
+                twin_td_errors = self.critic_twin(data.observations, data.actions).float() - target_q
+                loss = loss + (data.weights * twin_td_errors.pow(2)).mean(dim=0).sum()
+                td_errors = (td_errors.abs() + twin_td_errors.abs()) / 2
+        return loss, td_errors.detach()
 
     def _actor_loss(
         self,
@@ -485,11 +522,14 @@ class PEMADDPG(OffPolicyAlgorithm):
 
     def _warm_up_critics(self, demonstrations: MultiAgentReplayBuffer, steps: int) -> None:
         """TD steps of the critics alone on the demonstrations, targets following softly."""
-        params = list(self.critic.parameters())
+        params = self.policy.critic_parameters()
+        target_params = list(self.critic_target.parameters())
+        if self.critic_twin_target is not None:
+            target_params += list(self.critic_twin_target.parameters())
         for _ in range(steps):
             critic_loss, _ = self._critic_loss(demonstrations.sample(self.batch_size))
             self._step(critic_loss, self.critic.optimizer, params)
-            th._foreach_lerp_(list(self.critic_target.parameters()), params, self.tau)
+            th._foreach_lerp_(target_params, params, self.tau)
 
     def _step(self, loss: th.Tensor, optimizer: th.optim.Optimizer, params: list[th.nn.Parameter]) -> None:
         """
@@ -507,8 +547,8 @@ class PEMADDPG(OffPolicyAlgorithm):
     def train(self, gradient_steps: int, batch_size: int = 128) -> None:
         """
         Algorithm 1's update, ``gradient_steps`` times: sample (prioritized) joint transitions; one step of
-        the critics on :meth:`_critic_loss`, one of the actors on :meth:`_actor_loss`; soft target updates;
-        new priorities from the per-agent TD errors.
+        the critics on :meth:`_critic_loss`, one of the actors on :meth:`_actor_loss` and soft target updates
+        (every ``policy_delay``-th update); new priorities from the per-agent TD errors.
         """
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.actor.optimizer)
@@ -518,31 +558,34 @@ class PEMADDPG(OffPolicyAlgorithm):
         prioritized = isinstance(self.replay_buffer, PrioritizedMultiAgentReplayBuffer)
         if prioritized:
             self.replay_buffer.beta = self.per_beta + (1.0 - self.per_beta) * (1.0 - self._current_progress_remaining)
-        actor_params, critic_params = list(self.actor.parameters()), list(self.critic.parameters())
+        actor_params, critic_params = list(self.actor.parameters()), self.policy.critic_parameters()
         critic_losses, actor_losses = [], []
-        for _ in range(gradient_steps):
+        for step in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             critic_loss, td_errors = self._critic_loss_fn(data)
             self._step(critic_loss, self.critic.optimizer, critic_params)
-            anchor_weight = self._anchor_weight()
-            if anchor_weight > 0:
-                demo = self.demonstration_buffer.sample(batch_size)  # type: ignore[union-attr]
-                weight = th.tensor(anchor_weight, device=self.device)
-                actor_loss = self._actor_loss_fn(data, demo, weight)
-            else:
-                actor_loss = self._actor_loss_fn(data)
-            self._step(actor_loss, self.actor.optimizer, actor_params)
-            self.policy.soft_update_targets(self.tau)
+            # TD3's delayed updates count from 1, as SB3's TD3 does (policy_delay=1: every update).
+            if (self._n_updates + step + 1) % self.policy_delay == 0:
+                anchor_weight = self._anchor_weight()
+                if anchor_weight > 0:
+                    demo = self.demonstration_buffer.sample(batch_size)  # type: ignore[union-attr]
+                    weight = th.tensor(anchor_weight, device=self.device)
+                    actor_loss = self._actor_loss_fn(data, demo, weight)
+                else:
+                    actor_loss = self._actor_loss_fn(data)
+                self._step(actor_loss, self.actor.optimizer, actor_params)
+                self.policy.soft_update_targets(self.tau)
+                actor_losses.append(actor_loss.item() / self.n_agents)
             if prioritized:
                 self.replay_buffer.update_priorities(data.indices, td_errors)  # type: ignore[union-attr]
-            critic_losses.append(critic_loss.item() / self.n_agents)
-            actor_losses.append(actor_loss.item() / self.n_agents)
+            critic_losses.append(critic_loss.item() / self.n_agents / self.policy.n_critics)
         if self._n_updates // TRIM_EVERY_UPDATES != (self._n_updates + gradient_steps) // TRIM_EVERY_UPDATES:
             release_freed_memory()
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/critic_loss", float(np.mean(critic_losses)))
-        self.logger.record("train/actor_loss", float(np.mean(actor_losses)))
+        if actor_losses:
+            self.logger.record("train/actor_loss", float(np.mean(actor_losses)))
         if self.exploration_noise is not None:
             self.logger.record("train/noise_sigma", self.exploration_noise.sigma)
         if prioritized:
@@ -706,6 +749,8 @@ class PEMADDPG(OffPolicyAlgorithm):
             "critic",
             "actor_target",
             "critic_target",
+            "critic_twin",
+            "critic_twin_target",
             "demonstration_buffer",
             "_critic_loss_fn",
             "_actor_loss_fn",

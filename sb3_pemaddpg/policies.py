@@ -375,6 +375,8 @@ class MultiAgentPolicy(BasePolicy):
     :param share_critic_heads: one critic head for all agents
     :param weights_init_std: the std of the normal init of actor and critic-head weights (the paper: 0.1);
         ``None`` for PyTorch's default init
+    :param n_critics: 1, or 2 for twin critics (MATD3: ``critic`` and ``critic_twin``, independently
+        initialized, trained by one optimizer; the TD target takes the smaller of their two target values)
     :param normalize_images: unused (accepted for SB3 compatibility: observations are vectors)
     :param optimizer_class: the optimizer class
     :param optimizer_kwargs: its keyword arguments (Adam/AdamW default to ``foreach=True``)
@@ -394,6 +396,7 @@ class MultiAgentPolicy(BasePolicy):
         share_actor_parameters: bool = False,
         share_critic_heads: bool = False,
         weights_init_std: float | None = 0.1,
+        n_critics: int = 1,
         normalize_images: bool = True,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
@@ -418,6 +421,8 @@ class MultiAgentPolicy(BasePolicy):
             )
         if critic_type not in ("attention", "mlp"):
             raise ValueError(f"Unknown critic_type {critic_type!r}; choose 'attention' or 'mlp'.")
+        if n_critics not in (1, 2):
+            raise ValueError(f"n_critics must be 1 (MADDPG) or 2 (twin critics, MATD3), got {n_critics}.")
         if net_arch is None:
             net_arch = [256, 256]
         if isinstance(net_arch, dict):
@@ -441,25 +446,40 @@ class MultiAgentPolicy(BasePolicy):
             self.n_agents, self.obs_dim, self.action_dim, actor_arch, activation_fn, share_actor_parameters,
             weights_init_std,
         )  # fmt: skip
-        if critic_type == "attention":
-            self.critic: MlpCentralCritic | AttentionCentralCritic = AttentionCentralCritic(
-                self.n_agents, self.obs_dim, self.action_dim, critic_arch, activation_fn,
-                embed_dim, n_heads, share_critic_heads, weights_init_std,
-            )  # fmt: skip
-        else:
-            self.critic = MlpCentralCritic(
-                self.n_agents, self.obs_dim, self.action_dim, critic_arch, activation_fn, share_critic_heads,
-                weights_init_std,
-            )  # fmt: skip
+        self.n_critics = n_critics
+        self.critic = self._make_critic(critic_arch)
+        # Twin critic (MATD3): its own initialization, so that the two estimates' errors differ.
+        self.critic_twin = self._make_critic(critic_arch) if n_critics == 2 else None
         self.actor_target = copy.deepcopy(self.actor)
         self.critic_target = copy.deepcopy(self.critic)
-        for target in (self.actor_target, self.critic_target):
-            target.requires_grad_(False)
-            target.train(False)
+        self.critic_twin_target = copy.deepcopy(self.critic_twin) if n_critics == 2 else None
+        for target in (self.actor_target, self.critic_target, self.critic_twin_target):
+            if target is not None:
+                target.requires_grad_(False)
+                target.train(False)
         self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+        # One optimizer for both critics (their losses are summed), kept on `critic` as SB3's TD3 does.
         self.critic.optimizer = self.optimizer_class(
-            self.critic.parameters(), lr=self.critic_lr_schedule(1), **self.optimizer_kwargs
+            self.critic_parameters(), lr=self.critic_lr_schedule(1), **self.optimizer_kwargs
         )
+
+    def _make_critic(self, net_arch: list[int]) -> MlpCentralCritic | AttentionCentralCritic:
+        if self.critic_type == "attention":
+            return AttentionCentralCritic(
+                self.n_agents, self.obs_dim, self.action_dim, net_arch, self.activation_fn,
+                self.embed_dim, self.n_heads, self.share_critic_heads, self.weights_init_std,
+            )  # fmt: skip
+        return MlpCentralCritic(
+            self.n_agents, self.obs_dim, self.action_dim, net_arch, self.activation_fn, self.share_critic_heads,
+            self.weights_init_std,
+        )  # fmt: skip
+
+    def critic_parameters(self) -> list[nn.Parameter]:
+        """The parameters of the critic and, with ``n_critics=2``, of its twin (what the critic optimizer steps)."""
+        params = list(self.critic.parameters())
+        if self.critic_twin is not None:
+            params += list(self.critic_twin.parameters())
+        return params
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -473,6 +493,7 @@ class MultiAgentPolicy(BasePolicy):
                 share_actor_parameters=self.share_actor_parameters,
                 share_critic_heads=self.share_critic_heads,
                 weights_init_std=self.weights_init_std,
+                n_critics=self.n_critics,
                 critic_lr_schedule=self.critic_lr_schedule,
             )
         )
@@ -495,12 +516,17 @@ class MultiAgentPolicy(BasePolicy):
 
         :param tau: the soft update coefficient
         """
-        for online, target in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
+        pairs = [(self.actor, self.actor_target), (self.critic, self.critic_target)]
+        if self.critic_twin is not None:
+            pairs.append((self.critic_twin, self.critic_twin_target))
+        for online, target in pairs:
             th._foreach_lerp_(list(target.parameters()), list(online.parameters()), tau)
 
     def set_training_mode(self, mode: bool) -> None:
         self.actor.train(mode)
         self.critic.train(mode)
+        if self.critic_twin is not None:
+            self.critic_twin.train(mode)
         self.training = mode
 
 

@@ -108,13 +108,17 @@ def clip(grads: list[th.Tensor], max_norm: float | None) -> list[th.Tensor]:
 
 def ref_update(params: dict, data, *, gamma: float, tau: float, actor_lr: float, critic_lr: float,
                penalty: float, optimizer: str = "sgd", max_grad_norm: float | None = None, demo=None,
-               anchor_weight: float = 0.0, anchor_alpha: float = 2.5):  # fmt: skip
+               anchor_weight: float = 0.0, anchor_alpha: float = 2.5, twin: bool = False,
+               smoothing_noise: th.Tensor | None = None, noise_clip: float = 0.5, actor_step: bool = True):  # fmt: skip
     """
     One PE-MADDPG update, per agent: critic step on sum_i mean_b w_b (Q_i - y_i)^2 with y_i from the target
     networks; actor step (against the updated critics) on sum_i [-mean_b Q_i(o, a with a_i = mu_i(o_i))
     + penalty mean(pre_i^2)], the other agents' actions kept from the buffer (with a demonstration batch,
     TD3+BC's anchor: -lambda_i Q_i + w mean (mu_i(o_i) - a_i)^2, lambda_i = alpha / mean|Q_i| detached);
-    Polyak target update.
+    Polyak target update. With ``twin`` (MATD3): y_i from the smaller of the two target critics, both critics
+    regress onto it, the TD errors are the mean of their absolute values; ``smoothing_noise`` (already scaled
+    by its std) is clipped and added to every target action; ``actor_step=False``: the critics' step alone
+    (a delayed update), no actor step and no target update.
 
     :return: the new parameters and the TD errors (batch, n_agents) of the batch before the update
     """
@@ -134,14 +138,24 @@ def ref_update(params: dict, data, *, gamma: float, tau: float, actor_lr: float,
         next_actions = th.stack(
             [th.tanh(ref_actor_pre(params, "actor_target", j, next_obs)) for j in range(N_AGENTS)], 1
         )
-        targets = [
-            rewards[:, i] + gamma * (1 - dones) * ref_q(params, "critic_target", i, next_obs, next_actions)
-            for i in range(N_AGENTS)
-        ]
-        td_errors = th.stack([ref_q(params, "critic", i, obs, actions) - targets[i] for i in range(N_AGENTS)], 1)
+        if smoothing_noise is not None:
+            next_actions = (next_actions + smoothing_noise.clamp(-noise_clip, noise_clip)).clamp(-1, 1)
+        targets = []
+        for i in range(N_AGENTS):
+            next_q = ref_q(params, "critic_target", i, next_obs, next_actions)
+            if twin:
+                next_q = th.minimum(next_q, ref_q(params, "critic_twin_target", i, next_obs, next_actions))
+            targets.append(rewards[:, i] + gamma * (1 - dones) * next_q)
+        critics = ["critic", "critic_twin"] if twin else ["critic"]
+        td_errors = th.stack(
+            [sum((ref_q(params, c, i, obs, actions) - targets[i]).abs() for c in critics) / len(critics)
+             if twin else ref_q(params, "critic", i, obs, actions) - targets[i] for i in range(N_AGENTS)], 1
+        )  # fmt: skip
 
     def critic_loss(p):
-        return sum((weights * (ref_q(p, "critic", i, obs, actions) - targets[i]) ** 2).mean() for i in range(N_AGENTS))
+        return sum(
+            (weights * (ref_q(p, c, i, obs, actions) - targets[i]) ** 2).mean() for c in critics for i in range(N_AGENTS)
+        )
 
     def actor_loss(p):
         loss = 0.0
@@ -160,9 +174,11 @@ def ref_update(params: dict, data, *, gamma: float, tau: float, actor_lr: float,
             loss = loss + penalty * (pre**2).mean()
         return loss
 
-    step([key for key in params if key.startswith("critic.")], critic_loss, critic_lr)
+    step([key for key in params if key.startswith(tuple(f"{c}." for c in critics))], critic_loss, critic_lr)
+    if not actor_step:
+        return params, td_errors
     step([key for key in params if key.startswith("actor.")], actor_loss, actor_lr)
-    for key in [key for key in params if key.startswith(("actor_target.", "critic_target."))]:
+    for key in [key for key in params if key.startswith(("actor_target.", "critic_target.", "critic_twin_target."))]:
         online = key.replace("_target", "", 1)
         params[key] = (1 - tau) * params[key] + tau * params[online]
     return params, td_errors
@@ -204,8 +220,8 @@ def make_model(policy: str = "MlpPolicy", optimizer: type[th.optim.Optimizer] | 
     rng = np.random.default_rng(1)
     with th.no_grad():
         # Fresh targets are copies of the online networks: move them, or target-vs-online bugs hide.
-        for target in (model.policy.actor_target, model.policy.critic_target):
-            for param in target.parameters():
+        for target in (model.policy.actor_target, model.policy.critic_target, model.policy.critic_twin_target):
+            for param in [] if target is None else target.parameters():
                 param.add_(th.as_tensor(rng.normal(0, 0.2, param.shape), dtype=param.dtype))
     if isinstance(model.replay_buffer, PrioritizedMultiAgentReplayBuffer):
         model.replay_buffer.update_priorities(np.arange(48), rng.uniform(0.05, 3.0, (48, N_AGENTS)))
@@ -240,7 +256,9 @@ def assert_params_match(model: PEMADDPG, expected: dict[str, th.Tensor], before:
     for key in after:
         th.testing.assert_close(after[key], expected[key], rtol=1e-5, atol=1e-6, msg=lambda m, k=key: f"{k}: {m}")
     # Not vacuous: every network moved well beyond the tolerance.
-    for net in ("actor.", "critic.", "actor_target.", "critic_target."):
+    nets = {key.split(".")[0] + "." for key in after}
+    assert {"actor.", "critic.", "actor_target.", "critic_target."} <= nets
+    for net in nets:
         moved = max(float((after[k] - before[k]).abs().max()) for k in after if k.startswith(net))
         assert moved > 1e-4, net
 
@@ -314,6 +332,53 @@ def test_one_update_with_the_demonstration_anchor_matches_the_reference():
     expected, _ = ref_update(before, data, gamma=0.9, tau=0.2, actor_lr=0.05, critic_lr=0.1, penalty=1e-3, demo=demo,
                              anchor_weight=0.75, anchor_alpha=1.5)  # fmt: skip
     assert_params_match(model, expected, before)
+
+
+@pytest.mark.parametrize("policy", ["MlpPolicy", "AttentionPolicy"])
+def test_twin_critics_with_delayed_actor_updates_match_the_reference(policy):
+    # MATD3: the first update trains the critics only, the second also the actors and all targets.
+    model = make_model(policy, policy_kwargs=dict(n_critics=2), policy_delay=2, target_policy_noise=0.4,
+                       target_noise_clip=0.3, learning_rate=0.05, critic_learning_rate=0.1, td_aggregation="max",
+                       per_epsilon=0.05)  # fmt: skip
+    assert model.critic_twin is not None
+    twin_keys = [k for k in snapshot(model) if k.startswith("critic_twin.")]
+    assert twin_keys and not th.equal(snapshot(model)["critic_twin." + twin_keys[0][12:]], snapshot(model)[
+        "critic." + twin_keys[0][12:]])  # independently initialized
+    before = snapshot(model)
+    th.manual_seed(11)
+    batches = train_recording(model, gradient_steps=2)
+    th.manual_seed(11)  # the smoothing noise: the update's only draws from torch's generator
+    noises = [0.4 * th.randn(BATCH, N_AGENTS, ACT_DIM) for _ in batches]
+    assert max(float(n.abs().max()) for n in noises) > 0.3  # the clip matters
+    kwargs = dict(gamma=0.9, tau=0.2, actor_lr=0.05, critic_lr=0.1, penalty=1e-3, twin=True, noise_clip=0.3)
+    middle, _ = ref_update(before, batches[0], smoothing_noise=noises[0], actor_step=False, **kwargs)
+    for key in middle:
+        if not key.startswith(("critic.", "critic_twin.")):
+            th.testing.assert_close(middle[key], before[key], rtol=0, atol=0)
+    expected, td_errors = ref_update(middle, batches[1], smoothing_noise=noises[1], **kwargs)
+    assert_params_match(model, expected, before)
+    assert model._n_updates == 2
+    # The second batch's priorities: (max_i of the critics' mean |td| + eps)^alpha.
+    mass = np.array([model.replay_buffer.tree[k] for k in batches[1].indices])
+    np.testing.assert_allclose(mass, (td_errors.numpy().max(axis=1) + 0.05) ** 0.7, rtol=1e-5)
+
+
+def test_twin_critic_settings_are_checked_and_saved(tmp_path):
+    with pytest.raises(ValueError, match="n_critics"):
+        make_model(policy_kwargs=dict(n_critics=3))
+    with pytest.raises(ValueError, match="policy_delay"):
+        make_model(policy_delay=0)
+    with pytest.raises(ValueError, match="target_noise_clip"):
+        make_model(target_policy_noise=0.2, target_noise_clip=0.0)
+    model = make_model("AttentionPolicy", policy_kwargs=dict(n_critics=2), policy_delay=2, target_policy_noise=0.2)
+    model.save(tmp_path / "matd3.zip")
+    loaded = PEMADDPG.load(tmp_path / "matd3.zip", device="cpu")
+    assert loaded.policy.n_critics == 2 and loaded.policy_delay == 2 and loaded.target_policy_noise == 0.2
+    for key, value in snapshot(model).items():
+        th.testing.assert_close(snapshot(loaded)[key], value, rtol=0, atol=0)
+    # One optimizer steps both critics.
+    optimized = {id(p) for group in loaded.critic.optimizer.param_groups for p in group["params"]}
+    assert {id(p) for p in loaded.critic_twin.parameters()} <= optimized
 
 
 def test_train_with_an_sb3_action_noise_instead_of_the_adaptive_one():
