@@ -154,7 +154,9 @@ def ref_update(params: dict, data, *, gamma: float, tau: float, actor_lr: float,
 
     def critic_loss(p):
         return sum(
-            (weights * (ref_q(p, c, i, obs, actions) - targets[i]) ** 2).mean() for c in critics for i in range(N_AGENTS)
+            (weights * (ref_q(p, c, i, obs, actions) - targets[i]) ** 2).mean()
+            for c in critics
+            for i in range(N_AGENTS)
         )
 
     def actor_loss(p):
