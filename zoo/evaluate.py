@@ -9,6 +9,7 @@ Usage::
     python zoo/evaluate.py --algo scripted --env urban_inspection_v0 -f logs
     python zoo/evaluate.py --algo pemaddpg --env urban_inspection_v1 -f logs --paired-with planner
     python zoo/evaluate.py --model results/pemaddpg.zip          # a policy-only zip of zoo/export_policy.py
+    python zoo/evaluate.py --onnx results/pemaddpg.onnx          # the joint ONNX file of zoo/export.py, no torch model
 
 Every algorithm plays the same episodes: episode ``k`` resets a fresh env with ``zoo_utils.EVAL_SEEDS[k]``,
 and actions are deterministic. The env settings are the run's (its ``config.yml``), with ``--env-kwargs``
@@ -62,7 +63,29 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         raise ValueError(f"-n must be in [1, {len(EVAL_SEEDS)}] (the fixed evaluation seeds), got {args.n_episodes}.")
     env_kwargs = dict(args.env_kwargs or {})
     run_dir, model_file = None, None
-    if args.model:
+    if args.onnx and args.model:
+        raise ValueError("Give --onnx or --model, not both.")
+    if args.onnx:
+        # The exported actors on ONNX Runtime; zoo/export.py recorded the algo, task and settings in the file.
+        from sb3_pemaddpg.onnx_policy import OnnxPolicy
+
+        agent, spec, model_file = OnnxPolicy(args.onnx), None, Path(args.onnx)
+        if not agent.is_joint:
+            raise ValueError(
+                f"{args.onnx} holds agent {agent.agent!r}'s actor alone; evaluation flies every agent: export the "
+                "joint file (zoo/export.py without --agent)."
+            )
+        info = agent.metadata.get("extra") or {}
+        args.algo, args.env = info.get("algo", args.algo), info.get("env", args.env)
+        env_kwargs = {**(info.get("env_kwargs") or {}), **env_kwargs}
+        env_fn = make_env_fn(args.env, env_kwargs)
+        check_env = env_fn()
+        env_agents = list(check_env.possible_agents)
+        check_env.close()
+        if env_agents != agent.agent_ids:
+            raise ValueError(f"{args.onnx} was exported for agents {agent.agent_ids}; {args.env} has {env_agents}.")
+        output_dir = Path(args.output_dir or model_file.with_suffix(""))
+    elif args.model:
         info = zoo_utils.read_policy_only_info(args.model) or {}
         # A policy-only zip knows its algo, task and settings; the flags name them for a plain SB3 zip.
         args.algo, args.env = info.get("algo", args.algo), info.get("env", args.env)
@@ -146,6 +169,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--model", type=str, default=None,
                         help="a model .zip itself, e.g. a policy-only zip of zoo/export_policy.py (its algo, env and "
                              "env settings are recorded in it); default output dir: the zip's name without .zip")
+    parser.add_argument("--onnx", type=str, default=None,
+                        help="a joint .onnx file of zoo/export.py, flown on ONNX Runtime without a torch model (its "
+                             "algo, env and env settings are recorded in it); default output dir: its name, no .onnx")
     parser.add_argument("--paired-with", type=str, default="", choices=["", *PAIRED_REFERENCES],
                         help="also fly this reference on the same seeds and compare FT, FD, EP where both succeed")
     parser.add_argument("-n", "--n-episodes", type=int, default=100, help="episodes (the first N evaluation seeds)")
