@@ -165,7 +165,9 @@ class MismatchedSpacesProbe(TargetActionProbe):
 def test_padded_shared_actor_with_observation_normalization_baked_in(tmp_path):
     env = VecNormalize(make_stacked_vec_env(MismatchedSpacesProbe, pad_spaces=True), norm_reward=False)
     rng = np.random.default_rng(0)
-    env.obs_rms.mean, env.obs_rms.var = rng.normal(0, 0.5, (2, 4)), rng.uniform(0.05, 2, (2, 4))
+    # Small variances put some normalized observations beyond the clip (5, not SB3's default 10).
+    env.obs_rms.mean, env.obs_rms.var = rng.normal(0, 0.5, (2, 4)), rng.choice([1e-3, 0.1, 2.0], (2, 4))
+    env.clip_obs = 5.0
     model = MADDPG(env, buffer_size=100, seed=0, policy_kwargs=dict(net_arch=[16], share_actor_parameters=True))
     spread_actors(model, std=1.0)
     joint = OnnxPolicy(export_onnx(model, tmp_path / "joint.onnx"))  # the model's own VecNormalize
@@ -175,7 +177,9 @@ def test_padded_shared_actor_with_observation_normalization_baked_in(tmp_path):
     raw = random_observations(model)
     raw[:, 0, 3] = 0.0  # agent_0's padding, as SuperSuit pads it
     low, high = model.action_space.low, model.action_space.high
-    expected, _ = model.predict(env.normalize_obs(raw), deterministic=True)  # the model sees normalized obs
+    normalized = env.normalize_obs(raw)
+    assert np.mean(np.abs(normalized) == 5.0) > 0.1  # the clip matters
+    expected, _ = model.predict(normalized, deterministic=True)  # the model sees normalized obs
     assert_actions_close(joint.predict(raw)[0], expected, low, high)
     # Dicts of the agents' own observations: padded by the runtime, actions unpadded.
     actions, _ = joint.predict({"agent_0": raw[:, 0, :3], "agent_1": raw[:, 1]})
