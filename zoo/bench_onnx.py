@@ -8,7 +8,9 @@ Usage::
 
 One thread each (ONNX Runtime ``intra_op_num_threads=1``, ``torch.set_num_threads(1)``), one observation per
 call (batch 1, what a flight computer does each control step). Timed, interleaved in rounds so that a change
-of the machine's load hits every row alike; each row is the median over the rounds of the mean per call:
+of the machine's load hits every row alike. Each call is timed alone; each row gives the median, the 90th
+percentile and the mean over all calls (on a busy machine the median is the latency, the mean adds the time
+other processes took the core):
 
 - ``onnx agent``: ``OnnxPolicy.predict`` of one agent's file on that agent's observation ``(obs_dim,)``
 - ``onnx agent (session.run)``: the same file through ``InferenceSession.run`` alone (no input checks)
@@ -24,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
 import tempfile
 import time
 from collections.abc import Callable
@@ -37,12 +38,15 @@ import zoo_utils
 from sb3_pemaddpg import PEMADDPG, OnnxPolicy, export_onnx
 
 
-def time_calls(call: Callable[[], object], n_calls: int) -> float:
-    """Mean microseconds per call of ``call`` over ``n_calls`` calls."""
-    start = time.perf_counter()
-    for _ in range(n_calls):
+def time_calls(call: Callable[[], object], n_calls: int) -> np.ndarray:
+    """Microseconds of each of ``n_calls`` calls of ``call`` (timed one by one: a call that the scheduler
+    interrupted for another process shows as an outlier instead of raising a mean)."""
+    times = np.empty(n_calls)
+    for i in range(n_calls):
+        start = time.perf_counter()
         call()
-    return 1e6 * (time.perf_counter() - start) / n_calls
+        times[i] = time.perf_counter() - start
+    return 1e6 * times
 
 
 def main(argv: list[str] | None = None) -> dict[str, float]:
@@ -97,7 +101,7 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     load_before = os.getloadavg()
     for call in rows.values():  # warm-up
         time_calls(call, max(args.calls // 10, 10))
-    samples: dict[str, list[float]] = {name: [] for name in rows}
+    samples: dict[str, list[np.ndarray]] = {name: [] for name in rows}
     for _ in range(args.rounds):
         for name, call in rows.items():
             samples[name].append(time_calls(call, args.calls))
@@ -108,9 +112,11 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     print(f"{args.env}: {n_agents} agents, obs {obs_dim}, actor {widths}, one thread, batch 1, "
           f"{args.rounds} rounds x {args.calls} calls")  # fmt: skip
     results = {}
-    for name, values in samples.items():
-        results[name] = statistics.median(values)
-        print(f"  {name:28s} {results[name]:8.1f} us per predict (rounds {min(values):.1f}-{max(values):.1f})")
+    for name, rounds in samples.items():
+        times = np.concatenate(rounds)
+        results[name] = float(np.median(times))
+        print(f"  {name:28s} median {results[name]:7.1f} us per predict (p90 {np.percentile(times, 90):7.1f}, "
+              f"mean {times.mean():7.1f})")  # fmt: skip
     print("  files: " + ", ".join(f"{name} {size / 1e3:.1f} kB" for name, size in sizes.items()))
     print(f"  load average (1, 5, 15 min): before {tuple(round(x, 2) for x in load_before)}, "
           f"after {tuple(round(x, 2) for x in load_after)} on {os.cpu_count()} cores")  # fmt: skip
