@@ -124,7 +124,14 @@ class _ExportedActor(nn.Module):
 
 
 def _space_json(low: np.ndarray, high: np.ndarray) -> dict[str, Any]:
-    return {"shape": list(low.shape), "low": low.tolist(), "high": high.tolist()}
+    """A Box's shape and bounds as standard JSON: infinite bounds as the strings ``"inf"`` / ``"-inf"``."""
+
+    def bounds(values: Any) -> Any:
+        if isinstance(values, list):
+            return [bounds(value) for value in values]
+        return values if np.isfinite(values) else ("inf" if values > 0 else "-inf")
+
+    return {"shape": list(low.shape), "low": bounds(low.tolist()), "high": bounds(high.tolist())}
 
 
 def _observation_normalization(
@@ -212,18 +219,19 @@ def export_onnx(
     obs_sizes = {a: int(model.agent_observation_sizes.get(a, obs_dim)) for a in model.agent_ids}
     act_sizes = {a: int(model.agent_action_sizes.get(a, act_dim)) for a in model.agent_ids}
     mean = std = None
+    clip_obs = 0.0
     if normalizer is not None:
-        mean = normalizer.obs_rms.mean
-        std = np.sqrt(normalizer.obs_rms.var + normalizer.epsilon)
+        mean, std = normalizer.obs_rms.mean, np.sqrt(normalizer.obs_rms.var + normalizer.epsilon)
+        clip_obs = float(normalizer.clip_obs)
     if agent is None:
-        module = _ExportedActor(model.actor, low, high, mean, std, normalizer.clip_obs if normalizer else 10.0)
+        module = _ExportedActor(model.actor, low, high, mean, std, clip_obs)
         example = th.zeros(2, n_agents, obs_dim)
         obs_space, act_space = _space_json(obs_low, obs_high), _space_json(low, high)
     else:
         i, own_obs, own_act = model.agent_ids.index(agent), obs_sizes[agent], act_sizes[agent]
         module = _ExportedActor(
             model.actor, low[i, :own_act], high[i, :own_act], None if mean is None else mean[i],
-            None if std is None else std[i], normalizer.clip_obs if normalizer else 10.0, i, own_obs, own_act,
+            None if std is None else std[i], clip_obs, i, own_obs, own_act,
         )  # fmt: skip
         example = th.zeros(2, own_obs)
         obs_space = _space_json(obs_low[i, :own_obs], obs_high[i, :own_obs])
@@ -250,7 +258,8 @@ def export_onnx(
     }
     module.eval()
     with warnings.catch_warnings(), _quiet_exporter_logs():
-        warnings.simplefilter("ignore", (FutureWarning, DeprecationWarning, UserWarning))
+        for category in (FutureWarning, DeprecationWarning, UserWarning):  # the exporter's notes on torch internals
+            warnings.simplefilter("ignore", category)
         program = th.onnx.export(
             module, (example,), None, dynamo=True, input_names=[INPUT_NAME], output_names=[OUTPUT_NAME],
             dynamic_shapes=({0: th.export.Dim("batch")},), opset_version=OPSET_VERSION, external_data=False,
@@ -261,7 +270,7 @@ def export_onnx(
     onnx.helper.set_model_props(
         proto,
         {
-            METADATA_KEY: json.dumps(info),
+            METADATA_KEY: json.dumps(info, allow_nan=False),
             "agent_ids": json.dumps(list(model.agent_ids)),
             "agent": agent or "",
             "sb3_pemaddpg_version": sb3_pemaddpg.__version__,

@@ -111,6 +111,14 @@ def test_mpe2_bounds_are_baked_into_the_files(mpe2_mlp):
     actions, _ = OnnxPolicy(joint_path).predict(random_observations(model))
     assert actions.min() >= 0.0 and actions.max() <= 1.0 and actions.min() < 0.1 and actions.max() > 0.9
     assert OnnxPolicy(agent_path).metadata["action_space"]["low"] == [0.0] * 5
+    # mpe2's unbounded observations: standard JSON (no Infinity), the bounds as strings.
+    props = {p.key: p.value for p in onnx.load(agent_path).metadata_props}
+
+    def refuse(constant):
+        raise ValueError(f"non-standard JSON constant {constant}")
+
+    info = json.loads(props["sb3_pemaddpg"], parse_constant=refuse)
+    assert set(info["observation_space"]["low"]) == {"-inf"} and set(info["observation_space"]["high"]) == {"inf"}
 
 
 def test_the_files_are_valid_onnx_with_a_dynamic_batch_and_metadata(urban_attention):
