@@ -23,14 +23,30 @@ def _scale_actions(actions: np.ndarray, low: np.ndarray, high: np.ndarray) -> np
     return np.clip(2.0 * (actions - low) / (high - low) - 1.0, -1.0, 1.0)
 
 
-def _demonstrator_actions(demonstrator: Demonstrator, obs: np.ndarray) -> np.ndarray:
+def demonstrator_actions(demonstrator: Demonstrator, obs: np.ndarray, expected_shape: tuple[int, ...]) -> np.ndarray:
+    """
+    A demonstrator's joint actions, checked.
+
+    :param demonstrator: a callable or an object with SB3's ``predict``
+    :param obs: shape ``(batch, n_agents, obs_dim)``
+    :param expected_shape: ``(batch, n_agents, act_dim)``
+    :return: its joint actions in the env's units, shape ``expected_shape``
+    """
     if hasattr(demonstrator, "predict"):
-        return np.asarray(demonstrator.predict(obs)[0])
-    if callable(demonstrator):
-        return np.asarray(demonstrator(obs))
-    raise TypeError(
-        f"A demonstrator must be callable (obs -> joint actions) or have predict(obs); got {type(demonstrator)}."
-    )
+        actions = np.asarray(demonstrator.predict(obs)[0])
+    elif callable(demonstrator):
+        actions = np.asarray(demonstrator(obs))
+    else:
+        raise TypeError(
+            f"A demonstrator must be callable (obs -> joint actions) or have predict(obs); got {type(demonstrator)}."
+        )
+    if actions.shape != tuple(expected_shape):
+        raise ValueError(
+            f"The demonstrator returned actions of shape {actions.shape}, expected {tuple(expected_shape)}."
+        )
+    if not np.all(np.isfinite(actions)):
+        raise ValueError("The demonstrator returned NaN or infinite actions.")
+    return actions
 
 
 def collect_demonstrations(
@@ -58,12 +74,7 @@ def collect_demonstrations(
         env.seed(seed)
     obs = env.reset()
     for _ in range(rounds):
-        actions = _demonstrator_actions(demonstrator, obs)
-        expected = (env.num_envs, *env.action_space.shape)
-        if actions.shape != expected:
-            raise ValueError(f"The demonstrator returned actions of shape {actions.shape}, expected {expected}.")
-        if not np.all(np.isfinite(actions)):
-            raise ValueError("The demonstrator returned NaN or infinite actions.")
+        actions = demonstrator_actions(demonstrator, obs, (env.num_envs, *env.action_space.shape))
         next_obs, rewards, dones, infos = env.step(actions)
         stored_next = next_obs.copy()
         for i, done in enumerate(dones):

@@ -25,7 +25,13 @@ from sb3_pemaddpg.buffers import (
     MultiAgentReplayBufferSamples,
     PrioritizedMultiAgentReplayBuffer,
 )
-from sb3_pemaddpg.demonstrations import Demonstrator, collect_demonstrations, copy_demonstrations, dataset_to_buffer
+from sb3_pemaddpg.demonstrations import (
+    Demonstrator,
+    collect_demonstrations,
+    copy_demonstrations,
+    dataset_to_buffer,
+    demonstrator_actions,
+)
 from sb3_pemaddpg.env_adapter import is_stacked_vec_env, make_stacked_vec_env
 from sb3_pemaddpg.noise import AdaptiveGaussianNoise
 from sb3_pemaddpg.policies import AttentionPolicy, MlpPolicy, MultiAgentPolicy
@@ -292,6 +298,10 @@ class PEMADDPG(OffPolicyAlgorithm):
         self._warned_no_success = False
         self.demonstration_buffer: MultiAgentReplayBuffer | None = None
         self.anchor_alpha, self.anchor_decay_steps = 2.5, None
+        # With warm_start(anchor_demonstrator=...): it labels the anchor's replay batches.
+        # Not saved (any callable); after `load`, set it again before training.
+        self.query_demonstrator = False
+        self.anchor_demonstrator: Demonstrator | None = None
         self._warm_start_updates = 0
         self.agent_ids: list[str] = []
         if self.env is not None:
@@ -448,6 +458,7 @@ class PEMADDPG(OffPolicyAlgorithm):
         anchor_alpha: float = 2.5,
         anchor_decay_steps: int | None = None,
         copy_to_replay: bool = True,
+        anchor_demonstrator: Demonstrator | None = None,
         seed: int | None = None,
     ) -> SelfPEMADDPG:
         """
@@ -473,6 +484,13 @@ class PEMADDPG(OffPolicyAlgorithm):
         :param copy_to_replay: also add the demonstrations to the replay buffer (there they age out like any
             transition; the demonstration buffer keeps them all). With ``n_envs`` env copies they fill whole
             rows of ``n_envs`` transitions, the last row completed with the first demonstrations again
+        :param anchor_demonstrator: a demonstrator (as above) to query in the anchor: after the warm start its
+            batch is the update's replay batch labelled with this demonstrator's actions on those observations
+            (expert queries, as in DAgger) instead of recorded demonstrations, so the anchor also holds on the
+            states the learned actors reach, which recorded demonstrations do not cover (measured on the urban
+            task: a cloned leader that flew 15/20 missions drifted off them in closed loop and left the airspace
+            within 5 000 steps). ``None``: recorded demonstrations. It is not saved with the model: after
+            ``load``, set ``model.anchor_demonstrator`` again before training
         :param seed: seed of the env's first reset while recording
         :return: the warm-started model
         """
@@ -485,6 +503,13 @@ class PEMADDPG(OffPolicyAlgorithm):
             raise ValueError(f"anchor_decay_steps must be >= 1 or None, got {anchor_decay_steps}.")
         if self.env is None:
             raise ValueError("warm_start needs the model's env; pass env when creating or loading the model.")
+        if anchor_demonstrator is not None and not (
+            callable(anchor_demonstrator) or hasattr(anchor_demonstrator, "predict")
+        ):
+            raise TypeError(
+                "anchor_demonstrator must be callable (obs -> joint actions) or have predict(obs); got "
+                f"{type(anchor_demonstrator)}."
+            )
         if isinstance(demonstrations, MultiAgentReplayBuffer):
             buffer = demonstrations
         elif isinstance(demonstrations, Mapping):
@@ -499,6 +524,8 @@ class PEMADDPG(OffPolicyAlgorithm):
             )
         self.demonstration_buffer = buffer
         self.anchor_alpha, self.anchor_decay_steps = anchor_alpha, anchor_decay_steps
+        self.query_demonstrator = anchor_demonstrator is not None
+        self.anchor_demonstrator = anchor_demonstrator
         if copy_to_replay:
             copy_demonstrations(buffer, self.replay_buffer)  # type: ignore[arg-type]
         self.policy.set_training_mode(True)
@@ -530,6 +557,30 @@ class PEMADDPG(OffPolicyAlgorithm):
             critic_loss, _ = self._critic_loss(demonstrations.sample(self.batch_size))
             self._step(critic_loss, self.critic.optimizer, params)
             th._foreach_lerp_(target_params, params, self.tau)
+
+    def _anchor_batch(self, data: MultiAgentReplayBufferSamples, batch_size: int) -> MultiAgentReplayBufferSamples:
+        """
+        The anchor's batch: recorded demonstrations, or with ``query_demonstrator`` the replay batch ``data``
+        labelled with the demonstrator's actions (normalized to ``[-1, 1]``).
+
+        :param data: the replay batch of this update
+        :param batch_size: the size of a batch of recorded demonstrations
+        :return: a batch whose ``observations`` and ``actions`` the anchor regresses the actors onto
+        """
+        if not self.query_demonstrator:
+            return self.demonstration_buffer.sample(batch_size)  # type: ignore[union-attr]
+        if self.anchor_demonstrator is None:
+            raise ValueError(
+                "This model was warm-started with an anchor_demonstrator, which is not saved with it: set "
+                "model.anchor_demonstrator = <the demonstrator> after loading, before training."
+            )
+        obs = data.observations.cpu().numpy()
+        if self._vec_normalize_env is not None:  # the demonstrator reads raw observations
+            obs = self._vec_normalize_env.unnormalize_obs(obs)
+        actions = demonstrator_actions(self.anchor_demonstrator, obs, tuple(data.actions.shape))
+        labels = th.as_tensor(self.policy.scale_action(actions), dtype=data.actions.dtype, device=self.device)
+        # Clamped as recorded demonstrations are: a demonstrator may overshoot its bounds.
+        return data._replace(actions=labels.clamp(-1.0, 1.0))
 
     def _step(self, loss: th.Tensor, optimizer: th.optim.Optimizer, params: list[th.nn.Parameter]) -> None:
         """
@@ -568,7 +619,7 @@ class PEMADDPG(OffPolicyAlgorithm):
             if (self._n_updates + step + 1) % self.policy_delay == 0:
                 anchor_weight = self._anchor_weight()
                 if anchor_weight > 0:
-                    demo = self.demonstration_buffer.sample(batch_size)  # type: ignore[union-attr]
+                    demo = self._anchor_batch(data, batch_size)
                     weight = th.tensor(anchor_weight, device=self.device)
                     actor_loss = self._actor_loss_fn(data, demo, weight)
                 else:
@@ -752,6 +803,7 @@ class PEMADDPG(OffPolicyAlgorithm):
             "critic_twin",
             "critic_twin_target",
             "demonstration_buffer",
+            "anchor_demonstrator",
             "_critic_loss_fn",
             "_actor_loss_fn",
         ]

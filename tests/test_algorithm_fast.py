@@ -383,6 +383,37 @@ def test_twin_critic_settings_are_checked_and_saved(tmp_path):
     assert {id(p) for p in loaded.critic_twin.parameters()} <= optimized
 
 
+class HalfObservation:
+    """A demonstrator in the env's units: each agent's action is half its first observation entries."""
+
+    def __init__(self):
+        self.calls = []
+
+    def predict(self, obs, deterministic=True):
+        self.calls.append(obs.copy())
+        return 0.5 * obs[..., :ACT_DIM] * 3.0, None  # up to 1.5: past the bounds, so the clamp matters
+
+
+def test_the_queried_demonstrator_labels_the_replay_batch_of_the_anchor():
+    model = make_model(learning_rate=0.05, critic_learning_rate=0.1)
+    demonstrator = HalfObservation()
+    model.query_demonstrator, model.anchor_demonstrator = True, demonstrator
+    model.demonstration_buffer, model.anchor_alpha = MultiAgentReplayBuffer(8, OBS_SPACE, ACT_SPACE), 1.5
+    model.demonstration_buffer.sample = None  # recorded demonstrations must not be drawn
+    before = snapshot(model)
+    (data,) = train_recording(model)
+    (queried,) = demonstrator.calls
+    np.testing.assert_array_equal(queried, data.observations.numpy())
+    labels = th.as_tensor(1.5 * data.observations.numpy()[..., :ACT_DIM]).clamp(-1, 1)
+    assert float(labels.abs().max()) == 1.0
+    expected, _ = ref_update(before, data, gamma=0.9, tau=0.2, actor_lr=0.05, critic_lr=0.1, penalty=1e-3,
+                             demo=data._replace(actions=labels), anchor_weight=1.0, anchor_alpha=1.5)  # fmt: skip
+    assert_params_match(model, expected, before)
+    model.anchor_demonstrator = None  # as after load: a clear error, not a silent plain update
+    with pytest.raises(ValueError, match="anchor_demonstrator"):
+        train_recording(model)
+
+
 def test_train_with_an_sb3_action_noise_instead_of_the_adaptive_one():
     noise = NormalActionNoise(np.zeros(ACT_DIM), np.full(ACT_DIM, 0.1))
     model = make_model(adaptive_noise=False, action_noise=noise, learning_rate=0.05, critic_learning_rate=0.1)

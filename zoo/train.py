@@ -475,9 +475,11 @@ def _warm_start(model: BaseAlgorithm, demonstrator: Any, args: argparse.Namespac
         demo_env.close()
     settings = dict(n_transitions=args.demo_transitions, bc_steps=args.bc_steps,
                     critic_warmup_steps=args.critic_warmup_steps, anchor_alpha=args.anchor_alpha,
-                    anchor_decay_steps=args.anchor_decay_steps, copy_to_replay=not args.no_demo_copy)  # fmt: skip
+                    anchor_decay_steps=args.anchor_decay_steps, copy_to_replay=not args.no_demo_copy,
+                    query_demonstrator=args.query_demonstrator)  # fmt: skip
     start = time.perf_counter()
-    model.warm_start(demonstrations, **{k: v for k, v in settings.items() if k != "n_transitions"})
+    model.warm_start(demonstrations, anchor_demonstrator=demonstrator if args.query_demonstrator else None,
+                     **{k: v for k, v in settings.items() if k not in ("n_transitions", "query_demonstrator")})
     if args.verbose > 0:
         print(f"Warm start from the {args.warm_start} ({args.demo_transitions} transitions) in "
               f"{time.perf_counter() - start:.1f} s")  # fmt: skip
@@ -495,6 +497,19 @@ def _check_warm_start(args: argparse.Namespace, spec: AlgoSpec) -> None:
         raise ValueError("--warm-start starts a new training: it cannot go with -i or --resume.")
     if args.demo_transitions < 1:
         raise ValueError(f"--demo-transitions must be >= 1, got {args.demo_transitions}.")
+
+
+def _reattach_demonstrator(model: BaseAlgorithm, config: dict[str, Any] | None, env_fn: Callable) -> None:
+    """A resumed model warm-started with ``--query-demonstrator`` gets its demonstrator back (it is not saved)."""
+    if not getattr(model, "query_demonstrator", False) or model.anchor_demonstrator is not None:
+        return
+    name = ((config or {}).get("warm_start") or {}).get("demonstrator")
+    if name not in zoo_utils.DEMONSTRATORS:
+        raise ValueError(
+            "The model queries a demonstrator in its anchor (--query-demonstrator), and its run's config.yml names "
+            f"none this zoo knows ({name!r}; known: {sorted(zoo_utils.DEMONSTRATORS)})."
+        )
+    model.anchor_demonstrator = zoo_utils.DEMONSTRATORS[name](env_fn)
 
 
 def _checkpoint_freq(args: argparse.Namespace, model_cls: type) -> int:
@@ -635,6 +650,7 @@ def train(args: argparse.Namespace) -> TrainResult:
         if args.verbose > 0:
             print(f"Resuming {run_dir} from {checkpoint}")
         model, budget = load_checkpoint(spec.cls, checkpoint, env, **load_kwargs)
+        _reattach_demonstrator(model, previous_config, env_fn)
         first_episode, wall_offset = _copy_previous_episodes(run_dir, run_dir, model.num_timesteps // per_step)
         zoo_utils.keep_rows_up_to(run_dir / "eval_metrics.csv", run_dir / "eval_metrics.csv",
                                   model.num_timesteps // per_step, zoo_utils.EVAL_METRICS_COLUMNS)  # fmt: skip
@@ -642,6 +658,9 @@ def train(args: argparse.Namespace) -> TrainResult:
         if args.verbose > 0:
             print(f"Loading the trained agent {args.trained_agent}")
         model = spec.cls.load(args.trained_agent, env=env, **load_kwargs)
+        previous_run_config = previous_dir / "config.yml"
+        _reattach_demonstrator(model, _read_config(previous_run_config) if previous_run_config.is_file() else None,
+                               env_fn)  # fmt: skip
         buffer_path = previous_dir / "replay_buffer.pkl"
         if buffer_path.is_file() and hasattr(model, "load_replay_buffer"):
             if args.verbose > 0:
@@ -822,6 +841,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--anchor-decay-steps", type=int, default=None,
                         help="--warm-start: the anchor's weight falls from 1 to 0 over this many updates (default: "
                              "stays 1)")
+    parser.add_argument("--query-demonstrator", action="store_true",
+                        help="--warm-start: the anchor regresses the actors onto the demonstrator's actions on the "
+                             "replay batch's observations (expert queries, DAgger-style) instead of recorded "
+                             "demonstrations, so it also holds where the learned actors fly")
     parser.add_argument("--no-demo-copy", action="store_true",
                         help="--warm-start: keep the demonstrations in their own buffer only, not also in the replay "
                              "buffer")
