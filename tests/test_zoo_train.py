@@ -347,7 +347,7 @@ def test_warm_start_from_the_planner_is_recorded_and_fills_the_demonstration_buf
     config = yaml.safe_load((result.run_dir / "config.yml").read_text())
     assert config["warm_start"] == {"demonstrator": "planner", "seed": 0, "n_transitions": 120, "bc_steps": 5,
                                     "critic_warmup_steps": 5, "anchor_alpha": 2.5, "anchor_decay_steps": 40,
-                                    "copy_to_replay": True}  # fmt: skip
+                                    "copy_to_replay": True, "query_demonstrator": False}  # fmt: skip
     # The training's files hold its own episodes only, not the demonstrator's.
     assert all(int(row["timesteps"]) <= 60 for row in read_csv(result.run_dir / "episodes.csv"))
     monitor_rows = (result.run_dir / "0.monitor.csv").read_text().splitlines()[2:]
@@ -355,6 +355,28 @@ def test_warm_start_from_the_planner_is_recorded_and_fills_the_demonstration_buf
 
     own = train.main(tiny_args("maddpg", tmp_path, 30, "--env", "urban_inspection_v1", *warm, "--no-demo-copy"))
     assert own.model.demonstration_buffer.size() == 120 and own.model.replay_buffer.size() == 30
+
+
+def test_a_queried_demonstrator_labels_the_anchor_and_is_reattached_on_resume(tmp_path, monkeypatch):
+    from urban_uav import ScriptedPlanner
+
+    warm = ["--warm-start", "planner", "--query-demonstrator", "--demo-transitions", "60", "--bc-steps", "2",
+            "--critic-warmup-steps", "2", "--eval-freq", "-1", "--checkpoint-freq", "40"]  # fmt: skip
+    _stop_at(monkeypatch, 50, RuntimeError)  # a crash: only the periodic checkpoint survives
+    with pytest.raises(RuntimeError):
+        train.main(tiny_args("pemaddpg", tmp_path, 80, "--env", "urban_inspection_v1", *warm))
+    monkeypatch.undo()
+    run_dir = tmp_path / "pemaddpg" / "urban_inspection_v1_1"
+    assert yaml.safe_load((run_dir / "config.yml").read_text())["warm_start"]["query_demonstrator"] is True
+    asked = []
+    original = ScriptedPlanner.predict
+    monkeypatch.setattr(ScriptedPlanner, "predict", lambda self, obs, *a, **k: asked.append(obs.shape) or original(
+        self, obs, *a, **k))  # fmt: skip
+    resumed = train.main(["--resume", str(run_dir), "--verbose", "0"])
+    assert resumed.completed and resumed.model.num_timesteps == 80
+    assert isinstance(resumed.model.anchor_demonstrator, ScriptedPlanner) and resumed.model.query_demonstrator
+    # The anchor asked it about whole replay batches (the rollouts fly the learned actors).
+    assert asked and all(shape[0] == resumed.model.batch_size for shape in asked)
 
 
 @pytest.mark.parametrize(
