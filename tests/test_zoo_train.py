@@ -117,11 +117,13 @@ def _group(pgid: int) -> list[int]:
     return members
 
 
-@pytest.mark.parametrize(("vec_env", "target"), [("dummy", "group"), ("subproc", "group"), ("subproc", "parent")])
+@pytest.mark.parametrize(("vec_env", "target"), [("dummy", "group"), ("subproc", "group"), ("subproc", "parent"),
+                                               ("dummy", "parent-sigterm")])  # fmt: skip
 def test_a_real_sigint_saves_the_model_and_exits_130(vec_env, target, tmp_path, wait_until):
     """
     SIGINT to the process group (a terminal's Ctrl-C: the SubprocVecEnv workers get it too) or to the parent
-    only: the model is saved, the workers are shut down cleanly, the exit status is 130.
+    only, or SIGTERM to the parent (``kill``, a scheduler): the model is saved, the workers are shut down
+    cleanly, the exit status is 130.
     """
     argv = tiny_args("maddpg", tmp_path, 10_000_000, "--vec-env", vec_env, "--n-envs", "2", "--eval-freq", "-1")
     log = tmp_path / "train.log"
@@ -145,7 +147,7 @@ def test_a_real_sigint_saves_the_model_and_exits_130(vec_env, target, tmp_path, 
             wait_until(lambda: logged() >= seen + 2, process, "training after SIGINT to the env workers", log)
             os.killpg(process.pid, signal.SIGINT)
         else:
-            process.send_signal(signal.SIGINT)
+            process.send_signal(signal.SIGTERM if target == "parent-sigterm" else signal.SIGINT)
         assert process.wait(timeout=SAFETY_TIMEOUT_S) == 130, log.read_text()
         output = log.read_text()
         assert "Interrupted: saving the model" in output

@@ -415,11 +415,17 @@ def _read_config(path: Path) -> dict[str, Any]:
 
 
 def _defer_sigint() -> Callable[[], None]:
-    """Ignore further Ctrl-C (a second one must not cut the model's save short); returns the undo."""
+    """Ignore further Ctrl-C and SIGTERM (a second one must not cut the model's save short); returns the undo."""
     if threading.current_thread() is not threading.main_thread():
         return lambda: None
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    return lambda: signal.signal(signal.SIGINT, previous)
+    previous = {signum: signal.signal(signum, signal.SIG_IGN) for signum in (signal.SIGINT, signal.SIGTERM)}
+    return lambda: [signal.signal(signum, handler) for signum, handler in previous.items()] and None
+
+
+def _interrupt_on_sigterm(signum: int, frame: Any) -> None:
+    """SIGTERM (``kill``, a batch scheduler's preemption, ``docker stop``) stops the run as Ctrl-C does. Also the
+    only way to stop a run started in the background by a shell, which starts it with SIGINT ignored."""
+    raise KeyboardInterrupt
 
 
 def _copy_previous_episodes(previous_dir: Path, run_dir: Path, up_to_timesteps: int) -> tuple[int, float]:
@@ -879,6 +885,7 @@ def main(argv: list[str] | None = None) -> TrainResult | Any:
 
 
 if __name__ == "__main__":
+    signal.signal(signal.SIGTERM, _interrupt_on_sigterm)
     try:
         result = main()
     except KeyboardInterrupt:  # before or after training (building the envs, a search): nothing to save
