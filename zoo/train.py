@@ -592,7 +592,7 @@ def train(args: argparse.Namespace) -> TrainResult:
     checkpoint_freq = _checkpoint_freq(args, spec.cls)
     zoo_utils.set_num_threads(args.num_threads)
 
-    base, previous_dir = None, None
+    base, previous_dir, trained_agent_config = None, None, None
     if previous_config is not None:
         base = previous_config.get("hyperparams")
     elif args.trained_agent:
@@ -601,7 +601,8 @@ def train(args: argparse.Namespace) -> TrainResult:
         previous_dir = Path(args.trained_agent).parent
         if (previous_dir / "config.yml").is_file():
             # The trained agent's own settings (env kwargs included), so that it resumes on the same task.
-            base = _read_config(previous_dir / "config.yml").get("hyperparams")
+            trained_agent_config = _read_config(previous_dir / "config.yml")
+            base = trained_agent_config.get("hyperparams")
     hyperparams, source = resolve_hyperparams(
         args.algo, args.env, args.conf_file, args.hyperparams, args.env_kwargs, base=base
     )
@@ -664,9 +665,7 @@ def train(args: argparse.Namespace) -> TrainResult:
         if args.verbose > 0:
             print(f"Loading the trained agent {args.trained_agent}")
         model = spec.cls.load(args.trained_agent, env=env, **load_kwargs)
-        previous_run_config = previous_dir / "config.yml"
-        _reattach_demonstrator(model, _read_config(previous_run_config) if previous_run_config.is_file() else None,
-                               env_fn)  # fmt: skip
+        _reattach_demonstrator(model, trained_agent_config, env_fn)
         buffer_path = previous_dir / "replay_buffer.pkl"
         if buffer_path.is_file() and hasattr(model, "load_replay_buffer"):
             if args.verbose > 0:
