@@ -18,7 +18,7 @@ Demonstrator = Callable[[np.ndarray], np.ndarray] | Any
 DATASET_KEYS = ("observations", "actions", "rewards", "next_observations", "dones")
 
 
-def _scale_actions(actions: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+def scale_actions(actions: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     """Env-unit actions onto [-1, 1], as the policy's ``scale_action`` (clipped: a demonstrator may overshoot)."""
     return np.clip(2.0 * (actions - low) / (high - low) - 1.0, -1.0, 1.0)
 
@@ -80,7 +80,7 @@ def collect_demonstrations(
         for i, done in enumerate(dones):
             if done and infos[i].get("terminal_observation") is not None:
                 stored_next[i] = infos[i]["terminal_observation"]
-        buffer.add(obs, stored_next, _scale_actions(actions, low, high), rewards, dones, infos)
+        buffer.add(obs, stored_next, scale_actions(actions, low, high), rewards, dones, infos)
         obs = next_obs
     return buffer
 
@@ -126,7 +126,7 @@ def dataset_to_buffer(dataset: Mapping[str, np.ndarray], env: VecEnv) -> MultiAg
         buffer.add(
             np.asarray(dataset["observations"][t])[None],
             np.asarray(dataset["next_observations"][t])[None],
-            _scale_actions(actions[t], low, high)[None],
+            scale_actions(actions[t], low, high)[None],
             np.zeros(1),
             np.asarray([dataset["dones"][t] or timeouts[t]], dtype=np.float32),
             [info],

@@ -31,6 +31,7 @@ from sb3_pemaddpg.demonstrations import (
     copy_demonstrations,
     dataset_to_buffer,
     demonstrator_actions,
+    scale_actions,
 )
 from sb3_pemaddpg.env_adapter import is_stacked_vec_env, make_stacked_vec_env
 from sb3_pemaddpg.noise import AdaptiveGaussianNoise
@@ -578,9 +579,9 @@ class PEMADDPG(OffPolicyAlgorithm):
         if self._vec_normalize_env is not None:  # the demonstrator reads raw observations
             obs = self._vec_normalize_env.unnormalize_obs(obs)
         actions = demonstrator_actions(self.anchor_demonstrator, obs, tuple(data.actions.shape))
-        labels = th.as_tensor(self.policy.scale_action(actions), dtype=data.actions.dtype, device=self.device)
-        # Clamped as recorded demonstrations are: a demonstrator may overshoot its bounds.
-        return data._replace(actions=labels.clamp(-1.0, 1.0))
+        # Scaled and clipped as recorded demonstrations are: a demonstrator may overshoot its bounds.
+        labels = scale_actions(actions, self.action_space.low, self.action_space.high)
+        return data._replace(actions=th.as_tensor(labels, dtype=data.actions.dtype, device=self.device))
 
     def _step(self, loss: th.Tensor, optimizer: th.optim.Optimizer, params: list[th.nn.Parameter]) -> None:
         """
