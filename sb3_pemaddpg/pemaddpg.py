@@ -38,10 +38,8 @@ from sb3_pemaddpg.noise import AdaptiveGaussianNoise
 from sb3_pemaddpg.policies import AttentionPolicy, MlpPolicy, MultiAgentPolicy
 from sb3_pemaddpg.runtime import (
     PRECISIONS,
-    TRIM_EVERY_UPDATES,
     check_compiler,
     flush_denormals,
-    release_freed_memory,
     warn_without_fast_bf16,
 )
 
@@ -551,13 +549,10 @@ class PEMADDPG(OffPolicyAlgorithm):
     def _warm_up_critics(self, demonstrations: MultiAgentReplayBuffer, steps: int) -> None:
         """TD steps of the critics alone on the demonstrations, targets following softly."""
         params = self.policy.critic_parameters()
-        target_params = list(self.critic_target.parameters())
-        if self.critic_twin_target is not None:
-            target_params += list(self.critic_twin_target.parameters())
         for _ in range(steps):
             critic_loss, _ = self._critic_loss(demonstrations.sample(self.batch_size))
             self._step(critic_loss, self.critic.optimizer, params)
-            th._foreach_lerp_(target_params, params, self.tau)
+            self.policy.soft_update_targets(self.tau, critics_only=True)
 
     def _anchor_batch(self, data: MultiAgentReplayBufferSamples, batch_size: int) -> MultiAgentReplayBufferSamples:
         """
@@ -631,8 +626,6 @@ class PEMADDPG(OffPolicyAlgorithm):
             if prioritized:
                 self.replay_buffer.update_priorities(data.indices, td_errors)  # type: ignore[union-attr]
             critic_losses.append(critic_loss.item() / self.n_agents / self.policy.n_critics)
-        if self._n_updates // TRIM_EVERY_UPDATES != (self._n_updates + gradient_steps) // TRIM_EVERY_UPDATES:
-            release_freed_memory()
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/critic_loss", float(np.mean(critic_losses)))

@@ -510,17 +510,30 @@ class MultiAgentPolicy(BasePolicy):
         """
         return self.actor(observation.float())  # type: ignore[union-attr]
 
-    def soft_update_targets(self, tau: float) -> None:
+    def critic_target_parameters(self) -> list[nn.Parameter]:
+        """The target critic's parameters and, with ``n_critics=2``, its twin's (matching :meth:`critic_parameters`)."""
+        params = list(self.critic_target.parameters())
+        if self.critic_twin_target is not None:
+            params += list(self.critic_twin_target.parameters())
+        return params
+
+    # Without no_grad the in-place update records autograd history on the targets (the online parameters
+    # require grad): each update chained one more node onto every target tensor, so memory grew by
+    # ~6 KB per update without bound (MADDPG on mpe2: 6.4 MB per 1 000 updates) and the targets became
+    # non-leaf tensors that require grad.
+    @th.no_grad()
+    def soft_update_targets(self, tau: float, critics_only: bool = False) -> None:
         """
         Polyak-average the target networks towards the online ones: ``target <- (1 - tau) target + tau online``.
 
         :param tau: the soft update coefficient
+        :param critics_only: update only the target critics (the critic warm-up before the actors train)
         """
-        pairs = [(self.actor, self.actor_target), (self.critic, self.critic_target)]
-        if self.critic_twin is not None:
-            pairs.append((self.critic_twin, self.critic_twin_target))
-        for online, target in pairs:
-            th._foreach_lerp_(list(target.parameters()), list(online.parameters()), tau)
+        targets, online = self.critic_target_parameters(), self.critic_parameters()
+        if not critics_only:
+            targets += list(self.actor_target.parameters())
+            online += list(self.actor.parameters())
+        th._foreach_lerp_(targets, online, tau)
 
     def set_training_mode(self, mode: bool) -> None:
         self.actor.train(mode)

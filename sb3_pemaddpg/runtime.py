@@ -1,13 +1,10 @@
-"""Process settings that keep long CPU trainings fast and small: freed memory returned, denormals flushed."""
+"""Process settings that keep long CPU trainings fast: denormals flushed, bf16 and compiler checks."""
 
 from __future__ import annotations
 
 import contextlib
-import ctypes
-import ctypes.util
 import os
 import shutil
-import sys
 import warnings
 from collections.abc import Iterator
 
@@ -15,43 +12,6 @@ import torch as th
 
 #: The update's numeric precisions.
 PRECISIONS = ("fp32", "bf16")
-
-#: Updates between two :func:`release_freed_memory` calls of ``train()``.
-TRIM_EVERY_UPDATES = 250
-
-_libc_malloc_trim = None
-
-
-def release_freed_memory() -> bool:
-    """
-    Hand the memory that glibc keeps after tensors are freed back to the system (``malloc_trim(0)``).
-
-    The update's temporaries are freed every step, but glibc keeps the freed heap pages (its mmap
-    threshold rises to the size of the blocks it sees freed, so later blocks come from a heap that
-    fragments): with fused Adam, resident memory grew by ~0.75 MB per update (3.7 GB after 3 000
-    updates on mpe2 simple_spread). Trimming every few hundred updates kept it flat (373 -> 388 MB over
-    1 500 updates) at the same speed, while fixing the mmap threshold instead cost ~20 % of the env
-    steps/s on the urban task (every large temporary then costs an mmap and its page faults). A no-op
-    where the C library is not glibc.
-
-    :return: whether the C library has ``malloc_trim`` (glibc)
-    """
-    global _libc_malloc_trim
-    if _libc_malloc_trim is None:
-        try:
-            libc = (
-                ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6") if sys.platform.startswith("linux") else None
-            )
-            _libc_malloc_trim = libc.malloc_trim if libc is not None else False
-        except (OSError, AttributeError):  # musl and others have no malloc_trim
-            _libc_malloc_trim = False
-        if _libc_malloc_trim:
-            _libc_malloc_trim.argtypes, _libc_malloc_trim.restype = (ctypes.c_size_t,), ctypes.c_int
-    if not _libc_malloc_trim:
-        return False
-    _libc_malloc_trim(0)
-    return True
-
 
 @contextlib.contextmanager
 def flush_denormals(enabled: bool = True) -> Iterator[None]:

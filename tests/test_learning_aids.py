@@ -12,7 +12,6 @@ from sb3_pemaddpg.checkpoints import ResumableCheckpointCallback, list_checkpoin
 from sb3_pemaddpg.demonstrations import collect_demonstrations
 from sb3_pemaddpg.env_adapter import make_stacked_vec_env
 from sb3_pemaddpg.probe_envs import ConstantTargetProbe, FixedOutcomeProbe, TargetActionProbe
-from sb3_pemaddpg.runtime import release_freed_memory
 
 
 def saturate(model, pre_activation=-10.0):
@@ -53,7 +52,18 @@ def test_denormals_are_flushed_inside_learn_only():
     assert (th.tensor([1e-39]) * 0.5).item() > 0  # reset at the end of learn()
     MADDPG(TargetActionProbe(n_agents=2, obs_dim=3), seed=0, flush_denormal=False, **FAST).learn(10, callback=Probe())
     assert seen[-1] > 0
-    assert release_freed_memory()  # glibc (Linux) has malloc_trim
+
+
+@pytest.mark.parametrize("algo", [MADDPG, PEMADDPG])
+def test_training_leaves_the_target_networks_plain_leaves(algo):
+    # Targets that record autograd history (an in-place update in grad mode) grow memory every update.
+    twin = {**FAST, "policy_kwargs": {**FAST["policy_kwargs"], "n_critics": 2}}
+    model = algo(TargetActionProbe(n_agents=2, obs_dim=3), seed=0, **twin)
+    before = [p.clone() for p in model.policy.critic_target_parameters()]
+    model.learn(FAST["learning_starts"] + 20)
+    targets = list(model.actor_target.parameters()) + model.policy.critic_target_parameters()
+    assert all(p.grad_fn is None and not p.requires_grad for p in targets)
+    assert any(not th.equal(old, new) for old, new in zip(before, model.policy.critic_target_parameters()))
 
 
 def test_the_episode_budget_holds_with_a_plain_callable_and_on_resume():

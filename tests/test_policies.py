@@ -143,6 +143,28 @@ def test_policy_predicts_in_the_action_bounds_and_soft_updates(policy_cls):
         th.testing.assert_close(target, 0.75 * before + 0.25 * online)
 
 
+@pytest.mark.parametrize("critics_only", [False, True])
+def test_soft_update_records_no_autograd_history_on_the_targets(critics_only):
+    # In grad mode an in-place lerp onto tensors that require grad chained one autograd node per update
+    # onto every target tensor: memory grew without bound. The targets must stay plain leaves.
+    obs_space = spaces.Box(-1, 1, (3, OBS_DIM), np.float32)
+    act_space = spaces.Box(-1, 1, (3, ACT_DIM), np.float32)
+    policy = MlpPolicy(obs_space, act_space, lambda _: 1e-3, net_arch=[16], n_critics=2)
+    targets = {"actor": policy.actor_target, "critic": policy.critic_target, "twin": policy.critic_twin_target}
+    online = {"actor": policy.actor, "critic": policy.critic, "twin": policy.critic_twin}
+    before = {name: [p.clone() for p in net.parameters()] for name, net in targets.items()}
+    with th.no_grad():
+        for net in online.values():
+            for p in net.parameters():
+                p.add_(1.0)
+    policy.soft_update_targets(0.25, critics_only=critics_only)
+    for name, net in targets.items():
+        moved = not (critics_only and name == "actor")
+        for old, target, source in zip(before[name], net.parameters(), online[name].parameters()):
+            assert target.grad_fn is None and not target.requires_grad, name
+            th.testing.assert_close(target, 0.75 * old + 0.25 * source if moved else old)
+
+
 def test_policy_rejects_bad_configuration():
     obs_space = spaces.Box(-1, 1, (3, OBS_DIM), np.float32)
     act_space = spaces.Box(-1, 1, (3, ACT_DIM), np.float32)
