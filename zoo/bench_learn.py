@@ -8,6 +8,10 @@ window (default steps 1 500-5 000, after the warm-up and the first updates) and 
     python zoo/bench_learn.py                                   # PE-MADDPG, urban task v0, steps 1500-5000
     python zoo/bench_learn.py --algo maddpg --precision bf16 --compile
     python zoo/bench_learn.py --env mpe2 --steps 40000 --report-every 5000   # the long memory run
+    python zoo/bench_learn.py --env mpe2 --steps 3000 --eval-every 500 --precision bf16   # a learning curve
+
+``--eval-every N`` also prints a learning curve: every N steps, the mean team return of ``--eval-episodes``
+deterministic episodes on a separate, seeded copy of the env (their time falls into the speed windows).
 
 Only public constructor arguments are used (``--precision`` and ``--compile`` only when given), so the same
 script measures an older checkout of the package (``PYTHONPATH=<checkout> python zoo/bench_learn.py``).
@@ -22,8 +26,9 @@ import time
 
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.evaluation import evaluate_policy
 
-from sb3_pemaddpg import MADDPG, PEMADDPG
+from sb3_pemaddpg import MADDPG, PEMADDPG, make_stacked_vec_env
 
 
 def rss_mb() -> float:
@@ -46,11 +51,17 @@ def cpu_s() -> float:
 
 
 class Report(BaseCallback):
-    """Prints steps/s, RSS and buffer bytes every ``every`` steps; keeps the times at the window's ends."""
+    """
+    Prints steps/s, RSS and buffer bytes every ``every`` steps; keeps the times at the window's ends; with an
+    ``eval_env``, prints the mean return of ``eval_episodes`` deterministic episodes every ``eval_every`` steps.
+    """
 
-    def __init__(self, every: int, window: tuple[int, int]):
+    def __init__(
+        self, every: int, window: tuple[int, int], eval_env=None, eval_every: int = 0, eval_episodes: int = 10
+    ):
         super().__init__()
         self.every, self.window = every, window
+        self.eval_env, self.eval_every, self.eval_episodes = eval_env, eval_every, eval_episodes
         self.marks: dict[int, tuple[float, float]] = {}
         self.rows: list[tuple[int, float, float]] = []
         self._last = (0, time.perf_counter(), cpu_s())
@@ -71,6 +82,10 @@ class Report(BaseCallback):
                 flush=True,
             )
             self._last = (step, wall, cpu)
+        if self.eval_env is not None and step % self.eval_every == 0:
+            mean, std = evaluate_policy(self.model, self.eval_env, self.eval_episodes, deterministic=True)
+            n = self.eval_episodes
+            print(f"{step:>7} steps  eval mean return {mean:8.2f} +- {std:.2f} ({n} episodes)", flush=True)
         return True
 
 
@@ -96,6 +111,8 @@ def main() -> None:
     parser.add_argument("--compile", action="store_true", help="torch.compile the losses")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--eval-every", type=int, default=0, help="steps between learning-curve points (0: none)")
+    parser.add_argument("--eval-episodes", type=int, default=10)
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     kwargs = {}
@@ -107,7 +124,10 @@ def main() -> None:
     print(f"{args.algo} on {args.env}, {kwargs or 'defaults'}, {args.threads} thread(s); torch {th.__version__}; "
           f"load average {os.getloadavg()}", flush=True)  # fmt: skip
     model = algo(make_env(args.env), seed=args.seed, device="cpu", **kwargs)
-    report = Report(args.report_every, tuple(args.window))
+    eval_env = None
+    if args.eval_every > 0:
+        eval_env = make_stacked_vec_env(lambda: make_env(args.env), seed=10_000 + args.seed)
+    report = Report(args.report_every, tuple(args.window), eval_env, args.eval_every, args.eval_episodes)
     start = time.perf_counter()
     model.learn(args.steps, callback=report)
     first, last = args.window
