@@ -309,8 +309,16 @@ def test_tiny_grid_through_the_real_scripts(tmp_path):
     assert "3 runs, 3 already complete" in again.stdout and again.stdout.count(": skipped") == 3
 
 
-def test_a_real_sigint_cancels_queued_runs_stops_live_ones_and_a_rerun_resumes(tmp_path, wait_until):
+def ignore_sigint() -> None:
+    """``preexec_fn``: start as a non-interactive shell starts a background job, with SIGINT ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@pytest.mark.parametrize("stop", ["ctrl-c", "sigterm-in-background"])
+def test_a_real_interrupt_cancels_queued_runs_stops_live_ones_and_a_rerun_resumes(tmp_path, wait_until, stop):
     # A budget no run finishes: the interrupt is what ends it. Seed 2 is complete already, seed 1 queued.
+    # "ctrl-c": SIGINT to the whole group, as a terminal sends it. "sigterm-in-background": SIGTERM to
+    # compare.py alone, started with SIGINT ignored (its runs inherit that): it must forward SIGTERM.
     options = ["--output-dir", str(tmp_path), "--algos", "maddpg", "--seeds", "0", "1", "2", "-n", "10000000",
                "--eval-episodes", "1", "--n-jobs", "1", "--env-kwargs", "max_steps:50", "--train-eval-freq", "0",
                "-params", "learning_starts:20", "batch_size:16", "buffer_size:1000",
@@ -340,10 +348,13 @@ def test_a_real_sigint_cancels_queued_runs_stops_live_ones_and_a_rerun_resumes(t
         with open(log, "w") as out:
             process = subprocess.Popen([sys.executable, str(ZOO_DIR / "compare.py"), *options], cwd=REPO_ROOT,
                                        stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
-                                       preexec_fn=default_sigint)  # fmt: skip
+                                       preexec_fn=default_sigint if stop == "ctrl-c" else ignore_sigint)  # fmt: skip
         try:
             wait_until(functools.partial(training, attempt == "rerun"), process, "training of the first run", log)
-            os.killpg(process.pid, signal.SIGINT)  # a terminal's Ctrl-C
+            if stop == "ctrl-c":
+                os.killpg(process.pid, signal.SIGINT)  # a terminal's Ctrl-C
+            else:
+                process.send_signal(signal.SIGTERM)  # `kill <pid>`, a scheduler's preemption
             assert process.wait(timeout=SAFETY_TIMEOUT_S) == 130, log.read_text()
         finally:
             if process.poll() is None:

@@ -163,6 +163,22 @@ def test_a_trial_that_raises_is_fail_and_the_next_one_runs(tmp_path, monkeypatch
     assert second.state == TrialState.COMPLETE
 
 
+def test_an_interrupted_search_writes_its_report_then_stops(tmp_path, monkeypatch):
+    sampler = hyperparams_opt.HYPERPARAMS_SAMPLER["maddpg"]
+
+    def interrupted_second(trial):
+        if trial.number == 1:
+            raise KeyboardInterrupt  # Ctrl-C, or SIGTERM through interrupts.stop_on_sigterm
+        return sampler(trial)
+
+    monkeypatch.setitem(hyperparams_opt.HYPERPARAMS_SAMPLER, "maddpg", interrupted_second)
+    with pytest.raises(KeyboardInterrupt):  # train.py's __main__ turns it into exit status 130
+        train.main(search_argv(tmp_path, "--study-name", "i", "--n-trials", "3"))
+    first, second = load(tmp_path, "i").trials
+    assert first.state == TrialState.COMPLETE and second.state == TrialState.FAIL
+    assert list((tmp_path / "maddpg" / "optuna_i").glob("*.md"))  # the report of the finished trial
+
+
 class NanRewardProbe(TargetActionProbe):
     """Rewards of NaN: every evaluation's mean reward is NaN."""
 

@@ -135,6 +135,27 @@ def test_a_failed_cell_is_recorded_and_rerun_on_resume(tmp_path, monkeypatch):
     assert states.count(TrialState.FAIL) == 1 and states.count(TrialState.COMPLETE) == 6
 
 
+def test_an_interrupt_writes_the_report_of_the_cells_done_then_stops(tmp_path, monkeypatch):
+    # Ctrl-C or SIGTERM (stop_on_sigterm) mid-grid: the report of the finished cells, then exit 130.
+    setup = sensitivity._grid_setup
+
+    def interrupted_setup(base, points, seeds):
+        inner = setup(base, points, seeds)
+
+        def run(trial):
+            if trial.number == 2:
+                raise KeyboardInterrupt
+            return inner(trial)
+
+        return run
+
+    monkeypatch.setattr(sensitivity, "_grid_setup", interrupted_setup)
+    with pytest.raises(KeyboardInterrupt):
+        sensitivity.main(argv(tmp_path, "--importance-trials", "4"))
+    assert "4 cell(s) missing" in (tmp_path / "out" / "report.md").read_text()
+    assert not (tmp_path / "out" / "importances.csv").exists()  # the importance search never started
+
+
 def test_grid_distribution_is_categorical_over_points(tmp_path):
     sensitivity.main(argv(tmp_path, "--seeds", "3"))
     trial = load(tmp_path).trials[0]

@@ -21,9 +21,10 @@ latest checkpoint in its own folder (``train.py --resume``); one without is dele
 A failed run is reported and left out of the tables; the others go on. Tables and figures are
 written by :mod:`report`.
 
-Ctrl-C (SIGINT) cancels the queued runs and stops the live ones (each run is in its own process group, so
-this process forwards one SIGINT to it: ``train.py`` saves its model and exits), then exits with status
-130 without a report; the same command resumes the study (interrupted runs go on from their checkpoints).
+Ctrl-C (SIGINT) or SIGTERM cancels the queued runs and stops the live ones (each run is in its own process
+group, so this process forwards one SIGTERM to it: ``train.py`` saves its model and exits), then exits with
+status 130 without a report; the same command resumes the study (interrupted runs go on from their
+checkpoints).
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
+from interrupts import EXIT_INTERRUPTED, stop_on_sigterm
 from report import BASELINE, Budget, RunResult, Study, display_name, load_run, write_report
 from urban_uav import EnvConfig
 
@@ -65,9 +67,6 @@ BUDGET_FILE = "compare_budget.json"
 #: A run folder's complete checkpoints (``train.CHECKPOINT_DIR`` and ``sb3_pemaddpg.checkpoints``' layout,
 #: written here so that this module stays free of torch).
 CHECKPOINT_GLOB = "checkpoints/checkpoint_*/progress.json"
-#: The exit status after Ctrl-C (``train.EXIT_INTERRUPTED``; this module stays free of torch, which
-#: would slow every start by seconds).
-EXIT_INTERRUPTED = 128 + signal.SIGINT
 
 #: Runs a command, writing its output to a log file; returns the exit status.
 Runner = Callable[[Sequence[str], Path], int]
@@ -228,7 +227,9 @@ class Processes:
     """The grid's live subprocesses, so that an interrupt can stop them and no new one starts after it.
 
     Each run gets its own process group: a terminal's Ctrl-C then reaches this process only, which
-    forwards exactly one SIGINT to every run (a second one could cut a model's save short).
+    forwards exactly one SIGTERM to every run (a second signal could cut a model's save short). SIGTERM,
+    not SIGINT: runs of a compare.py started in the background by a shell inherit SIGINT ignored, and
+    train.py stops on SIGTERM exactly as on Ctrl-C.
     """
 
     def __init__(self) -> None:
@@ -265,11 +266,11 @@ class Processes:
                     self._live.discard(process)
 
     def interrupt(self) -> int:
-        """Start no more runs and send SIGINT to the live ones; returns how many were live."""
+        """Start no more runs and send SIGTERM to the live ones; returns how many were live."""
         with self._lock:
             self.stopping = True
             for process in self._live:
-                process.send_signal(signal.SIGINT)
+                process.send_signal(signal.SIGTERM)
             return len(self._live)
 
 
@@ -539,4 +540,5 @@ def main(argv: Sequence[str] | None = None, runner: Runner | None = None) -> int
 
 
 if __name__ == "__main__":
+    stop_on_sigterm()
     sys.exit(main())

@@ -434,11 +434,11 @@ def run_study(
     max_total_trials: int | None = None,
     n_jobs: int = 1,
     max_consecutive_failures: int = 10,
-) -> None:
+) -> bool:
     """
     ``study.optimize`` with rl-zoo's semantics: ``n_trials`` more trials in this worker, or, with
     ``max_total_trials``, trials until the study (all workers) holds that many complete, pruned or running
-    ones. Exceptions fail their trial only.
+    ones. Exceptions fail their trial only; Ctrl-C (or SIGTERM) stops the worker.
 
     :param study: the study
     :param objective: the objective
@@ -446,6 +446,7 @@ def run_study(
     :param max_total_trials: the study's total budget
     :param n_jobs: threads in this process
     :param max_consecutive_failures: stop the worker after this many failures in a row
+    :return: whether an interrupt stopped it (the caller still writes its report, then exits with 130)
     """
     if n_jobs < 1:
         raise ValueError(f"--n-jobs must be >= 1, got {n_jobs}.")
@@ -462,7 +463,7 @@ def run_study(
         counted = len(study.get_trials(deepcopy=False, states=COUNTED_STATES))
         if counted >= max_total_trials:
             print(f"Study {study.study_name!r} already has {counted} trials >= --max-total-trials {max_total_trials}.")
-            return
+            return False
         callbacks.append(MaxTrialsCallback(max_total_trials, states=COUNTED_STATES))
         n_trials = None
     elif n_trials is None or n_trials < 1:
@@ -472,6 +473,8 @@ def run_study(
                        gc_after_trial=True)  # fmt: skip
     except KeyboardInterrupt:
         print("Interrupted: the trial in progress is lost, the finished ones are in the storage.")
+        return True
+    return False
 
 
 # --------------------------------------------------------------------------------------------- reports
@@ -767,13 +770,15 @@ def hyperparameters_optimization(args: argparse.Namespace) -> optuna.Study:
     objective = Objective(sampled_setup(args.algo, task.base, seed, grid), task.builder(), task.n_timesteps,
                           n_evaluations, args.eval_episodes, config.optimization_metric,
                           config.optimization_log_path, args.verbose)  # fmt: skip
-    run_study(study, objective, config.n_trials, config.max_total_trials, config.n_jobs)
+    interrupted = run_study(study, objective, config.n_trials, config.max_total_trials, config.n_jobs)
     folder = os.path.join(args.log_folder, args.algo, f"optuna_{study_name}")
     report = write_report(study, folder, f"Hyperparameter search: {args.algo} on {args.env}",
                           plots=not config.no_optim_plots)  # fmt: skip
     if args.verbose:
         counts = ", ".join(f"{n} {s}" for s, n in sorted(state_counts(study).items()))
         print(f"Trials: {counts}. Report: {report}", flush=True)
+    if interrupted:  # after the report of the finished trials: train.py exits with 130
+        raise KeyboardInterrupt
     return study
 
 

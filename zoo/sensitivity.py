@@ -37,6 +37,7 @@ from optuna.trial import FrozenTrial, TrialState
 import hyperparams_opt
 import optimize
 import zoo_utils
+from interrupts import EXIT_INTERRUPTED, stop_on_sigterm
 
 DEFAULT_POINT = "default"
 #: The paper's sensitivity parameters and default grids around the urban task's settings (each grid holds
@@ -412,6 +413,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     study = optimize.open_study(config, name, settings, args.log_folder,
                                 GridSampler({"point": points, "seed": seeds}, seed=0), NopPruner())  # fmt: skip
     build = task.builder()
+    interrupted = False
     if not args.report_only:
         queued = requeue_failed(study, points, seeds)
         if args.verbose and queued:
@@ -421,7 +423,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         sampler: GridSampler = study.sampler  # type: ignore[assignment]
         if not sampler.is_exhausted(study) or queued:
             n_trials = len(points) * len(seeds) + queued
-            optimize.run_study(study, _merging(study, objective, points, seeds), n_trials=n_trials, n_jobs=args.n_jobs)
+            interrupted = optimize.run_study(study, _merging(study, objective, points, seeds), n_trials=n_trials,
+                                             n_jobs=args.n_jobs)  # fmt: skip
 
     importances, n_importance = None, 0
     if args.importance_trials:
@@ -431,10 +434,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         imp_settings = {**settings, "points": None, "sampler": args.importance_sampler, "grids": grids}
         imp_study = optimize.open_study(config, f"{name}_importance", imp_settings, args.log_folder, sampler_,
                                         NopPruner())  # fmt: skip
-        if not args.report_only:
+        if not args.report_only and not interrupted:
             objective = optimize.Objective(importance_setup(task.base, grids, 1000 + min(seeds)), build,
                                            task.n_timesteps, 1, args.eval_episodes, args.metric, verbose=args.verbose)
-            optimize.run_study(imp_study, objective, max_total_trials=args.importance_trials, n_jobs=args.n_jobs)
+            interrupted = optimize.run_study(imp_study, objective, max_total_trials=args.importance_trials,
+                                             n_jobs=args.n_jobs)  # fmt: skip
         complete = imp_study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
         n_importance = len(complete)
         if n_importance >= 2:
@@ -455,6 +459,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                           importances, n_importance)  # fmt: skip
     if args.verbose:
         print(f"Report: {report} ({len(cells)} of {len(points) * len(seeds)} cells done)")
+    if interrupted:  # after the report of the cells done: the script exits with 130
+        raise KeyboardInterrupt
     return {"study": study, "rows": rows, "cells": cells, "missing": missing, "importances": importances}
 
 
@@ -487,4 +493,9 @@ def _merging(study: optuna.Study, objective: optimize.Objective, points: Sequenc
 
 
 if __name__ == "__main__":
-    main()
+    stop_on_sigterm()
+    try:
+        main()
+    except KeyboardInterrupt:
+        print("Interrupted: rerun the same command to continue the grid.", file=sys.stderr)
+        sys.exit(EXIT_INTERRUPTED)

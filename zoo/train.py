@@ -52,6 +52,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from torch import nn, optim
 
 import zoo_utils
+from interrupts import EXIT_INTERRUPTED, stop_on_sigterm
 from zoo_utils import (
     MAX_TRAIN_SEED,
     VALIDATION_SEED,
@@ -83,8 +84,6 @@ CLASS_MODULES = {"nn": nn, "th.optim": optim}
 #: The run folder's checkpoints (``--checkpoint-freq``), read by ``--resume`` and ``compare.py``.
 CHECKPOINT_DIR = "checkpoints"
 DEFAULT_CHECKPOINT_FREQ = 10_000
-#: The exit status after Ctrl-C, as a shell reports a process ended by SIGINT.
-EXIT_INTERRUPTED = 128 + signal.SIGINT
 VERSIONED_PACKAGES = ("sb3-pemaddpg", "stable_baselines3", "rl_zoo3", "torch", "numpy", "gymnasium", "pettingzoo",
                       "supersuit")  # fmt: skip
 
@@ -420,12 +419,6 @@ def _defer_sigint() -> Callable[[], None]:
         return lambda: None
     previous = {signum: signal.signal(signum, signal.SIG_IGN) for signum in (signal.SIGINT, signal.SIGTERM)}
     return lambda: [signal.signal(signum, handler) for signum, handler in previous.items()] and None
-
-
-def _interrupt_on_sigterm(signum: int, frame: Any) -> None:
-    """SIGTERM (``kill``, a batch scheduler's preemption, ``docker stop``) stops the run as Ctrl-C does. Also the
-    only way to stop a run started in the background by a shell, which starts it with SIGINT ignored."""
-    raise KeyboardInterrupt
 
 
 def _copy_previous_episodes(previous_dir: Path, run_dir: Path, up_to_timesteps: int) -> tuple[int, float]:
@@ -884,7 +877,7 @@ def main(argv: list[str] | None = None) -> TrainResult | Any:
 
 
 if __name__ == "__main__":
-    signal.signal(signal.SIGTERM, _interrupt_on_sigterm)
+    stop_on_sigterm()
     try:
         result = main()
     except KeyboardInterrupt:  # before or after training (building the envs, a search): nothing to save
