@@ -12,7 +12,10 @@ the same run (interleaved) since shared machines are noisy. The load average is 
 ``--after-updates N`` measures what users see after the start: PE-MADDPG and MADDPG train N updates of
 real training on the urban task (3 agents, 105 observations each), then one update is timed (wall and CPU
 time) inside ``learn()``'s settings (denormals flushed); fresh optimizers, as in the table, never show the
-denormal slowdown that Adam's decaying moments bring after ~800 updates.
+denormal slowdown that Adam's decaying moments bring after ~800 updates. ``--profile`` then prints torch's
+profiler table of ``--steps`` more updates (self CPU time per op and input shape): where the time goes.
+
+    python zoo/bench_train_step.py --after-updates 1500 --threads 1 --steps 50 --profile
 """
 
 from __future__ import annotations
@@ -129,8 +132,13 @@ def cpu_time_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def after_updates(n_updates: int, steps: int, repeats: int, precision: str | None, compile_losses: bool) -> None:
-    """Time one update of PE-MADDPG and MADDPG after ``n_updates`` updates of real training on the urban task."""
+def after_updates(
+    n_updates: int, steps: int, repeats: int, precision: str | None, compile_losses: bool, profile: bool = False
+) -> None:
+    """
+    Time one update of PE-MADDPG and MADDPG after ``n_updates`` updates of real training on the urban task;
+    with ``profile``, print the profiler's table of ``steps`` more updates.
+    """
     from sb3_pemaddpg import MADDPG
     from sb3_pemaddpg.runtime import flush_denormals
     from urban_uav import urban_inspection_v0
@@ -152,6 +160,18 @@ def after_updates(n_updates: int, steps: int, repeats: int, precision: str | Non
                 cpus.append(1000 * (cpu_time_s() - cpu) / steps)
         name = algo.__name__
         print(f"{name:>9} {model._n_updates:>7} {np.median(walls):>8.2f} {np.median(cpus):>7.2f}", flush=True)
+        if profile:
+            from torch.profiler import ProfilerActivity
+            from torch.profiler import profile as torch_profile
+
+            with flush_denormals(model.flush_denormal), torch_profile(
+                activities=[ProfilerActivity.CPU], record_shapes=True
+            ) as prof:
+                model.train(gradient_steps=steps, batch_size=model.batch_size)
+            table = prof.key_averages(group_by_input_shape=True).table(
+                sort_by="self_cpu_time_total", row_limit=25, max_name_column_width=24, max_shapes_column_width=70
+            )
+            print(f"{name}: {steps} updates profiled\n{table}", flush=True)
 
 
 def main() -> None:
@@ -166,12 +186,13 @@ def main() -> None:
     parser.add_argument("--after-updates", type=int, default=0, help="time after this many real training updates")
     parser.add_argument("--precision", choices=["fp32", "bf16"], default=None, help="with --after-updates")
     parser.add_argument("--compile", action="store_true", help="with --after-updates: torch.compile the losses")
+    parser.add_argument("--profile", action="store_true", help="with --after-updates: torch profiler table")
     args = parser.parse_args()
     act_dim = 3
     print(f"load average (1, 5, 15 min): {os.getloadavg()}; torch {th.__version__}; cpus {os.cpu_count()}")
     if args.after_updates:
         th.set_num_threads(args.threads[0])
-        after_updates(args.after_updates, args.steps, args.repeats, args.precision, args.compile)
+        after_updates(args.after_updates, args.steps, args.repeats, args.precision, args.compile, args.profile)
         print(f"load average after: {os.getloadavg()}")
         return
     print(f"{'threads':>7} {'agents':>6} {'critic':>9} {'batched ms':>10} {'loop ms':>8} {'loop/batched':>12}")
