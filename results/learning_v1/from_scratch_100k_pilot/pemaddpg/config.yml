@@ -51,3 +51,11 @@ git_dirty: false
 command: /root/.pyenv/versions/3.11.7/bin/python zoo/train.py --algo pemaddpg --env
   urban_inspection_v1 -n 100000 --seed 0 --eval-freq 10000 --eval-episodes 20 --checkpoint-freq
   10000 -f /work/main/logs/study --num-threads 1
+resumes:
+- checkpoint: checkpoint_60000
+  num_timesteps: 60000
+  git_commit: aaec52d64445a793a86f306463cfacff1bc05007
+  git_dirty: false
+  command: /root/.pyenv/versions/3.11.7/bin/python zoo/train.py --algo pemaddpg --env
+    urban_inspection_v1 --resume /work/main/logs/study/pemaddpg/urban_inspection_v1_1
+    -f /work/main/logs/study --num-threads 1
