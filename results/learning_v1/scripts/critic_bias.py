@@ -59,7 +59,7 @@ def main() -> None:
         a = th.as_tensor(np.array(actions), dtype=th.float32)
         with th.no_grad():
             q_all.append(model.critic(o, a).numpy())
-            pre_all.append(model.actor.pre_activation(o).numpy() if hasattr(model.actor, "pre_activation") else None)
+            pre_all.append(model.actor.pre_activation(o).numpy())
         g_all.append(returns)
     q, g = np.concatenate(q_all), np.concatenate(g_all)
     print(f"{args.model}: {len(q)} steps over {args.episodes} validation episodes, gamma {gamma}")
@@ -71,9 +71,8 @@ def main() -> None:
             f"bias {q[:, i].mean() - g[:, i].mean():+8.2f}  mean |Q - G| {np.abs(q[:, i] - g[:, i]).mean():7.2f}  "
             f"corr(Q, G) {corr:+.2f}"
         )
-    if pre_all[0] is not None:
-        pre = np.concatenate(pre_all)
-        print("share of actor pre-activations beyond +-3, per action:", (np.abs(pre) > 3).mean(axis=(0, 1)).round(3))
+    pre = np.concatenate(pre_all)
+    print("share of actor pre-activations beyond +-3, per action:", (np.abs(pre) > 3).mean(axis=(0, 1)).round(3))
 
 
 if __name__ == "__main__":
