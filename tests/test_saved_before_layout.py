@@ -1,0 +1,57 @@
+"""Models and a replay buffer saved by the flat layout of 0.1 (commit 9757e65) still load.
+
+SB3's zips and buffer pickles name classes by module path (``sb3_pemaddpg.policies.AttentionPolicy``,
+``sb3_pemaddpg.buffers.PrioritizedMultiAgentReplayBuffer``, ``sb3_pemaddpg.noise.AdaptiveGaussianNoise``,
+``sb3_pemaddpg.mappo.MAPPOPolicy``); the package keeps those paths as re-exports of the moved modules.
+The fixture and the script that made it: ``tests/fixtures/saved_before_layout/``.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _baseline_probes import TargetProbeEnv
+
+from sb3_pemaddpg import MADDPG, PEMADDPG, AdaptiveGaussianNoise, PrioritizedMultiAgentReplayBuffer
+from sb3_pemaddpg.agents_as_envs import make_agents_vec_env
+from sb3_pemaddpg.mappo import MAPPO, MAPPOPolicy
+from sb3_pemaddpg.policies import AttentionPolicy, MlpPolicy
+from sb3_pemaddpg.probe_envs import TargetActionProbe
+
+FIXTURE = Path(__file__).parent / "fixtures" / "saved_before_layout"
+
+
+@pytest.fixture(scope="module")
+def expected():
+    return dict(np.load(FIXTURE / "expected.npz"))
+
+
+def test_pemaddpg_model_and_prioritized_buffer_reload(expected):
+    model = PEMADDPG.load(FIXTURE / "pemaddpg.zip", env=TargetActionProbe(n_agents=2, obs_dim=3), device="cpu")
+    assert isinstance(model.policy, AttentionPolicy) and model.policy.n_critics == 2
+    np.testing.assert_array_equal(model.predict(expected["obs"], deterministic=True)[0], expected["pemaddpg_actions"])
+    assert isinstance(model.exploration_noise, AdaptiveGaussianNoise)
+    assert model.exploration_noise.sigma == expected["pemaddpg_sigma"]
+    model.load_replay_buffer(FIXTURE / "pemaddpg_replay_buffer.pkl")
+    buffer = model.replay_buffer
+    assert isinstance(buffer, PrioritizedMultiAgentReplayBuffer)
+    assert buffer.pos == expected["buffer_pos"]
+    np.testing.assert_array_equal(buffer.observations[: buffer.pos], expected["buffer_observations"])
+    np.testing.assert_array_equal(buffer.tree.tree, expected["buffer_tree"])
+    assert buffer.max_priority == expected["buffer_max_priority"]
+    model.learn(40, reset_num_timesteps=False)  # and trains on
+    assert model.num_timesteps == 240
+
+
+def test_maddpg_model_reloads(expected):
+    model = MADDPG.load(FIXTURE / "maddpg.zip", device="cpu")
+    assert isinstance(model.policy, MlpPolicy)
+    np.testing.assert_array_equal(model.predict(expected["obs"], deterministic=True)[0], expected["maddpg_actions"])
+
+
+def test_mappo_model_reloads(expected):
+    env = make_agents_vec_env(lambda: TargetProbeEnv(), agent_id=True, global_state=True, seed=0)
+    model = MAPPO.load(FIXTURE / "mappo.zip", env=env, device="cpu")
+    assert isinstance(model.policy, MAPPOPolicy)
+    actions = model.predict(expected["mappo_obs"], deterministic=True)[0]
+    np.testing.assert_array_equal(actions, expected["mappo_actions"])
