@@ -1,9 +1,10 @@
 import numpy as np
 import pytest
-from _baseline_probes import CountingProbeEnv, TargetProbeEnv, simple_spread
+from _simple_spread import simple_spread
 from stable_baselines3.common.vec_env import VecMonitor
 
-from sb3_pemaddpg.agents_as_envs import AgentsVecEnv, make_agents_vec_env, unwrap_agents_vec_env
+from sb3_pemaddpg.common.agents_as_envs import AgentsVecEnv, make_agents_vec_env, unwrap_agents_vec_env
+from sb3_pemaddpg.common.probe_envs import CountingProbeEnv, TargetProbeEnv
 
 
 def _counting_vec_env(n_copies: int = 2, **kwargs) -> AgentsVecEnv:

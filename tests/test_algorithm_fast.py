@@ -22,10 +22,10 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_pemaddpg import PEMADDPG
-from sb3_pemaddpg.buffers import MultiAgentReplayBuffer, PrioritizedMultiAgentReplayBuffer, SumTree
-from sb3_pemaddpg.env_adapter import ParallelEnvToGymEnv
-from sb3_pemaddpg.policies import AttentionCentralCritic, MlpCentralCritic
-from sb3_pemaddpg.probe_envs import TargetActionProbe
+from sb3_pemaddpg.common.buffers import MultiAgentReplayBuffer, PrioritizedMultiAgentReplayBuffer, SumTree
+from sb3_pemaddpg.common.env_adapter import ParallelEnvToGymEnv
+from sb3_pemaddpg.common.probe_envs import TargetActionProbe
+from sb3_pemaddpg.pemaddpg.policies import AttentionCentralCritic, MlpCentralCritic
 
 pytestmark = pytest.mark.fast
 

@@ -5,7 +5,7 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
-from sb3_pemaddpg.buffers import MultiAgentReplayBuffer, PrioritizedMultiAgentReplayBuffer, SumTree
+from sb3_pemaddpg.common.buffers import MultiAgentReplayBuffer, PrioritizedMultiAgentReplayBuffer, SumTree
 
 N_AGENTS, OBS_DIM, ACT_DIM = 3, 4, 2
 OBS_SPACE = spaces.Box(-1, 1, (N_AGENTS, OBS_DIM), np.float32)

@@ -1,10 +1,12 @@
 import numpy as np
 import torch as th
-from _baseline_probes import TargetProbeEnv, simple_spread
+from _simple_spread import simple_spread
 from stable_baselines3 import DDPG
 from stable_baselines3.common.noise import NormalActionNoise
 
-from sb3_pemaddpg.agents_as_envs import AgentsVecEnv, make_agents_vec_env, make_ddpg_baseline
+from sb3_pemaddpg.common.agents_as_envs import AgentsVecEnv, make_agents_vec_env
+from sb3_pemaddpg.common.probe_envs import TargetProbeEnv
+from sb3_pemaddpg.ddpg import make_ddpg_baseline
 
 
 def test_ddpg_baseline_defaults_and_overrides():

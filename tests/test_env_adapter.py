@@ -7,8 +7,8 @@ import pytest
 from gymnasium import spaces
 
 from sb3_pemaddpg import MADDPG
-from sb3_pemaddpg.env_adapter import ParallelEnvToGymEnv
-from sb3_pemaddpg.probe_envs import FixedOutcomeProbe, TargetActionProbe
+from sb3_pemaddpg.common.env_adapter import ParallelEnvToGymEnv
+from sb3_pemaddpg.common.probe_envs import FixedOutcomeProbe, TargetActionProbe
 
 
 def test_nan_or_infinite_actions_are_refused_naming_the_agent():

@@ -23,8 +23,8 @@ import evaluate
 import sb3_pemaddpg
 import zoo_utils
 from sb3_pemaddpg import MADDPG, PEMADDPG, OnnxPolicy, ParallelEnvToGymEnv, export_onnx, make_stacked_vec_env
+from sb3_pemaddpg.common.probe_envs import TargetActionProbe
 from sb3_pemaddpg.mappo import MAPPO
-from sb3_pemaddpg.probe_envs import TargetActionProbe
 from urban_uav import urban_inspection_v1
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -8,10 +8,10 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from test_pemaddpg import FAST
 
 from sb3_pemaddpg import MADDPG, PEMADDPG
-from sb3_pemaddpg.checkpoints import ResumableCheckpointCallback, list_checkpoints, load_checkpoint
-from sb3_pemaddpg.demonstrations import collect_demonstrations
-from sb3_pemaddpg.env_adapter import make_stacked_vec_env
-from sb3_pemaddpg.probe_envs import ConstantTargetProbe, FixedOutcomeProbe, TargetActionProbe
+from sb3_pemaddpg.common.checkpoints import ResumableCheckpointCallback, list_checkpoints, load_checkpoint
+from sb3_pemaddpg.common.demonstrations import collect_demonstrations
+from sb3_pemaddpg.common.env_adapter import make_stacked_vec_env
+from sb3_pemaddpg.common.probe_envs import ConstantTargetProbe, FixedOutcomeProbe, TargetActionProbe
 
 
 def saturate(model, pre_activation=-10.0):

@@ -2,10 +2,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from _baseline_probes import CountingProbeEnv, TargetProbeEnv, simple_spread
+from _simple_spread import simple_spread
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from sb3_pemaddpg.agents_as_envs import make_agents_vec_env
+from sb3_pemaddpg.common.agents_as_envs import make_agents_vec_env
+from sb3_pemaddpg.common.probe_envs import CountingProbeEnv, TargetProbeEnv
 from sb3_pemaddpg.mappo import MAPPO, MAPPOPolicy, ValueNormalizer
 
 

@@ -14,8 +14,8 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from sb3_pemaddpg import MADDPG, PEMADDPG, PrioritizedMultiAgentReplayBuffer, make_stacked_vec_env
-from sb3_pemaddpg.buffers import MultiAgentReplayBuffer
-from sb3_pemaddpg.probe_envs import CooperativeProbe, DiscountProbe, FixedOutcomeProbe, TargetActionProbe
+from sb3_pemaddpg.common.buffers import MultiAgentReplayBuffer
+from sb3_pemaddpg.common.probe_envs import CooperativeProbe, DiscountProbe, FixedOutcomeProbe, TargetActionProbe
 
 # Small, fast learners for the probes.
 FAST = dict(

@@ -5,7 +5,7 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
-from sb3_pemaddpg.policies import (
+from sb3_pemaddpg.pemaddpg.policies import (
     AttentionCentralCritic,
     AttentionPolicy,
     EnsembleLinear,

@@ -7,9 +7,9 @@ import pytest
 import torch as th
 
 from sb3_pemaddpg import MADDPG, PEMADDPG
-from sb3_pemaddpg.buffers import MultiAgentReplayBufferSamples
-from sb3_pemaddpg.probe_envs import TargetActionProbe
-from sb3_pemaddpg.runtime import has_fast_bf16
+from sb3_pemaddpg.common.buffers import MultiAgentReplayBufferSamples
+from sb3_pemaddpg.common.probe_envs import TargetActionProbe
+from sb3_pemaddpg.common.runtime import has_fast_bf16
 
 N_AGENTS, OBS_DIM, BATCH = 3, 8, 256
 

@@ -1,22 +1,23 @@
 """Models and a replay buffer saved by the flat layout of 0.1 (commit 9757e65) still load.
 
-SB3's zips and buffer pickles name classes by module path (``sb3_pemaddpg.policies.AttentionPolicy``,
-``sb3_pemaddpg.buffers.PrioritizedMultiAgentReplayBuffer``, ``sb3_pemaddpg.noise.AdaptiveGaussianNoise``,
+SB3's zips and buffer pickles name classes by module path (``sb3_pemaddpg.pemaddpg.policies.AttentionPolicy``,
+``sb3_pemaddpg.common.buffers.PrioritizedMultiAgentReplayBuffer``, ``sb3_pemaddpg.common.noise.AdaptiveGaussianNoise``,
 ``sb3_pemaddpg.mappo.MAPPOPolicy``); the package keeps those paths as re-exports of the moved modules.
 The fixture and the script that made it: ``tests/fixtures/saved_before_layout/``.
 """
 
+import importlib
 from pathlib import Path
 
 import numpy as np
 import pytest
-from _baseline_probes import TargetProbeEnv
 
 from sb3_pemaddpg import MADDPG, PEMADDPG, AdaptiveGaussianNoise, PrioritizedMultiAgentReplayBuffer
-from sb3_pemaddpg.agents_as_envs import make_agents_vec_env
+from sb3_pemaddpg._moved_modules import MOVED_MODULES
+from sb3_pemaddpg.common.agents_as_envs import make_agents_vec_env
+from sb3_pemaddpg.common.probe_envs import TargetActionProbe, TargetProbeEnv
 from sb3_pemaddpg.mappo import MAPPO, MAPPOPolicy
-from sb3_pemaddpg.policies import AttentionPolicy, MlpPolicy
-from sb3_pemaddpg.probe_envs import TargetActionProbe
+from sb3_pemaddpg.pemaddpg.policies import AttentionPolicy, MlpPolicy
 
 FIXTURE = Path(__file__).parent / "fixtures" / "saved_before_layout"
 
@@ -55,3 +56,12 @@ def test_mappo_model_reloads(expected):
     assert isinstance(model.policy, MAPPOPolicy)
     actions = model.predict(expected["mappo_obs"], deterministic=True)[0]
     np.testing.assert_array_equal(actions, expected["mappo_actions"])
+
+
+@pytest.mark.parametrize("old_path", sorted(MOVED_MODULES))
+def test_every_old_module_path_gives_the_objects_of_its_new_home(old_path):
+    old = importlib.import_module(old_path)
+    for home in MOVED_MODULES[old_path]:
+        new = importlib.import_module(home)
+        public = [name for name in vars(new) if not name.startswith("_")]
+        assert public and all(getattr(old, name) is getattr(new, name) for name in public)

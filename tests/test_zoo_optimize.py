@@ -26,10 +26,10 @@ import hyperparams_opt
 import optimize
 import train
 import zoo_utils
-from sb3_pemaddpg.probe_envs import TargetActionProbe
+from sb3_pemaddpg.common.probe_envs import TargetActionProbe
 
 REPO = Path(__file__).resolve().parent.parent
-PROBE = "sb3_pemaddpg.probe_envs:TargetActionProbe"
+PROBE = "sb3_pemaddpg.common.probe_envs:TargetActionProbe"
 POSTGRES_ENV = "SB3_PEMADDPG_TEST_POSTGRES_URL"
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)

@@ -12,7 +12,7 @@ from optuna.trial import TrialState, create_trial
 import optimize
 import sensitivity
 
-PROBE = "sb3_pemaddpg.probe_envs:TargetActionProbe"
+PROBE = "sb3_pemaddpg.common.probe_envs:TargetActionProbe"
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 
 

@@ -31,14 +31,14 @@ from stable_baselines3.common.logger import configure
 from torch import nn
 
 from sb3_pemaddpg import PEMADDPG
-from sb3_pemaddpg.buffers import MultiAgentReplayBuffer
+from sb3_pemaddpg.common.buffers import MultiAgentReplayBuffer
 
 
 def build_model(n_agents: int, obs_dim: int, act_dim: int, critic: str, batch_size: int) -> PEMADDPG:
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from sb3_pemaddpg.env_adapter import ParallelEnvToGymEnv
-    from sb3_pemaddpg.probe_envs import TargetActionProbe
+    from sb3_pemaddpg.common.env_adapter import ParallelEnvToGymEnv
+    from sb3_pemaddpg.common.probe_envs import TargetActionProbe
 
     probe = TargetActionProbe(n_agents=n_agents, obs_dim=obs_dim, act_dim=act_dim)
     env = DummyVecEnv([lambda: ParallelEnvToGymEnv(probe)])
@@ -140,7 +140,7 @@ def after_updates(
     with ``profile``, print the profiler's table of ``steps`` more updates.
     """
     from sb3_pemaddpg import MADDPG
-    from sb3_pemaddpg.runtime import flush_denormals
+    from sb3_pemaddpg.common.runtime import flush_denormals
     from urban_uav import urban_inspection_v0
 
     extra = {"precision": precision} if precision else {}

@@ -64,7 +64,7 @@ EVAL_FILE = "eval_metrics.json"
 DONE_FILE = "training_complete.json"
 #: compare.py's own record of the budget a run was trained with.
 BUDGET_FILE = "compare_budget.json"
-#: A run folder's complete checkpoints (``train.CHECKPOINT_DIR`` and ``sb3_pemaddpg.checkpoints``' layout,
+#: A run folder's complete checkpoints (``train.CHECKPOINT_DIR`` and ``sb3_pemaddpg.common.checkpoints``' layout,
 #: written here so that this module stays free of torch).
 CHECKPOINT_GLOB = "checkpoints/checkpoint_*/progress.json"
 

@@ -67,7 +67,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         raise ValueError("Give --onnx or --model, not both.")
     if args.onnx:
         # The exported actors on ONNX Runtime; zoo/export.py recorded the algo, task and settings in the file.
-        from sb3_pemaddpg.onnx_policy import OnnxPolicy
+        from sb3_pemaddpg.deploy.onnx_policy import OnnxPolicy
 
         agent, spec, model_file = OnnxPolicy(args.onnx), None, Path(args.onnx)
         if not agent.is_joint:

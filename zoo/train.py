@@ -434,7 +434,7 @@ def _resume_target(resume: str, log_folder: str, algo: str, env_id: str) -> tupl
     The run folder and checkpoint that ``--resume`` names: a run folder (its latest checkpoint), a checkpoint
     folder inside one, or an exp id of ``-f``/``--algo``/``--env``.
     """
-    from sb3_pemaddpg.checkpoints import PROGRESS_FILE, list_checkpoints
+    from sb3_pemaddpg.common.checkpoints import PROGRESS_FILE, list_checkpoints
 
     path = zoo_utils.find_run_dir(log_folder, algo, env_id, int(resume)) if resume.isdigit() else Path(resume)
     if (path / PROGRESS_FILE).is_file():
@@ -465,7 +465,7 @@ def _warm_start(model: BaseAlgorithm, demonstrator: Any, args: argparse.Namespac
     ``model.warm_start`` from the ``--warm-start`` demonstrator, recorded in its own env copies (no Monitor:
     the training's files hold its own episodes only); returns what ``config.yml`` records.
     """
-    from sb3_pemaddpg.demonstrations import collect_demonstrations
+    from sb3_pemaddpg.common.demonstrations import collect_demonstrations
 
     demo_env = make_vec_env_for(spec, env_fn, n_envs, seed=seed)
     try:
@@ -627,7 +627,7 @@ def train(args: argparse.Namespace) -> TrainResult:
         print(f"Hyperparameters from {source}:\n{yaml.safe_dump(_yaml_safe(recorded), sort_keys=True)}")
 
     if resume_dir is not None:
-        from sb3_pemaddpg.checkpoints import PROGRESS_FILE
+        from sb3_pemaddpg.common.checkpoints import PROGRESS_FILE
 
         run_dir = resume_dir
         _move_monitor_files(run_dir, json.loads((checkpoint / PROGRESS_FILE).read_text())["num_timesteps"])
@@ -645,7 +645,7 @@ def train(args: argparse.Namespace) -> TrainResult:
     first_episode, wall_offset, budget, warm_start = 0, 0.0, n_timesteps * per_step, None
     load_kwargs = dict(seed=seed, device=args.device, tensorboard_log=tensorboard_log, verbose=args.verbose)
     if checkpoint is not None:
-        from sb3_pemaddpg.checkpoints import load_checkpoint
+        from sb3_pemaddpg.common.checkpoints import load_checkpoint
 
         if args.verbose > 0:
             print(f"Resuming {run_dir} from {checkpoint}")
@@ -716,7 +716,7 @@ def train(args: argparse.Namespace) -> TrainResult:
         callbacks.append(eval_callback)
     checkpoint_callback = None
     if checkpoint_freq > 0:
-        from sb3_pemaddpg.checkpoints import ResumableCheckpointCallback
+        from sb3_pemaddpg.common.checkpoints import ResumableCheckpointCallback
 
         checkpoint_callback = ResumableCheckpointCallback(checkpoint_freq * per_step, run_dir / CHECKPOINT_DIR,
                                                           verbose=args.verbose)  # fmt: skip
@@ -760,7 +760,7 @@ def train(args: argparse.Namespace) -> TrainResult:
         print(f"Saved the model to {run_dir / env_name(args.env)}.zip", flush=True)
     if not completed:
         if checkpoint_callback is not None and model.num_timesteps > start_timesteps:
-            from sb3_pemaddpg.checkpoints import save_checkpoint
+            from sb3_pemaddpg.common.checkpoints import save_checkpoint
 
             # The stop is a checkpoint too: --resume loses none of the steps done.
             path = save_checkpoint(model, run_dir / CHECKPOINT_DIR)

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_pemaddpg.buffers import MultiAgentReplayBuffer
+from sb3_pemaddpg.common.buffers import MultiAgentReplayBuffer
 
 #: A demonstrator: ``obs (n_envs, n_agents, obs_dim) -> joint actions (n_envs, n_agents, act_dim)`` in the
 #: env's action units, as a callable or an object with SB3's ``predict(obs) -> (actions, state)``.

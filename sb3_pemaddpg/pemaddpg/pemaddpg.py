@@ -11,7 +11,7 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback, StopTrainingOnMaxEpisodes
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
@@ -20,12 +20,13 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import FloatSchedule, update_learning_rate
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_pemaddpg.buffers import (
+from sb3_pemaddpg.common.buffers import (
     MultiAgentReplayBuffer,
     MultiAgentReplayBufferSamples,
     PrioritizedMultiAgentReplayBuffer,
 )
-from sb3_pemaddpg.demonstrations import (
+from sb3_pemaddpg.common.callbacks import StopTrainingOnTotalEpisodes
+from sb3_pemaddpg.common.demonstrations import (
     Demonstrator,
     collect_demonstrations,
     copy_demonstrations,
@@ -33,15 +34,15 @@ from sb3_pemaddpg.demonstrations import (
     demonstrator_actions,
     scale_actions,
 )
-from sb3_pemaddpg.env_adapter import is_stacked_vec_env, make_stacked_vec_env
-from sb3_pemaddpg.noise import AdaptiveGaussianNoise
-from sb3_pemaddpg.policies import AttentionPolicy, MlpPolicy, MultiAgentPolicy
-from sb3_pemaddpg.runtime import (
+from sb3_pemaddpg.common.env_adapter import is_stacked_vec_env, make_stacked_vec_env
+from sb3_pemaddpg.common.noise import AdaptiveGaussianNoise
+from sb3_pemaddpg.common.runtime import (
     PRECISIONS,
     check_compiler,
     flush_denormals,
     warn_without_fast_bf16,
 )
+from sb3_pemaddpg.pemaddpg.policies import AttentionPolicy, MlpPolicy, MultiAgentPolicy
 
 SelfPEMADDPG = TypeVar("SelfPEMADDPG", bound="PEMADDPG")
 
@@ -58,27 +59,6 @@ def _stack_if_parallel_env(env: Any, pad_spaces: bool = False) -> Any:
     if not hasattr(env, "possible_agents") or isinstance(env, VecEnv):
         return env
     return make_stacked_vec_env(lambda: env, pad_spaces=pad_spaces)
-
-
-class StopTrainingOnTotalEpisodes(StopTrainingOnMaxEpisodes):
-    """
-    Stop training after ``max_episodes`` episodes in total over all env copies (SB3's
-    ``StopTrainingOnMaxEpisodes`` allows ``max_episodes`` per copy).
-
-    :param max_episodes: the total number of episodes
-    :param verbose: verbosity level
-    """
-
-    def _init_callback(self) -> None:
-        self._total_max_episodes = self.max_episodes
-
-    def _on_step(self) -> bool:
-        continue_training = super()._on_step()
-        if not continue_training:
-            # SB3 returns from the rollout before counting the episodes that ended on this step: count them,
-            # so that a later `learn(reset_num_timesteps=False)` knows how much of the budget is spent.
-            self.model._episode_num += int(np.sum(self.locals["dones"]))
-        return continue_training
 
 
 class PEMADDPG(OffPolicyAlgorithm):
@@ -137,7 +117,7 @@ class PEMADDPG(OffPolicyAlgorithm):
         (MATD3: 0.2)
     :param target_noise_clip: the smoothing noise is clipped to ``[-target_noise_clip, target_noise_clip]``
     :param flush_denormal: flush denormal floats to zero during ``learn()`` (see
-        :func:`~sb3_pemaddpg.runtime.flush_denormals`: Adam's moments of weights with zero gradients decay
+        :func:`~sb3_pemaddpg.common.runtime.flush_denormals`: Adam's moments of weights with zero gradients decay
         into the slow subnormal range)
     :param precision: ``"fp32"``, or ``"bf16"`` for bf16 autocast of the update (each critic head's last
         layer, the TD targets and errors, the priorities, IS weights, losses' reductions, optimizer state
@@ -471,8 +451,8 @@ class PEMADDPG(OffPolicyAlgorithm):
 
         :param demonstrations: a demonstrator (callable ``obs (n_envs, n_agents, obs_dim) -> actions`` in the
             env's units, or an object with SB3's ``predict``) flown in this model's env; a dataset of joint
-            transitions (see :func:`~sb3_pemaddpg.demonstrations.dataset_to_buffer`); or a filled
-            :class:`~sb3_pemaddpg.buffers.MultiAgentReplayBuffer`
+            transitions (see :func:`~sb3_pemaddpg.common.demonstrations.dataset_to_buffer`); or a filled
+            :class:`~sb3_pemaddpg.common.buffers.MultiAgentReplayBuffer`
         :param n_transitions: the transitions to record from a demonstrator
         :param bc_steps: behaviour-cloning gradient steps of the actors (mean squared action error)
         :param bc_learning_rate: their learning rate (a separate Adam; the actors' optimizer starts fresh)

@@ -45,7 +45,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
     """
     SB3's ``ReplayBuffer`` for the stacked multi-agent env: one row is one joint transition,
     observations ``(n_agents, obs_dim)``, actions ``(n_agents, act_dim)`` and one reward per agent, read
-    from ``info["agent_rewards"]`` (see :class:`~sb3_pemaddpg.env_adapter.ParallelEnvToGymEnv`).
+    from ``info["agent_rewards"]`` (see :class:`~sb3_pemaddpg.common.env_adapter.ParallelEnvToGymEnv`).
 
     :param buffer_size: the number of joint transitions kept (over all envs)
     :param observation_space: the stacked observation space ``Box(n_agents, obs_dim)``

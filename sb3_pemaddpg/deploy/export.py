@@ -2,7 +2,7 @@
 
 Under centralized training and decentralized execution only the actors fly: :func:`export_onnx` writes
 them, with the action scaling to each agent's bounds (and a saved ``VecNormalize``'s observation
-normalization) baked in, as an ONNX graph that :class:`sb3_pemaddpg.onnx_policy.OnnxPolicy` (numpy and
+normalization) baked in, as an ONNX graph that :class:`sb3_pemaddpg.deploy.onnx_policy.OnnxPolicy` (numpy and
 onnxruntime only) or any ONNX runtime runs without torch. Needs the ``[deploy]`` extra
 (``pip install "sb3-pemaddpg[deploy]"``: onnx, onnxscript, onnxruntime).
 """
@@ -24,13 +24,14 @@ from stable_baselines3.common.vec_env import VecNormalize
 from torch import nn
 
 import sb3_pemaddpg
-from sb3_pemaddpg.onnx_policy import INPUT_NAME, METADATA_KEY, OUTPUT_NAME, deploy_extra_error
-from sb3_pemaddpg.pemaddpg import PEMADDPG
-from sb3_pemaddpg.policies import EnsembleLinear, MultiAgentActor
+from sb3_pemaddpg.deploy.onnx_policy import INPUT_NAME, METADATA_KEY, OUTPUT_NAME, deploy_extra_error
+from sb3_pemaddpg.pemaddpg.pemaddpg import PEMADDPG
+from sb3_pemaddpg.pemaddpg.policies import EnsembleLinear, MultiAgentActor
 
 #: The ONNX opset of the exported graphs (ONNX Runtime >= 1.14 runs it).
 OPSET_VERSION = 18
-#: The version of the metadata layout (``METADATA_KEY``) that :class:`~sb3_pemaddpg.onnx_policy.OnnxPolicy` reads.
+#: The version of the metadata layout (``METADATA_KEY``) that
+#: :class:`~sb3_pemaddpg.deploy.onnx_policy.OnnxPolicy` reads.
 METADATA_FORMAT = 1
 
 
@@ -183,7 +184,7 @@ def export_onnx(
     The batch axis is dynamic. The observations are the env's raw ones: a ``VecNormalize``'s observation
     normalization (``vec_normalize``, or the model's own env when it has one) is baked in. The metadata
     entry ``"sb3_pemaddpg"`` (JSON) records the agent ids, the spaces, the agents' own sizes, the
-    normalization and the package version; :class:`~sb3_pemaddpg.onnx_policy.OnnxPolicy` reads it.
+    normalization and the package version; :class:`~sb3_pemaddpg.deploy.onnx_policy.OnnxPolicy` reads it.
 
     :param model: a trained ``PEMADDPG`` or ``MADDPG`` model
     :param path: the ``.onnx`` file to write (``.onnx`` added when missing)

@@ -8,7 +8,7 @@ policy, used by every agent. Optionally the observation carries a one-hot agent 
 policy can tell the agents apart) and the env's global ``state()`` (for centralized critics, e.g.
 :class:`~sb3_pemaddpg.mappo.MAPPO`); the layout is ``[local obs, one-hot id, state]``.
 
-Each copy is driven through the stacked adapter :class:`~sb3_pemaddpg.env_adapter.ParallelEnvToGymEnv`,
+Each copy is driven through the stacked adapter :class:`~sb3_pemaddpg.common.env_adapter.ParallelEnvToGymEnv`,
 which checks the spaces, requires the agents to end their episodes together, maps timeouts to
 truncations and lifts ``is_success`` / ``episode_metrics``; this module only splits the agent axis.
 """
@@ -23,12 +23,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from pettingzoo.utils.env import ParallelEnv
-from stable_baselines3 import DDPG
-from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from sb3_pemaddpg.env_adapter import EPISODE_END_KEYS, ParallelEnvToGymEnv
+from sb3_pemaddpg.common.env_adapter import EPISODE_END_KEYS, ParallelEnvToGymEnv
 
 
 class AgentsVecEnv(VecEnv):
@@ -280,41 +278,3 @@ def make_agents_vec_env(
     if seed is not None:
         vec_env.seed(seed)
     return VecMonitor(vec_env, filename=monitor_path, info_keywords=monitor_info_keywords)
-
-
-def make_ddpg_baseline(
-    env_fn: Callable[[], ParallelEnv],
-    n_copies: int = 1,
-    seed: int | None = None,
-    *,
-    agent_id: bool = False,
-    **ddpg_kwargs: Any,
-) -> DDPG:
-    """
-    The ``ddpg`` baseline: SB3's ``DDPG`` on the agents-as-envs VecEnv, i.e. independent DDPG learners
-    with shared parameters (an agent's role flag or, with ``agent_id=True``, a one-hot id in its
-    observation tells the agents apart).
-
-    Defaults (any can be overridden through ``ddpg_kwargs``): Gaussian action noise of standard deviation
-    0.2 (in SB3's scaled action space ``[-1, 1]``), actor and critic ``net_arch=[256, 256]`` and learning
-    rate ``1e-4``. SB3's DDPG has one learning rate for actor and critic, so a paper setting with two
-    different rates cannot be reproduced exactly; pass a schedule or another value to change both.
-
-    :param env_fn: a function with no argument that returns a new ``ParallelEnv``
-    :param n_copies: the number of env copies
-    :param seed: seed of the envs (copy ``i``: ``seed + i``) and of the model
-    :param agent_id: append a one-hot agent id to each observation
-    :param ddpg_kwargs: keyword arguments of ``DDPG`` (``policy`` defaults to ``"MlpPolicy"``)
-    :return: the DDPG model, ready to ``learn``
-    """
-    env = make_agents_vec_env(env_fn, n_copies=n_copies, seed=seed, agent_id=agent_id)
-    n_actions = env.action_space.shape[0]
-    kwargs: dict[str, Any] = dict(
-        policy="MlpPolicy",
-        learning_rate=1e-4,
-        action_noise=NormalActionNoise(mean=np.zeros(n_actions), sigma=0.2 * np.ones(n_actions)),
-        policy_kwargs=dict(net_arch=[256, 256]),
-        seed=seed,
-    )
-    kwargs.update(ddpg_kwargs)
-    return DDPG(env=env, **kwargs)
