@@ -3,7 +3,6 @@
 import os
 import signal
 import subprocess
-import sys
 import time
 from collections.abc import Callable
 
@@ -11,8 +10,6 @@ import pytest
 import torch as th
 
 os.environ.setdefault("MPLBACKEND", "Agg")
-# The zoo's scripts import their shared glue as siblings (they are run as `python zoo/<script>.py`).
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "zoo"))
 
 
 @pytest.fixture(autouse=True)

@@ -6,8 +6,6 @@ import os
 import subprocess
 import sys
 
-import export
-import export_policy
 import gymnasium as gym
 import numpy as np
 import onnx
@@ -19,9 +17,8 @@ from gymnasium import spaces
 from stable_baselines3 import DDPG
 from stable_baselines3.common.vec_env import VecNormalize
 
-import evaluate
 import sb3_pemaddpg
-import zoo_utils
+from pemaddpg_zoo import evaluate, export, export_policy, zoo_utils
 from sb3_pemaddpg import MADDPG, PEMADDPG, OnnxPolicy, ParallelEnvToGymEnv, export_onnx, make_stacked_vec_env
 from sb3_pemaddpg.common.probe_envs import TargetActionProbe
 from sb3_pemaddpg.mappo import MAPPO

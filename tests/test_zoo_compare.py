@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from conftest import SAFETY_TIMEOUT_S, default_sigint, processes_mentioning
 
-from compare import (
+from pemaddpg_zoo.compare import (
     BUDGET_FILE,
     DONE_FILE,
     ENV_ID,
@@ -34,7 +34,7 @@ from compare import (
     main,
     parse_args,
 )
-from report import convergence_episode, mean_std, moving_average
+from pemaddpg_zoo.report import convergence_episode, mean_std, moving_average
 
 # ------------------------------------------------------------------------------------------ statistics
 

@@ -4,15 +4,12 @@ import csv
 import json
 import zipfile
 
-import export_policy
 import numpy as np
 import pytest
 from stable_baselines3.common.save_util import load_from_zip_file
 
-import evaluate
-import train
-import zoo_utils
-from report import paired_differences
+from pemaddpg_zoo import evaluate, export_policy, train, zoo_utils
+from pemaddpg_zoo.report import paired_differences
 
 TINY = ["-n", "100", "--seed", "0", "--verbose", "0", "--eval-freq", "-1", "--eval-episodes", "1",
         "--env-kwargs", "max_steps:40"]  # fmt: skip

@@ -22,10 +22,8 @@ from conftest import SAFETY_TIMEOUT_S
 from optuna.trial import TrialState
 from sqlalchemy.engine import make_url
 
-import hyperparams_opt
-import optimize
-import train
-import zoo_utils
+from pemaddpg_zoo import hyperparams_opt, optimize, train, zoo_utils
+from pemaddpg_zoo.hyperparams import check_hyperparams
 from sb3_pemaddpg.common.probe_envs import TargetActionProbe
 
 REPO = Path(__file__).resolve().parent.parent
@@ -51,7 +49,7 @@ def test_every_algo_has_a_space_the_algo_accepts(algo):
     for _ in range(20):
         trial = study.ask()
         params = hyperparams_opt.get_sampler(algo)(trial)
-        train.check_hyperparams(algo, {k: v for k, v in params.items() if k != "policy_kwargs"})
+        check_hyperparams(algo, {k: v for k, v in params.items() if k != "policy_kwargs"})
         # Stored params give back the same hyperparameters (what --trial-id relies on).
         assert hyperparams_opt.hyperparams_of_params(algo, trial.params) == params
         study.tell(trial, 0.0)

@@ -9,8 +9,7 @@ import pytest
 from optuna.distributions import CategoricalDistribution
 from optuna.trial import TrialState, create_trial
 
-import optimize
-import sensitivity
+from pemaddpg_zoo import optimize, sensitivity
 
 PROBE = "sb3_pemaddpg.common.probe_envs:TargetActionProbe"
 optuna.logging.set_verbosity(optuna.logging.WARNING)

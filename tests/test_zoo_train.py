@@ -14,8 +14,8 @@ import torch as th
 import yaml
 from conftest import SAFETY_TIMEOUT_S, default_sigint
 
-import train
-import zoo_utils
+from pemaddpg_zoo import train, zoo_utils
+from pemaddpg_zoo.hyperparams import resolve_hyperparams
 from sb3_pemaddpg import MADDPG
 
 REPO = Path(__file__).resolve().parent.parent
@@ -162,18 +162,18 @@ def test_a_real_sigint_saves_the_model_and_exits_130(vec_env, target, tmp_path, 
 
 
 def test_hyperparams_resolution_uses_the_paper_settings():
-    hyperparams, _ = train.resolve_hyperparams("pemaddpg", "urban_inspection_v0")
+    hyperparams, _ = resolve_hyperparams("pemaddpg", "urban_inspection_v0")
     assert hyperparams["learning_rate"] == 1e-4 and hyperparams["critic_learning_rate"] == 2e-4
     assert (hyperparams["tau"], hyperparams["gamma"], hyperparams["batch_size"]) == (0.005, 0.95, 128)
     assert hyperparams["buffer_size"] == 20_000 and hyperparams["n_timesteps"] == 500_000
     assert hyperparams["env_kwargs"] == {"max_steps": 1000}
     # --env-kwargs is merged over the YAML's, schedules use rl-zoo's format.
-    hyperparams, _ = train.resolve_hyperparams("maddpg", "urban_inspection_v0", overrides={"learning_rate": "lin_1e-3"},
+    hyperparams, _ = resolve_hyperparams("maddpg", "urban_inspection_v0", overrides={"learning_rate": "lin_1e-3"},
                                                env_kwargs={"n_followers": 3})  # fmt: skip
     assert hyperparams["env_kwargs"] == {"max_steps": 1000, "n_followers": 3}
     for algo in zoo_utils.ALGOS:  # every YAML entry is valid for its algo
         for env_id in ("urban_inspection_v0", "mpe2.simple_spread_v3:parallel_env"):
-            train.resolve_hyperparams(algo, env_id)
+            resolve_hyperparams(algo, env_id)
 
 
 def _write_yaml(tmp_path, **entry) -> str:
@@ -422,7 +422,7 @@ def test_each_evaluation_plays_one_episode_per_validation_seed(tmp_path):
 
 def test_every_algorithm_trains_task_v1_with_one_gamma():
     # A comparison on v1 optimizes one objective: the same discount for every algorithm.
-    gammas = {algo: train.resolve_hyperparams(algo, "urban_inspection_v1")[0]["gamma"] for algo in zoo_utils.ALGOS}
+    gammas = {algo: resolve_hyperparams(algo, "urban_inspection_v1")[0]["gamma"] for algo in zoo_utils.ALGOS}
     assert set(gammas.values()) == {0.99}, gammas
-    sources = {train.resolve_hyperparams(algo, "urban_inspection_v1")[1] for algo in zoo_utils.ALGOS}
+    sources = {resolve_hyperparams(algo, "urban_inspection_v1")[1] for algo in zoo_utils.ALGOS}
     assert all(source.endswith("[urban_inspection_v1]") for source in sources)

@@ -1,91 +1,10 @@
-"""
-Write a run's trained actors as standalone ONNX policies (``sb3_pemaddpg.export_onnx``): the file that goes
+"""Write a run's trained actors as standalone ONNX policies (``sb3_pemaddpg.export_onnx``): the file that goes
 onto a UAV, or one joint file of every agent's actor for simulation and evaluation.
 
-Usage::
-
-    python zoo/export.py --algo pemaddpg --env urban_inspection_v1 -f logs -o results/pemaddpg.onnx   # all agents
-    python zoo/export.py --algo pemaddpg --env urban_inspection_v1 -f logs --exp-id 2 --agent leader -o leader.onnx
-    python zoo/export.py --model results/pemaddpg.zip --agent follower_0 -o follower_0.onnx  # a policy-only zip
-    python zoo/evaluate.py --onnx results/pemaddpg.onnx -n 100      # fly the joint file, no torch model
-
-The run is found as ``zoo/evaluate.py`` finds it (latest run, or ``--exp-id`` / ``--run-dir``; ``--load-best``).
-The file records the algo, env and env settings (``extra`` of its ``sb3_pemaddpg`` metadata), so that
-``evaluate.py --onnx`` flies the task it was trained on. A run's ``vecnormalize.pkl`` (rl-zoo's layout: in the
-run folder or its ``<env>/`` subfolder), if any, is baked in. Needs the ``[deploy]`` extra.
+Entry script of :mod:`pemaddpg_zoo.export` (``python zoo/export.py --help``).
 """
 
-from __future__ import annotations
-
-import argparse
-from pathlib import Path
-from typing import Any
-
-import yaml
-
-import zoo_utils
-from sb3_pemaddpg import PEMADDPG, export_onnx
-from zoo_utils import env_name, find_run_dir, get_algo
-
-
-def _vec_normalize_file(run_dir: Path | None, env_id: str) -> Path | None:
-    """The run's saved ``VecNormalize`` statistics (rl-zoo's file names), or ``None``."""
-    if run_dir is None:
-        return None
-    for candidate in (run_dir / env_id / "vecnormalize.pkl", run_dir / env_name(env_id) / "vecnormalize.pkl",
-                      run_dir / "vecnormalize.pkl"):  # fmt: skip
-        if candidate.is_file():
-            return candidate
-    return None
-
-
-def main(argv: list[str] | None = None) -> Path:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--algo", type=str, default="pemaddpg", help="a stacked algorithm: pemaddpg, maddpg*")
-    parser.add_argument("--env", type=str, default="urban_inspection_v1", help="env id (as trained)")
-    parser.add_argument("-f", "--folder", type=str, default="logs", help="the log folder of train.py")
-    parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
-    parser.add_argument("--run-dir", type=str, default=None, help="the run folder itself (instead of -f/--exp-id)")
-    parser.add_argument(
-        "--model",
-        type=str,
-        default=None,
-        help="a model .zip itself (e.g. a policy-only zip of zoo/export_policy.py) instead of a run",
-    )
-    parser.add_argument("--load-best", action="store_true", help="export best_model.zip instead of the final model")
-    parser.add_argument("--agent", type=str, default=None, help="export this agent's actor alone (default: all agents)")
-    parser.add_argument("-o", "--output", type=str, required=True, help="the .onnx file to write")
-    args = parser.parse_args(argv)
-
-    run_dir, env_kwargs, source = None, {}, {}
-    if args.model:
-        info = zoo_utils.read_policy_only_info(args.model) or {}
-        args.algo, args.env = info.get("algo", args.algo), info.get("env", args.env)
-        env_kwargs = info.get("env_kwargs") or {}
-        source = {"model": str(args.model), **{k: info[k] for k in ("run_dir", "label") if k in info}}
-    if not issubclass(get_algo(args.algo).cls, PEMADDPG):
-        raise ValueError(
-            f"--algo {args.algo} trains a shared agents-as-envs policy; ONNX export takes the decentralized actors "
-            "of the stacked algorithms (pemaddpg, maddpg and its variants)."
-        )
-    if args.model:
-        model = zoo_utils.load_model_file(args.model, args.algo, device="cpu")
-    else:
-        run_dir = Path(args.run_dir) if args.run_dir else find_run_dir(args.folder, args.algo, args.env, args.exp_id)
-        config_path = run_dir / "config.yml"
-        config = yaml.safe_load(config_path.read_text()) if config_path.is_file() else {}
-        env_kwargs = config.get("env_kwargs") or {}
-        model = zoo_utils.load_model(run_dir, args.algo, args.env, best=args.load_best, device="cpu")
-        source = {"run_dir": str(run_dir), "model": "best_model.zip" if args.load_best else f"{env_name(args.env)}.zip",
-                  "seed": config.get("seed"), "git_commit": config.get("git_commit")}  # fmt: skip
-    extra: dict[str, Any] = {"algo": args.algo, "env": args.env, "env_kwargs": env_kwargs, **source}
-    vec_normalize = _vec_normalize_file(run_dir, args.env)
-    path = export_onnx(model, args.output, agent=args.agent, vec_normalize=vec_normalize, metadata=extra)
-    what = f"agent {args.agent!r}'s actor" if args.agent else f"the actors of {model.agent_ids}"
-    normalized = f", observation normalization of {vec_normalize} baked in" if vec_normalize else ""
-    print(f"Wrote {path} ({path.stat().st_size / 1e3:.1f} kB): {what}{normalized}")
-    return path
-
+from pemaddpg_zoo.export import main
 
 if __name__ == "__main__":
     main()

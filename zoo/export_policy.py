@@ -1,91 +1,10 @@
-"""
-Write a run's model as a small policy-only zip: the networks, without the optimizers' state or any buffer,
-for committing a trained model and evaluating it without training.
+"""Write a run's model as a small policy-only zip: the networks, without the optimizers' state or any buffer, for
+committing a trained model and evaluating it without training.
 
-Usage::
-
-    python zoo/export_policy.py --algo pemaddpg --env urban_inspection_v1 -f logs --exp-id 1 -o results/pemaddpg.zip
-    python zoo/evaluate.py --model results/pemaddpg.zip -n 100          # algo, env and env settings from the zip
-
-The zip is SB3's format (``model.save``) less the optimizers' ``.pth`` entries, plus ``zoo_policy_only.json``
-(algo, env, env kwargs, the run it came from). SB3's ``load`` refuses it (it expects the optimizers' state);
-``zoo_utils.load_model_file`` (used by ``evaluate.py``) loads it: same actions as the full model, no training.
-Like every model zip it is a pickle: load only files you trust.
+Entry script of :mod:`pemaddpg_zoo.export_policy` (``python zoo/export_policy.py --help``).
 """
 
-from __future__ import annotations
-
-import argparse
-import json
-import zipfile
-from pathlib import Path
-from typing import Any
-
-import yaml
-
-import zoo_utils
-from zoo_utils import POLICY_ONLY_ENTRY, env_name, find_run_dir, get_algo
-
-
-def export_policy(model: Any, path: str | Path, info: dict[str, Any]) -> Path:
-    """
-    Write ``model`` as a policy-only zip.
-
-    :param model: a trained SB3 model
-    :param path: the zip to write (``.zip`` added when missing)
-    :param info: recorded in the zip (``algo``, ``env``, ``env_kwargs``, where it came from)
-    :return: the zip written
-    """
-    path = Path(path)
-    path = path if path.suffix == ".zip" else path.with_name(path.name + ".zip")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    full = path.with_name(path.name + ".full")
-    model.save(full)  # SB3 writes ``full`` exactly (it has a suffix)
-    state_dicts, _ = model._get_torch_save_params()
-    dropped = {f"{name}.pth" for name in state_dicts if "optimizer" in name}
-    try:
-        with zipfile.ZipFile(full) as source, zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as target:
-            for item in source.infolist():
-                if item.filename not in dropped:
-                    target.writestr(item, source.read(item.filename))
-            target.writestr(POLICY_ONLY_ENTRY, json.dumps({**info, "dropped": sorted(dropped)}, indent=2))
-    finally:
-        full.unlink(missing_ok=True)
-    return path
-
-
-def main(argv: list[str] | None = None) -> Path:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(zoo_utils.ALGOS)}")
-    parser.add_argument("--env", type=str, default="urban_inspection_v1", help="env id (as trained)")
-    parser.add_argument("-f", "--folder", type=str, default="logs", help="the log folder of train.py")
-    parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
-    parser.add_argument("--run-dir", type=str, default=None, help="the run folder itself (instead of -f/--exp-id)")
-    parser.add_argument("--load-best", action="store_true", help="export best_model.zip instead of the final model")
-    parser.add_argument("-o", "--output", type=str, required=True, help="the policy-only zip to write")
-    parser.add_argument("--label", type=str, default="", help="recorded in the zip, e.g. 'best of 3 seeds'")
-    args = parser.parse_args(argv)
-    get_algo(args.algo)
-    run_dir = Path(args.run_dir) if args.run_dir else find_run_dir(args.folder, args.algo, args.env, args.exp_id)
-    config_path = run_dir / "config.yml"
-    config = yaml.safe_load(config_path.read_text()) if config_path.is_file() else {}
-    model = zoo_utils.load_model(run_dir, args.algo, args.env, best=args.load_best, device="cpu")
-    info = {
-        "algo": args.algo,
-        "env": args.env,
-        "env_kwargs": config.get("env_kwargs") or {},
-        "run_dir": str(run_dir),
-        "model": "best_model.zip" if args.load_best else f"{env_name(args.env)}.zip",
-        "num_timesteps": int(model.num_timesteps),
-        "seed": config.get("seed"),
-        "git_commit": config.get("git_commit"),
-        "label": args.label,
-    }
-    path = export_policy(model, args.output, info)
-    full_size = (run_dir / info["model"]).stat().st_size
-    print(f"Wrote {path} ({path.stat().st_size / 1e6:.2f} MB; the full model {full_size / 1e6:.2f} MB)")
-    return path
-
+from pemaddpg_zoo.export_policy import main
 
 if __name__ == "__main__":
     main()

@@ -12,14 +12,11 @@ from __future__ import annotations
 
 import argparse
 import collections
-import sys
-from pathlib import Path
 
 import numpy as np
 import torch as th
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[3] / "zoo"))
-import zoo_utils
+from pemaddpg_zoo import zoo_utils
 from sb3_pemaddpg import MADDPG, PEMADDPG
 from sb3_pemaddpg.env_adapter import ParallelEnvToGymEnv
 from urban_uav import urban_inspection_v1

@@ -2,12 +2,11 @@
 import json, sys, time, os
 import numpy as np, torch as th
 th.set_num_threads(1)
-sys.path.insert(0, "zoo")
 from stable_baselines3.common.callbacks import BaseCallback
 from urban_uav import urban_inspection_v1, ScriptedPlanner
 from sb3_pemaddpg import PEMADDPG, MADDPG
 from sb3_pemaddpg.checkpoints import ResumableCheckpointCallback
-import zoo_utils
+from pemaddpg_zoo import zoo_utils
 
 algo_name, seed, steps = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 algo = {"pemaddpg": PEMADDPG, "maddpg": MADDPG}[algo_name]

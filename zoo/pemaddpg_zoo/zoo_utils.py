@@ -52,7 +52,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
-from report import END_COUNT_KEYS, SUCCESS_ONLY, end_counts
+from pemaddpg_zoo.report import END_COUNT_KEYS, SUCCESS_ONLY, end_counts
 from sb3_pemaddpg import MADDPG, PEMADDPG, ParallelEnvToGymEnv, make_stacked_vec_env
 from sb3_pemaddpg.common.agents_as_envs import AgentsVecEnv, make_agents_vec_env
 from sb3_pemaddpg.mappo import MAPPO

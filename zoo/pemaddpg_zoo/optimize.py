@@ -41,8 +41,9 @@ from optuna.trial import FrozenTrial, TrialState
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
-import hyperparams_opt
-from zoo_utils import MetricsEvalCallback, command_line, redact_credentials, set_num_threads
+from pemaddpg_zoo import hyperparams_opt, zoo_utils
+from pemaddpg_zoo.hyperparams import check_hyperparams, create_model, parse_kwargs, resolve_hyperparams
+from pemaddpg_zoo.zoo_utils import MetricsEvalCallback, command_line, redact_credentials, set_num_threads
 
 SAMPLERS = ("tpe", "random", "qmc", "grid")
 PRUNERS = ("median", "halving", "none")
@@ -678,9 +679,8 @@ class ZooTask:
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> ZooTask:
         """Resolve ``--algo --env -n -params --env-kwargs -conf --n-envs --device`` as ``train.py`` does."""
-        import train
 
-        hyperparams, source = train.resolve_hyperparams(args.algo, args.env, args.conf_file, args.hyperparams,
+        hyperparams, source = resolve_hyperparams(args.algo, args.env, args.conf_file, args.hyperparams,
                                                         args.env_kwargs)  # fmt: skip
         if args.n_envs is not None:
             hyperparams["n_envs"] = args.n_envs
@@ -689,27 +689,22 @@ class ZooTask:
             raise ValueError(f"No n_timesteps in {source}; pass -n.")
         if "policy_kwargs" in hyperparams:
             # Sampled network settings are merged into the YAML's, so they must be a dict here.
-            hyperparams["policy_kwargs"] = train.parse_kwargs("policy_kwargs", hyperparams["policy_kwargs"])
+            hyperparams["policy_kwargs"] = parse_kwargs("policy_kwargs", hyperparams["policy_kwargs"])
         return cls(args.algo, args.env, hyperparams, n_timesteps, int(hyperparams.get("n_envs", 1)), args.device)
 
     def check(self, hyperparams: dict[str, Any], source: str) -> None:
-        """Fail now, not in every trial, on keys the algo does not take (``train.check_hyperparams``)."""
-        import train
-
-        train.check_hyperparams(self.algo, {k: v for k, v in hyperparams.items() if k != "policy_kwargs"}, source)
+        """Fail now, not in every trial, on keys the algo does not take (``check_hyperparams``)."""
+        check_hyperparams(self.algo, {k: v for k, v in hyperparams.items() if k != "policy_kwargs"}, source)
 
     def builder(self) -> ModelBuilder:
-        """``(hyperparams, seed) -> TrialModel`` through ``train.create_model`` and the zoo's envs."""
-        import train
-        import zoo_utils
-
+        """``(hyperparams, seed) -> TrialModel`` through ``create_model`` and the zoo's envs."""
         spec = zoo_utils.get_algo(self.algo)
         env_fn = zoo_utils.make_env_fn(self.env_id, self.base.get("env_kwargs") or {})
 
         def build(hyperparams: dict[str, Any], seed: int | None) -> TrialModel:
             env = zoo_utils.make_vec_env_for(spec, env_fn, self.n_envs, seed=seed)
             eval_env = zoo_utils.make_vec_env_for(spec, env_fn, 1, seed=zoo_utils.VALIDATION_SEED)
-            model = train.create_model(self.algo, env, hyperparams, seed, self.device, None, verbose=0)
+            model = create_model(self.algo, env, hyperparams, seed, self.device, None, verbose=0)
             return TrialModel(model, eval_env, zoo_utils.agents_per_step(spec, env))
 
         return build
@@ -791,10 +786,9 @@ def load_trial_hyperparams(args: argparse.Namespace, base: dict[str, Any]) -> di
     :param base: the resolved hyperparameters (``policy_kwargs`` a dict or the YAML's string)
     :return: the trial's hyperparameters
     """
-    import train
 
     if "policy_kwargs" in base:
-        base = {**base, "policy_kwargs": train.parse_kwargs("policy_kwargs", base["policy_kwargs"])}
+        base = {**base, "policy_kwargs": parse_kwargs("policy_kwargs", base["policy_kwargs"])}
     if args.study_name is None:
         raise ValueError("--trial-id needs --study-name (and --storage if the study is not in the log folder).")
     study = optuna.load_study(study_name=args.study_name, storage=storage_url(args.storage, args.log_folder))

@@ -1,0 +1,85 @@
+"""The packages' shape: no import cycle, and every zoo entry script runs."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = {"sb3_pemaddpg": ROOT / "sb3_pemaddpg", "urban_uav": ROOT / "envs" / "urban_uav",
+            "pemaddpg_zoo": ROOT / "zoo" / "pemaddpg_zoo"}  # fmt: skip
+SCRIPTS = sorted((ROOT / "zoo").glob("*.py"))
+
+
+def module_name(package: str, path: Path) -> str:
+    parts = path.relative_to(PACKAGES[package]).with_suffix("").parts
+    return ".".join((package, *parts[:-1])) if parts[-1] == "__init__" else ".".join((package, *parts))
+
+
+def first_party_imports(modules: dict[str, Path]) -> dict[str, set[str]]:
+    """Each module -> the first-party modules it imports (at any depth of its code, ``TYPE_CHECKING`` aside)."""
+    graph = {}
+    for name, path in modules.items():
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):  # drop `if TYPE_CHECKING:` blocks: they never run
+            if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
+                node.body = []
+        imported = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                imported |= {alias.name for alias in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                imported.add(node.module)
+                imported |= {f"{node.module}.{alias.name}" for alias in node.names}
+        graph[name] = {m for m in imported if m in modules and m != name}
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+
+    def visit(node: str, path: list[str]) -> list[str] | None:
+        state[node] = 1
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == 1:
+                return [*path[path.index(nxt):], nxt] if nxt in path else [*path, nxt]
+            if nxt not in state and (cycle := visit(nxt, [*path, nxt])):
+                return cycle
+        state[node] = 2
+        return None
+
+    for start in sorted(graph):
+        if start not in state and (cycle := visit(start, [start])):
+            return cycle
+    return None
+
+
+def test_find_cycle_finds_one():
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b"}, "b": set(), "c": {"a", "b"}}) is None
+
+
+def test_no_module_imports_a_module_that_imports_it():
+    modules = {module_name(pkg, path): path for pkg, root in PACKAGES.items() for path in root.rglob("*.py")}
+    graph = first_party_imports(modules)
+    # A package's __init__ that re-exports its modules is imported by them only as the parent package.
+    graph = {name: {m for m in deps if not name.startswith(m + ".")} for name, deps in graph.items()}
+    assert "pemaddpg_zoo.optimize" in graph["pemaddpg_zoo.train"]
+    assert find_cycle(graph) is None, find_cycle(graph)
+
+
+def test_the_scripts_are_entry_points_only():
+    for script in SCRIPTS:
+        tree = ast.parse(script.read_text())
+        code = [node for node in tree.body if not isinstance(node, (ast.Expr, ast.Import, ast.ImportFrom, ast.If))]
+        assert not code, f"{script.name} holds code; put it in pemaddpg_zoo.{script.stem}"
+
+
+@pytest.mark.parametrize("script", SCRIPTS, ids=[s.name for s in SCRIPTS])
+def test_every_zoo_script_prints_its_help(script):
+    result = subprocess.run([sys.executable, str(script), "--help"], capture_output=True, text=True, cwd=ROOT,
+                            timeout=300)  # fmt: skip
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.startswith("usage:") and f"{script.name}" in result.stdout.splitlines()[0]

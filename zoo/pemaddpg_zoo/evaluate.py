@@ -1,0 +1,190 @@
+"""
+Evaluate a trained run (or the scripted planner) on the fixed evaluation seeds, rl-zoo's ``enjoy`` for the
+paper's metrics.
+
+Usage::
+
+    python zoo/evaluate.py --algo pemaddpg --env urban_inspection_v0 -f logs            # latest run, 100 episodes
+    python zoo/evaluate.py --algo pemaddpg -f logs --exp-id 2 --load-best --render 3 --gif
+    python zoo/evaluate.py --algo scripted --env urban_inspection_v0 -f logs
+    python zoo/evaluate.py --algo pemaddpg --env urban_inspection_v1 -f logs --paired-with planner
+    python zoo/evaluate.py --model results/pemaddpg.zip          # a policy-only zip of zoo/export_policy.py
+    python zoo/evaluate.py --onnx results/pemaddpg.onnx          # the joint ONNX file of zoo/export.py, no torch model
+
+Every algorithm plays the same episodes: episode ``k`` resets a fresh env with ``zoo_utils.EVAL_SEEDS[k]``,
+and actions are deterministic. The env settings are the run's (its ``config.yml``), with ``--env-kwargs``
+merged over them. Writes ``eval_metrics.json`` ({"aggregate", "episodes", "algo", "env", "n_episodes", ...};
+NaN written as null) and ``eval_episodes.csv`` to the output dir, and PNG/GIF trajectories with ``--render``.
+The summary shows the end causes and BVR beside OAR; ``--paired-with planner`` also flies the scripted
+planner on the same seeds and compares FT, FD and EP on the seeds where both succeeded (``"paired"`` in
+``eval_metrics.json``). The model ``.zip`` is a pickle: evaluate only runs you trust.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from pemaddpg_zoo import zoo_utils
+from pemaddpg_zoo.hyperparams import StoreDict
+from pemaddpg_zoo.report import paired_differences
+from pemaddpg_zoo.zoo_utils import EVAL_SEEDS, aggregate, env_name, find_run_dir, format_metrics, get_algo, make_env_fn
+
+SCRIPTED = "scripted"
+#: ``--paired-with`` references: name -> how to build it from the env factory.
+PAIRED_REFERENCES = {"planner": zoo_utils.scripted_planner}
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {key: _json_safe(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [_json_safe(item) for item in value]
+    return value
+
+
+def evaluate(args: argparse.Namespace) -> dict[str, Any]:
+    """
+    Play ``args.n_episodes`` evaluation episodes and write the results.
+
+    :param args: the parsed command line (:func:`parse_args`)
+    :return: the contents of ``eval_metrics.json`` plus ``output_dir``
+    """
+    zoo_utils.set_num_threads(args.num_threads)
+    if not 1 <= args.n_episodes <= len(EVAL_SEEDS):
+        raise ValueError(f"-n must be in [1, {len(EVAL_SEEDS)}] (the fixed evaluation seeds), got {args.n_episodes}.")
+    env_kwargs = dict(args.env_kwargs or {})
+    run_dir, model_file = None, None
+    if args.onnx and args.model:
+        raise ValueError("Give --onnx or --model, not both.")
+    if args.onnx:
+        # The exported actors on ONNX Runtime; zoo/export.py recorded the algo, task and settings in the file.
+        from sb3_pemaddpg.deploy.onnx_policy import OnnxPolicy
+
+        agent, spec, model_file = OnnxPolicy(args.onnx), None, Path(args.onnx)
+        if not agent.is_joint:
+            raise ValueError(
+                f"{args.onnx} holds agent {agent.agent!r}'s actor alone; evaluation flies every agent: export the "
+                "joint file (zoo/export.py without --agent)."
+            )
+        info = agent.metadata.get("extra") or {}
+        args.algo, args.env = info.get("algo", args.algo), info.get("env", args.env)
+        env_kwargs = {**(info.get("env_kwargs") or {}), **env_kwargs}
+        env_fn = make_env_fn(args.env, env_kwargs)
+        check_env = env_fn()
+        env_agents = list(check_env.possible_agents)
+        check_env.close()
+        if env_agents != agent.agent_ids:
+            raise ValueError(f"{args.onnx} was exported for agents {agent.agent_ids}; {args.env} has {env_agents}.")
+        output_dir = Path(args.output_dir or model_file.with_suffix(""))
+    elif args.model:
+        info = zoo_utils.read_policy_only_info(args.model) or {}
+        # A policy-only zip knows its algo, task and settings; the flags name them for a plain SB3 zip.
+        args.algo, args.env = info.get("algo", args.algo), info.get("env", args.env)
+        env_kwargs = {**info.get("env_kwargs", {}), **env_kwargs}
+        env_fn = make_env_fn(args.env, env_kwargs)
+        spec = get_algo(args.algo)
+        agent = zoo_utils.load_model_file(args.model, args.algo, device=args.device)
+        model_file = Path(args.model)
+        output_dir = Path(args.output_dir or model_file.with_suffix(""))
+    elif args.algo == SCRIPTED:
+        env_fn = make_env_fn(args.env, env_kwargs)
+        agent, spec = zoo_utils.scripted_planner(env_fn), None
+        output_dir = Path(args.output_dir or Path(args.folder) / SCRIPTED / f"{env_name(args.env)}_eval")
+    else:
+        spec = get_algo(args.algo)
+        run_dir = Path(args.run_dir) if args.run_dir else find_run_dir(args.folder, args.algo, args.env, args.exp_id)
+        config_path = run_dir / "config.yml"
+        if config_path.is_file():
+            # The task the run trained on, unless told otherwise.
+            env_kwargs = {**(yaml.safe_load(config_path.read_text()).get("env_kwargs") or {}), **env_kwargs}
+        env_fn = make_env_fn(args.env, env_kwargs)
+        agent = zoo_utils.load_model(run_dir, args.algo, args.env, best=args.load_best, device=args.device)
+        output_dir = Path(args.output_dir or run_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+
+    def render(index: int, record: dict[str, Any], history: Any) -> None:
+        if index >= args.render or history is None:
+            return
+        from urban_uav.render import save_trajectory_gif, save_trajectory_png
+
+        stem = output_dir / f"episode_{index:03d}_seed_{record['seed']}"
+        save_trajectory_png(history, stem.with_suffix(".png"))
+        if args.gif:
+            save_trajectory_gif(history, stem.with_suffix(".gif"))
+
+    model_name = None
+    if model_file is not None:
+        model_name = str(model_file)
+    elif run_dir is not None:
+        model_name = "best_model.zip" if args.load_best else f"{env_name(args.env)}.zip"
+    seeds = EVAL_SEEDS[: args.n_episodes]
+    records = zoo_utils.play_episodes(agent, env_fn, seeds, spec=spec, on_episode_end=render)
+    agg = aggregate(records)
+    paired = None
+    if args.paired_with:
+        reference = zoo_utils.play_episodes(PAIRED_REFERENCES[args.paired_with](env_fn), env_fn, seeds)
+        paired = {"reference": args.paired_with, "reference_aggregate": aggregate(reference),
+                  **paired_differences(records, reference)}  # fmt: skip
+    result = {
+        "aggregate": agg,
+        "episodes": records,
+        "algo": args.algo,
+        "env": args.env,
+        "n_episodes": len(records),
+        "env_kwargs": env_kwargs,
+        "run_dir": None if run_dir is None else str(run_dir),
+        "model": model_name,
+        "seeds": [r["seed"] for r in records],
+        "paired": paired,
+    }
+    (output_dir / "eval_metrics.json").write_text(json.dumps(_json_safe(result), indent=2) + "\n")
+    with open(output_dir / "eval_episodes.csv", "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(records[0]))
+        writer.writeheader()
+        writer.writerows(records)
+    source = str(model_file or run_dir or "scripted planner")
+    print(f"{args.algo} on {args.env} ({source}), evaluation seeds {EVAL_SEEDS[0]}...: {format_metrics(agg)}")
+    if paired is not None:
+        print(zoo_utils.format_paired(paired, f"the {args.paired_with}"))
+    print(f"Wrote {output_dir / 'eval_metrics.json'} and eval_episodes.csv")
+    return {**result, "output_dir": output_dir}
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(zoo_utils.ALGOS)} or scripted")
+    parser.add_argument("--env", type=str, default="urban_inspection_v0", help="env id (as trained)")
+    parser.add_argument("-f", "--folder", type=str, default="logs", help="the log folder of train.py")
+    parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
+    parser.add_argument("--run-dir", type=str, default=None, help="the run folder itself (instead of -f/--exp-id)")
+    parser.add_argument("--model", type=str, default=None,
+                        help="a model .zip itself, e.g. a policy-only zip of zoo/export_policy.py (its algo, env and "
+                             "env settings are recorded in it); default output dir: the zip's name without .zip")
+    parser.add_argument("--onnx", type=str, default=None,
+                        help="a joint .onnx file of zoo/export.py, flown on ONNX Runtime without a torch model (its "
+                             "algo, env and env settings are recorded in it); default output dir: its name, no .onnx")
+    parser.add_argument("--paired-with", type=str, default="", choices=["", *PAIRED_REFERENCES],
+                        help="also fly this reference on the same seeds and compare FT, FD, EP where both succeed")
+    parser.add_argument("-n", "--n-episodes", type=int, default=100, help="episodes (the first N evaluation seeds)")
+    parser.add_argument("--env-kwargs", type=str, nargs="+", action=StoreDict, help="env settings over the run's")
+    parser.add_argument("--output-dir", type=str, default=None,
+                        help="default: the run folder (scripted: <folder>/scripted/<env>_eval)")
+    parser.add_argument("--render", type=int, default=0, help="write PNG trajectories of the first K episodes")
+    parser.add_argument("--gif", action="store_true", help="with --render: also a GIF of each")
+    zoo_utils.add_num_threads_argument(parser)
+    parser.add_argument("--load-best", action="store_true", help="load best_model.zip instead of the final model")
+    parser.add_argument("--device", type=str, default="auto", help="torch device")
+    return parser.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    return evaluate(parse_args(argv))

@@ -1,0 +1,593 @@
+"""
+Train any zoo algorithm on a PettingZoo parallel env, rl-baselines3-zoo style.
+
+Quick start (a few minutes on 2 cores)::
+
+    python zoo/train.py --algo pemaddpg --env urban_inspection_v0 -n 5000
+
+Hyperparameters come from ``hyperparams/<algo>.yml`` (the env id's entry, else ``default``), then
+``-params key:value`` overrides; ``--env-kwargs`` is merged key by key over the YAML's ``env_kwargs``.
+``-n`` counts environment steps for every algorithm (the agents-as-envs algorithms ``ddpg`` and ``mappo``
+make ``n_agents`` SB3 timesteps of each). The run folder layout is described in ``zoo/zoo_utils.py``.
+
+From Python: :func:`resolve_hyperparams` -> :func:`create_model` builds a model from resolved
+hyperparameters, :func:`train` runs a whole training from parsed arguments (see :func:`parse_args`).
+
+Ctrl-C (SIGINT, to the process or its whole group) saves the model and exits with status 130; the
+``SubprocVecEnv`` workers ignore it and are shut down by this process. ``-i`` reads the run's
+``config.yml`` with a safe YAML loader, and its ``dict(...)`` strings (as those of the hyperparameter files
+and of ``-params``) are read as literals, never run as code; the model ``.zip`` and ``replay_buffer.pkl``
+themselves are pickles, so resume only from run folders you trust.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, ProgressBarCallback
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+from pemaddpg_zoo import optimize, zoo_utils
+from pemaddpg_zoo.hyperparams import REPO_ROOT, StoreDict, create_model, literal_repr, resolve_hyperparams
+from pemaddpg_zoo.interrupts import EXIT_INTERRUPTED, stop_on_sigterm
+from pemaddpg_zoo.zoo_utils import (
+    MAX_TRAIN_SEED,
+    VALIDATION_SEED,
+    AlgoSpec,
+    EpisodeLogCallback,
+    MetricsEvalCallback,
+    agents_per_step,
+    env_name,
+    get_algo,
+    get_env_factory,
+    make_env_fn,
+    make_vec_env_for,
+)
+
+#: The run folder's checkpoints (``--checkpoint-freq``), read by ``--resume`` and ``compare.py``.
+CHECKPOINT_DIR = "checkpoints"
+DEFAULT_CHECKPOINT_FREQ = 10_000
+VERSIONED_PACKAGES = ("sb3-pemaddpg", "stable_baselines3", "rl_zoo3", "torch", "numpy", "gymnasium", "pettingzoo",
+                      "supersuit")  # fmt: skip
+
+
+# ------------------------------------------------------------------------------------------ run files
+def package_versions() -> dict[str, str]:
+    versions = {"python": platform.python_version()}
+    for name in VERSIONED_PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+def git_commit() -> dict[str, Any]:
+    """The repository's commit and whether the working tree had changes (``None`` outside git)."""
+    def git(*args: str) -> str | None:
+        try:
+            out = subprocess.run(["git", *args], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return out.stdout.strip() if out.returncode == 0 else None
+
+    status = git("status", "--porcelain", "--untracked-files=no")
+    return {"git_commit": git("rev-parse", "HEAD"), "git_dirty": None if status is None else bool(status)}
+
+
+def _yaml_safe(value: Any) -> Any:
+    """Values as YAML can write them: containers recursively, other objects as their repr."""
+    if isinstance(value, dict):
+        return {str(key): _yaml_safe(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_yaml_safe(item) for item in value]
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, np.generic):
+        return value.item()
+    return repr(value)
+
+
+def recorded_hyperparams(hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """The hyperparameters as ``config.yml`` keeps them: kwargs dicts as :func:`literal_repr` strings, so that
+    ``-i`` reads them back with :func:`literal_value` (classes included)."""
+    out = dict(hyperparams)
+    for key in ("policy_kwargs", "replay_buffer_kwargs"):
+        if isinstance(out.get(key), dict):
+            out[key] = literal_repr(out[key])
+    return out
+
+
+def _read_config(path: Path) -> dict[str, Any]:
+    """A run's ``config.yml`` (safe YAML: no Python objects)."""
+    try:
+        config = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        raise ValueError(f"{path} is not valid YAML ({error}).") from None
+    if not isinstance(config, dict) or not isinstance(config.get("hyperparams", {}), dict):
+        raise ValueError(f"{path} is not a zoo run's config.yml (a mapping with 'hyperparams').")
+    return config
+
+
+def _defer_sigint() -> Callable[[], None]:
+    """Ignore further Ctrl-C and SIGTERM (a second one must not cut the model's save short); returns the undo."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    previous = {signum: signal.signal(signum, signal.SIG_IGN) for signum in (signal.SIGINT, signal.SIGTERM)}
+    return lambda: [signal.signal(signum, handler) for signum, handler in previous.items()] and None
+
+
+def _copy_previous_episodes(previous_dir: Path, run_dir: Path, up_to_timesteps: int) -> tuple[int, float]:
+    """Start a run's ``episodes.csv`` with the rows of ``previous_dir``'s up to the step counter (a run trained
+    on with ``-i``, or a run resumed in its own folder); returns the episode count and wall time so far."""
+    rows = zoo_utils.keep_rows_up_to(previous_dir / "episodes.csv", run_dir / "episodes.csv", up_to_timesteps,
+                                     zoo_utils.EPISODE_COLUMNS)  # fmt: skip
+    return len(rows), float(rows[-1]["wall_time_s"]) if rows else 0.0
+
+
+def _resume_target(resume: str, log_folder: str, algo: str, env_id: str) -> tuple[Path, Path]:
+    """
+    The run folder and checkpoint that ``--resume`` names: a run folder (its latest checkpoint), a checkpoint
+    folder inside one, or an exp id of ``-f``/``--algo``/``--env``.
+    """
+    from sb3_pemaddpg.common.checkpoints import PROGRESS_FILE, list_checkpoints
+
+    path = zoo_utils.find_run_dir(log_folder, algo, env_id, int(resume)) if resume.isdigit() else Path(resume)
+    if (path / PROGRESS_FILE).is_file():
+        return path.parent.parent, path
+    found = list_checkpoints(path / CHECKPOINT_DIR)
+    if not (path / "config.yml").is_file() or not found:
+        raise FileNotFoundError(
+            f"--resume {resume!r}: {path} is not a run folder with checkpoints ({CHECKPOINT_DIR}/checkpoint_*, written "
+            "with --checkpoint-freq) nor one of its checkpoints."
+        )
+    if (path / "training_complete.json").is_file():
+        raise ValueError(f"--resume {resume!r}: {path} finished its training; train on with -i and -n.")
+    return path, found[-1]
+
+
+def _move_monitor_files(run_dir: Path, steps: int) -> None:
+    """Keep a resumed run's Monitor files beside the new ones (SB3's Monitor truncates its file):
+    ``0.monitor.csv`` -> ``0.before_<steps>.monitor.csv``, which SB3's ``load_results`` reads with the rest."""
+    for path in run_dir.glob("*.monitor.csv"):
+        stem = path.name[: -len(".monitor.csv")]
+        if ".before_" not in stem:
+            path.rename(run_dir / f"{stem}.before_{steps}.monitor.csv")
+
+
+def _warm_start(model: BaseAlgorithm, demonstrator: Any, args: argparse.Namespace, spec: AlgoSpec, env_fn: Callable,
+                n_envs: int, seed: int) -> dict[str, Any]:  # fmt: skip
+    """
+    ``model.warm_start`` from the ``--warm-start`` demonstrator, recorded in its own env copies (no Monitor:
+    the training's files hold its own episodes only); returns what ``config.yml`` records.
+    """
+    from sb3_pemaddpg.common.demonstrations import collect_demonstrations
+
+    demo_env = make_vec_env_for(spec, env_fn, n_envs, seed=seed)
+    try:
+        demonstrations = collect_demonstrations(demo_env, demonstrator, args.demo_transitions, seed=seed)
+    finally:
+        demo_env.close()
+    settings = dict(n_transitions=args.demo_transitions, bc_steps=args.bc_steps,
+                    critic_warmup_steps=args.critic_warmup_steps, anchor_alpha=args.anchor_alpha,
+                    anchor_decay_steps=args.anchor_decay_steps, copy_to_replay=not args.no_demo_copy,
+                    query_demonstrator=args.query_demonstrator)  # fmt: skip
+    start = time.perf_counter()
+    model.warm_start(demonstrations, anchor_demonstrator=demonstrator if args.query_demonstrator else None,
+                     **{k: v for k, v in settings.items() if k not in ("n_transitions", "query_demonstrator")})
+    if args.verbose > 0:
+        print(f"Warm start from the {args.warm_start} ({args.demo_transitions} transitions) in "
+              f"{time.perf_counter() - start:.1f} s")  # fmt: skip
+    # The demonstrations' env steps are not in the step counter (-n counts the learner's own steps).
+    return {"demonstrator": args.warm_start, "seed": seed, **settings}
+
+
+def _check_warm_start(args: argparse.Namespace, spec: AlgoSpec) -> None:
+    if not args.warm_start:
+        return
+    if not hasattr(spec.cls, "warm_start"):
+        able = sorted(name for name, entry in zoo_utils.ALGOS.items() if hasattr(entry.cls, "warm_start"))
+        raise ValueError(f"--warm-start: {args.algo} ({spec.cls.__name__}) cannot warm-start; use one of {able}.")
+    if args.trained_agent or args.resume:
+        raise ValueError("--warm-start starts a new training: it cannot go with -i or --resume.")
+    if args.demo_transitions < 1:
+        raise ValueError(f"--demo-transitions must be >= 1, got {args.demo_transitions}.")
+
+
+def _reattach_demonstrator(model: BaseAlgorithm, config: dict[str, Any] | None, env_fn: Callable) -> None:
+    """A resumed model warm-started with ``--query-demonstrator`` gets its demonstrator back (it is not saved)."""
+    if not getattr(model, "query_demonstrator", False) or model.anchor_demonstrator is not None:
+        return
+    name = ((config or {}).get("warm_start") or {}).get("demonstrator")
+    if name not in zoo_utils.DEMONSTRATORS:
+        raise ValueError(
+            "The model queries a demonstrator in its anchor (--query-demonstrator), and its run's config.yml names "
+            f"none this zoo knows ({name!r}; known: {sorted(zoo_utils.DEMONSTRATORS)})."
+        )
+    model.anchor_demonstrator = zoo_utils.DEMONSTRATORS[name](env_fn)
+
+
+def _checkpoint_freq(args: argparse.Namespace, model_cls: type) -> int:
+    """``--checkpoint-freq`` in env steps (0: off); on-policy algorithms (no replay buffer) have none."""
+    resumable = hasattr(model_cls, "save_replay_buffer")
+    if args.checkpoint_freq is None:
+        return DEFAULT_CHECKPOINT_FREQ if resumable else 0
+    if args.checkpoint_freq > 0 and not resumable:
+        raise ValueError(
+            f"--checkpoint-freq: {model_cls.__name__} has no replay buffer to checkpoint (off-policy algorithms only); "
+            "use --save-freq for model snapshots."
+        )
+    return max(args.checkpoint_freq, 0)
+
+
+# -------------------------------------------------------------------------------------------- training
+@dataclass
+class TrainResult:
+    """
+    :param run_dir: the run folder
+    :param model: the trained model (its envs closed)
+    :param completed: training ran to its end (``training_complete.json`` written), else interrupted
+    :param metrics: the last evaluation's aggregate (``None`` when interrupted)
+    """
+
+    run_dir: Path
+    model: BaseAlgorithm
+    completed: bool
+    metrics: dict[str, float] | None
+
+    @property
+    def exit_status(self) -> int:
+        """The command's exit status: 0, or :data:`EXIT_INTERRUPTED` after Ctrl-C."""
+        return 0 if self.completed else EXIT_INTERRUPTED
+
+
+def _seed(args: argparse.Namespace, n_envs: int) -> int:
+    if args.seed < 0:
+        return int(np.random.randint(0, MAX_TRAIN_SEED - n_envs))
+    if args.seed + n_envs > MAX_TRAIN_SEED:
+        raise ValueError(
+            f"--seed {args.seed}: training seeds (seed + env copy) must stay below {MAX_TRAIN_SEED}, apart from the "
+            f"validation ({VALIDATION_SEED}...) and evaluation ({zoo_utils.EVAL_SEEDS[0]}...) seeds."
+        )
+    return args.seed
+
+
+def train(args: argparse.Namespace) -> TrainResult:
+    """
+    Run one training and write its run folder; with ``args.resume``, continue an unfinished run in its own
+    folder from its latest checkpoint.
+
+    :param args: the parsed command line (:func:`parse_args`)
+    :return: the run folder, model, whether it completed, and the last evaluation's metrics
+    """
+    resume_dir, checkpoint, previous_config = None, None, None
+    if args.resume:
+        if args.trained_agent or args.hyperparams or args.env_kwargs or args.trial_id is not None:
+            raise ValueError("--resume continues a run with its own settings: drop -i, -params, --env-kwargs, "
+                             "--trial-id.")  # fmt: skip
+        resume_dir, checkpoint = _resume_target(args.resume, args.log_folder, args.algo, args.env)
+        previous_config = _read_config(resume_dir / "config.yml")
+        # The run's own algorithm, task, seed, budget and evaluations.
+        args.algo, args.env, args.seed = previous_config["algo"], previous_config["env"], previous_config["seed"]
+        args.n_envs = previous_config["hyperparams"].get("n_envs")
+        for key, value in previous_config.get("eval", {}).items():
+            if key in ("eval_freq", "eval_episodes", "n_eval_envs"):
+                setattr(args, key, value)
+        if args.checkpoint_freq is None:
+            args.checkpoint_freq = previous_config.get("checkpoint_freq")
+    spec: AlgoSpec = get_algo(args.algo)
+    get_env_factory(args.env)  # an unknown env id fails before anything is written
+    _check_warm_start(args, spec)
+    checkpoint_freq = _checkpoint_freq(args, spec.cls)
+    zoo_utils.set_num_threads(args.num_threads)
+
+    base, previous_dir, trained_agent_config = None, None, None
+    if previous_config is not None:
+        base = previous_config.get("hyperparams")
+    elif args.trained_agent:
+        if not (args.trained_agent.endswith(".zip") and os.path.isfile(args.trained_agent)):
+            raise FileNotFoundError(f"--trained-agent {args.trained_agent!r} must be an existing .zip model file.")
+        previous_dir = Path(args.trained_agent).parent
+        if (previous_dir / "config.yml").is_file():
+            # The trained agent's own settings (env kwargs included), so that it resumes on the same task.
+            trained_agent_config = _read_config(previous_dir / "config.yml")
+            base = trained_agent_config.get("hyperparams")
+    hyperparams, source = resolve_hyperparams(
+        args.algo, args.env, args.conf_file, args.hyperparams, args.env_kwargs, base=base
+    )
+    if args.trial_id is not None:
+        hyperparams = optimize.load_trial_hyperparams(args, hyperparams)
+        source += f" with trial {args.trial_id} of study {args.study_name!r}"
+    if args.n_envs is not None:
+        hyperparams["n_envs"] = args.n_envs
+    n_envs = int(hyperparams.get("n_envs", 1))
+    if previous_config is not None:
+        n_timesteps = int(previous_config["n_timesteps"])
+    else:
+        n_timesteps = args.n_timesteps if args.n_timesteps > 0 else int(hyperparams.get("n_timesteps", 0))
+    if n_timesteps <= 0:
+        raise ValueError(f"No n_timesteps in {source}; pass -n.")
+    seed = _seed(args, n_envs)
+    n_eval_envs = args.n_eval_envs or args.eval_episodes
+    if args.eval_freq > 0:
+        zoo_utils.validation_seeds(args.eval_episodes)  # a count the validation seeds cannot hold fails now
+    env_kwargs = hyperparams["env_kwargs"]
+    recorded = recorded_hyperparams(hyperparams)
+    env_fn = make_env_fn(args.env, env_kwargs)
+    zoo_utils.check_env(spec, env_fn)  # an unknown env kwarg or an unsupported space: no empty run folder
+    # Built now, so that a task without this demonstrator fails before the run folder is made.
+    demonstrator = zoo_utils.DEMONSTRATORS[args.warm_start](env_fn) if args.warm_start else None
+    if args.verbose > 0:
+        print(f"Hyperparameters from {source}:\n{yaml.safe_dump(_yaml_safe(recorded), sort_keys=True)}")
+
+    if resume_dir is not None:
+        from sb3_pemaddpg.common.checkpoints import PROGRESS_FILE
+
+        run_dir = resume_dir
+        _move_monitor_files(run_dir, json.loads((checkpoint / PROGRESS_FILE).read_text())["num_timesteps"])
+    else:
+        run_dir = zoo_utils.new_run_dir(args.log_folder, args.algo, args.env)
+    vec_env_cls = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}[args.vec_env]
+    env = make_vec_env_for(spec, env_fn, n_envs, seed=seed, vec_env_cls=vec_env_cls, monitor_dir=str(run_dir))
+    per_step = agents_per_step(spec, env)
+    if args.tensorboard_log is None:
+        tensorboard_log = None
+    else:
+        tensorboard_log = str(run_dir) if args.tensorboard_log == "" else os.path.join(args.tensorboard_log,
+                                                                                          env_name(args.env))
+
+    first_episode, wall_offset, budget, warm_start = 0, 0.0, n_timesteps * per_step, None
+    load_kwargs = dict(seed=seed, device=args.device, tensorboard_log=tensorboard_log, verbose=args.verbose)
+    if checkpoint is not None:
+        from sb3_pemaddpg.common.checkpoints import load_checkpoint
+
+        if args.verbose > 0:
+            print(f"Resuming {run_dir} from {checkpoint}")
+        model, budget = load_checkpoint(spec.cls, checkpoint, env, **load_kwargs)
+        _reattach_demonstrator(model, previous_config, env_fn)
+        first_episode, wall_offset = _copy_previous_episodes(run_dir, run_dir, model.num_timesteps // per_step)
+        zoo_utils.keep_rows_up_to(run_dir / "eval_metrics.csv", run_dir / "eval_metrics.csv",
+                                  model.num_timesteps // per_step, zoo_utils.EVAL_METRICS_COLUMNS)  # fmt: skip
+    elif args.trained_agent:
+        if args.verbose > 0:
+            print(f"Loading the trained agent {args.trained_agent}")
+        model = spec.cls.load(args.trained_agent, env=env, **load_kwargs)
+        _reattach_demonstrator(model, trained_agent_config, env_fn)
+        buffer_path = previous_dir / "replay_buffer.pkl"
+        if buffer_path.is_file() and hasattr(model, "load_replay_buffer"):
+            if args.verbose > 0:
+                print(f"Loading the replay buffer {buffer_path}")
+            model.load_replay_buffer(buffer_path)
+        first_episode, wall_offset = _copy_previous_episodes(previous_dir, run_dir, model.num_timesteps // per_step)
+    else:
+        model = create_model(args.algo, env, hyperparams, seed, args.device, tensorboard_log, args.verbose)
+        if demonstrator is not None:
+            warm_start = _warm_start(model, demonstrator, args, spec, env_fn, n_envs, seed)
+
+    if previous_config is not None:
+        config = previous_config
+        config.setdefault("resumes", []).append({
+            "checkpoint": checkpoint.name, "num_timesteps": model.num_timesteps // per_step, **git_commit(),
+            "command": zoo_utils.command_line(),
+        })  # fmt: skip
+    else:
+        config = {
+            "algo": args.algo,
+            "env": args.env,
+            "exp_id": int(run_dir.name.rsplit("_", 1)[1]),
+            "seed": seed,
+            "n_timesteps": n_timesteps,
+            "hyperparams": recorded,
+            "hyperparams_source": source,
+            "env_kwargs": env_kwargs,
+            "fixed_kwargs": spec.fixed_kwargs,
+            "env_kind": spec.env_kind,
+            "eval": {"eval_freq": args.eval_freq, "eval_episodes": args.eval_episodes, "n_eval_envs": n_eval_envs,
+                     "validation_seed": VALIDATION_SEED},
+            "warm_start": warm_start,
+            "checkpoint_freq": checkpoint_freq,
+            "trained_agent": args.trained_agent or None,
+            "initial_num_timesteps": model.num_timesteps // per_step,
+            "versions": package_versions(),
+            **git_commit(),
+            "command": zoo_utils.command_line(),
+        }
+    (run_dir / "config.yml").write_text(yaml.safe_dump(_yaml_safe(config), sort_keys=False))
+    if args.verbose > 0:
+        print(f"Log path: {run_dir}")
+
+    callbacks: list[BaseCallback] = [EpisodeLogCallback(run_dir / "episodes.csv", per_step, first_episode, wall_offset)]
+    eval_callback = None
+    if args.eval_freq > 0:
+        eval_env = make_vec_env_for(spec, env_fn, n_eval_envs, seed=VALIDATION_SEED)
+        eval_callback = MetricsEvalCallback(
+            eval_env, seed=VALIDATION_SEED, agents_per_step=per_step, n_eval_episodes=args.eval_episodes,
+            eval_freq=max(args.eval_freq // n_envs, 1), best_model_save_path=str(run_dir), log_path=str(run_dir),
+            deterministic=True, verbose=args.verbose,
+        )  # fmt: skip
+        if checkpoint is not None:
+            eval_callback.restore(model.num_timesteps // per_step)
+        callbacks.append(eval_callback)
+    checkpoint_callback = None
+    if checkpoint_freq > 0:
+        from sb3_pemaddpg.common.checkpoints import ResumableCheckpointCallback
+
+        checkpoint_callback = ResumableCheckpointCallback(checkpoint_freq * per_step, run_dir / CHECKPOINT_DIR,
+                                                          verbose=args.verbose)  # fmt: skip
+        callbacks.append(checkpoint_callback)
+    if args.save_freq > 0:
+        callbacks.append(CheckpointCallback(max(args.save_freq // n_envs, 1), str(run_dir), name_prefix="rl_model",
+                                            save_replay_buffer=args.save_replay_buffer, verbose=1))  # fmt: skip
+    if args.progress:
+        callbacks.append(ProgressBarCallback())
+
+    learn_kwargs: dict[str, Any] = {}
+    if args.log_interval > -1:
+        learn_kwargs["log_interval"] = args.log_interval
+    start_timesteps = model.num_timesteps
+    completed = False
+    allow_sigint = None
+    start = time.perf_counter()
+    try:
+        # A resumed run's budget is what its checkpoint has left; SB3 adds the steps done to it, so the
+        # schedules go on from where they were.
+        model.learn(budget, callback=callbacks, reset_num_timesteps=checkpoint is None and not args.trained_agent,
+                    tb_log_name=args.algo, **learn_kwargs)  # fmt: skip
+        completed = True
+    except KeyboardInterrupt:
+        allow_sigint = _defer_sigint()
+        print("Interrupted: saving the model (further Ctrl-C ignored until saved); training_complete.json is "
+              "not written.", flush=True)  # fmt: skip
+    finally:
+        wall_time = time.perf_counter() - start
+        for callback in callbacks:
+            if not isinstance(callback, CheckpointCallback):
+                callback.on_training_end()  # flush and close the CSV files, also after Ctrl-C
+        zoo_utils.close_vec_env(env)
+        zoo_utils.close_vec_env(eval_callback.eval_env if eval_callback else None)
+
+    # An explicit suffix: SB3 adds none to names with a dot (module:factory env ids).
+    model.save(run_dir / f"{env_name(args.env)}.zip")
+    if args.save_replay_buffer and hasattr(model, "save_replay_buffer"):
+        model.save_replay_buffer(run_dir / "replay_buffer.pkl")
+    if args.verbose > 0:
+        print(f"Saved the model to {run_dir / env_name(args.env)}.zip", flush=True)
+    if not completed:
+        if checkpoint_callback is not None and model.num_timesteps > start_timesteps:
+            from sb3_pemaddpg.common.checkpoints import save_checkpoint
+
+            # The stop is a checkpoint too: --resume loses none of the steps done.
+            path = save_checkpoint(model, run_dir / CHECKPOINT_DIR)
+            print(f"Checkpoint {path}: continue with python zoo/train.py --resume {run_dir}", flush=True)
+        if allow_sigint is not None:
+            allow_sigint()
+        return TrainResult(run_dir, model, False, None)
+
+    metrics = eval_callback.last_aggregate if eval_callback is not None else None
+    if metrics is None:
+        # No evaluation during training: a final one on the validation seeds, written like the others.
+        records = zoo_utils.play_episodes(model, env_fn, zoo_utils.validation_seeds(args.eval_episodes), spec=spec)
+        metrics = {"timesteps": model.num_timesteps // per_step, **zoo_utils.aggregate(records)}
+        writer = zoo_utils._CsvWriter(run_dir / "eval_metrics.csv", zoo_utils.EVAL_METRICS_COLUMNS)
+        writer.write(metrics)
+        writer.close()
+    steps = (model.num_timesteps - start_timesteps) // per_step
+    summary = {
+        "num_timesteps": model.num_timesteps // per_step,
+        # A resumed run's wall time includes the time to its checkpoint (a run trained on with -i: its own).
+        "wall_time_s": round(wall_time + (wall_offset if checkpoint is not None else 0.0), 3),
+        "steps_per_second": round(steps / max(wall_time, 1e-9), 3),
+        "algo": args.algo,
+        "env": args.env,
+        "seed": seed,
+    }
+    (run_dir / "training_complete.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(f"Trained {steps} env steps in {wall_time:.1f} s ({summary['steps_per_second']:.1f} steps/s).")
+    print(f"Evaluation at {int(metrics['timesteps'])} steps: {zoo_utils.format_metrics(metrics)}")
+    return TrainResult(run_dir, model, True, metrics)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The command line, rl-zoo's flag names and meanings."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(zoo_utils.ALGOS)}")
+    parser.add_argument("--env", type=str, default="urban_inspection_v0",
+                        help=f"one of {sorted(zoo_utils.ENVS)} or module:factory of a PettingZoo parallel env")
+    parser.add_argument("-tb", "--tensorboard-log", nargs="?", const="", default=None,
+                        help="TensorBoard events: in the run folder (no value) or under FOLDER/<env>/")
+    parser.add_argument("-i", "--trained-agent", type=str, default="",
+                        help="resume from this model .zip (step counter continues; its replay buffer is loaded). "
+                             "The model and buffer are pickles: load only files you trust")
+    parser.add_argument("-n", "--n-timesteps", type=int, default=-1,
+                        help="environment steps (further steps with -i); default: the YAML's n_timesteps")
+    zoo_utils.add_num_threads_argument(parser)
+    parser.add_argument("--log-interval", type=int, default=-1, help="log every N episodes/rollouts (-1: default)")
+    parser.add_argument("--eval-freq", type=int, default=10_000,
+                        help="evaluate every N environment steps (<= 0: only a final evaluation); eval_metrics.csv "
+                             "is the learning curve (MCR against environment steps)")
+    parser.add_argument("--eval-episodes", type=int, default=20,
+                        help="episodes per evaluation, one per validation seed (500000, 500001, ...: disjoint from "
+                             "the training and the final evaluation seeds)")
+    parser.add_argument("--n-eval-envs", type=int, default=None,
+                        help="env copies of the evaluations (default: one per episode, so episode i is validation "
+                             "seed i; fewer copies play several episodes of one seed's stream)")
+    parser.add_argument("--save-freq", type=int, default=-1,
+                        help="SB3 model snapshot (rl_model_<steps>_steps.zip) every N environment steps")
+    parser.add_argument("--checkpoint-freq", type=int, default=None,
+                        help=f"resumable checkpoint (model, replay and demonstration buffers, budget; the last two "
+                             f"kept, in {CHECKPOINT_DIR}/) every N environment steps; 0: off (default "
+                             f"{DEFAULT_CHECKPOINT_FREQ:,} for off-policy algorithms, off for MAPPO)")
+    parser.add_argument("--resume", type=str, default="",
+                        help="continue an unfinished run in its own folder from its latest checkpoint: the run "
+                             "folder, one of its checkpoint folders, or its exp id under -f/--algo/--env (its own "
+                             "settings and budget; statistically, not bitwise, the same as an uninterrupted run)")
+    parser.add_argument("--warm-start", type=str, default="", choices=["", *zoo_utils.DEMONSTRATORS],
+                        help="before learning, record this demonstrator (planner: urban_uav's ScriptedPlanner "
+                             "on the training task), clone the actors from it, warm the critics up, then train "
+                             "with an anchor to it (PE-MADDPG and the MADDPG variants)")
+    parser.add_argument("--demo-transitions", type=int, default=10_000, help="--warm-start: joint transitions recorded")
+    parser.add_argument("--bc-steps", type=int, default=5_000, help="--warm-start: behaviour-cloning steps")
+    parser.add_argument("--critic-warmup-steps", type=int, default=5_000,
+                        help="--warm-start: critic steps on the demonstrations before any actor update")
+    parser.add_argument("--anchor-alpha", type=float, default=2.5, help="--warm-start: the anchor's alpha (TD3+BC)")
+    parser.add_argument("--anchor-decay-steps", type=int, default=None,
+                        help="--warm-start: the anchor's weight falls from 1 to 0 over this many updates (default: "
+                             "stays 1)")
+    parser.add_argument("--query-demonstrator", action="store_true",
+                        help="--warm-start: the anchor regresses the actors onto the demonstrator's actions on the "
+                             "replay batch's observations (expert queries, DAgger-style) instead of recorded "
+                             "demonstrations, so it also holds where the learned actors fly")
+    parser.add_argument("--no-demo-copy", action="store_true",
+                        help="--warm-start: keep the demonstrations in their own buffer only, not also in the replay "
+                             "buffer")
+    parser.add_argument("--save-replay-buffer", action="store_true", help="save the replay buffer too")
+    parser.add_argument("-f", "--log-folder", type=str, default="logs", help="the log folder")
+    parser.add_argument("--seed", type=int, default=-1, help=f"random seed (-1: random; below {MAX_TRAIN_SEED})")
+    parser.add_argument("--vec-env", type=str, default="dummy", choices=["dummy", "subproc"], help="VecEnv type")
+    parser.add_argument("--n-envs", type=int, default=None, help="env copies (default: the YAML's n_envs, else 1)")
+    parser.add_argument("--device", type=str, default="auto", help="torch device: auto, cpu, cuda")
+    parser.add_argument("-params", "--hyperparams", type=str, nargs="+", action=StoreDict,
+                        help="override hyperparameters, e.g. learning_rate:0.001 policy_kwargs:'dict(net_arch=[64])'")
+    parser.add_argument("--env-kwargs", type=str, nargs="+", action=StoreDict,
+                        help="env keyword arguments, e.g. max_steps:100 n_followers:4")
+    parser.add_argument("-conf", "--conf-file", type=str, default=None,
+                        help="hyperparameter YAML (default: hyperparams/<algo>.yml)")
+    parser.add_argument("-P", "--progress", action="store_true", help="show a progress bar (tqdm, rich)")
+    parser.add_argument("--verbose", type=int, default=1, help="0: quiet, 1: info, 2: debug")
+    optimize.add_optuna_arguments(parser)
+    return parser.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> TrainResult | Any:
+    """One training, or with ``-optimize`` a hyperparameter search (then the ``optuna.Study``)."""
+    args = parse_args(argv)
+    if args.optimize_hyperparameters:
+        return optimize.hyperparameters_optimization(args)
+    return train(args)
+
+
+def cli() -> int:
+    """``python zoo/train.py``: the exit status of the training (130 when interrupted)."""
+    stop_on_sigterm()
+    try:
+        result = main()
+    except KeyboardInterrupt:  # before or after training (building the envs, a search): nothing to save
+        print("Interrupted.", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return result.exit_status if isinstance(result, TrainResult) else 0
