@@ -56,3 +56,11 @@ command: /root/.pyenv/versions/3.11.7/bin/python zoo/train.py --algo pemaddpg --
   urban_inspection_v1 -n 100000 --seed 0 --eval-freq 10000 --eval-episodes 20 --checkpoint-freq
   10000 -f /work/main/logs/study_matd3 --num-threads 1 -params policy_kwargs:dict(net_arch=[256,
   256], n_critics=2) policy_delay:2 target_policy_noise:0.2 target_noise_clip:0.5
+resumes:
+- checkpoint: checkpoint_60000
+  num_timesteps: 60000
+  git_commit: 9757e6590f6c86ca8a22951be1104899aab1cc76
+  git_dirty: false
+  command: /root/.pyenv/versions/3.11.7/bin/python zoo/train.py --algo pemaddpg --env
+    urban_inspection_v1 --resume /work/main/logs/study_matd3/pemaddpg/urban_inspection_v1_1
+    -f /work/main/logs/study_matd3 --num-threads 1
