@@ -9,6 +9,7 @@ from pettingzoo.test import parallel_api_test
 
 from urban_uav import RewardWeights, ScriptedPlanner, urban_inspection_v0, urban_inspection_v1
 from urban_uav.dynamics import AltitudeHold, UAVLimits, integrate, wrap_angle
+from urban_uav.rewards import TERM_NAMES, compute_rewards
 
 #: The 27 corner and centre actions of [-1, 1]^3.
 CORNERS = np.array(list(itertools.product((-1.0, 0.0, 1.0), repeat=3)))
@@ -232,3 +233,43 @@ def test_team_term_charges_every_agent_while_the_leader_makes_no_progress():
     _, _, _, _, infos = env.step({a: np.array([-1.0, 0.0, -0.25], np.float32) for a in env.agents})  # parked
     assert all(infos[a]["reward_terms"]["team"] == pytest.approx(-team / 2) for a in env.possible_agents)
     assert urban_inspection_v0.parallel_env().weights.team == 0.0  # v0: the term is always 0
+
+
+def _formation_terms(formation_cost: str, distances: np.ndarray) -> np.ndarray:
+    n = distances.size + 1
+    _, terms = compute_rewards(
+        urban_inspection_v1.REWARD_WEIGHTS, wall_distance=np.full(n, 500.0), obstacle_distance=np.full(n, 500.0),
+        target_distance=(1000.0, 1000.0), leader_distances=distances, speed=np.full(n, 10.0), heading=np.zeros(n),
+        boundary_margin=50.0, safe_distance=30.0, formation_distance=300.0, v_max=20.0, dt=0.5, success=False,
+        failure=False, formation_cost=formation_cost,
+    )  # fmt: skip
+    return terms[TERM_NAMES.index("formation"), 1:]
+
+
+def test_the_saturating_formation_cost_keeps_a_slope_where_the_capped_one_is_flat():
+    w = urban_inspection_v1.REWARD_WEIGHTS.formation
+    distances = np.array([300.0, 330.0, 600.0, 900.0, 1500.0, 3000.0])  # x = 0, 0.1, 1, 2, 4, 9
+    x = np.abs(distances - 300.0) / 300.0
+    capped, saturating = _formation_terms("capped", distances), _formation_terms("saturating", distances)
+    np.testing.assert_allclose(capped, -w * np.minimum(x, 1.0))
+    np.testing.assert_allclose(saturating, -w * x / (1.0 + x))
+    assert np.all(np.diff(capped[2:]) == 0)  # flat from 2 d_form on: no gain from closing in
+    assert np.all(np.diff(saturating) < 0) and saturating.min() > -w  # closing in always pays, same bound
+    with pytest.raises(ValueError, match="formation_cost"):
+        _formation_terms("linear", distances)
+
+
+def test_formation_cost_is_an_env_setting_and_v1_keeps_the_capped_one():
+    assert urban_inspection_v1.parallel_env().config.formation_cost == "capped"
+    env = urban_inspection_v1.parallel_env(formation_cost="saturating", n_buildings=0)
+    env.reset(seed=0)
+    for _ in range(60):  # the leader speeds up, the followers brake: they fall behind past 2 d_form
+        actions = {a: np.array([1.0 if a == "leader" else -1.0, 0.0, 0.0], np.float32) for a in env.agents}
+        _, _, _, _, infos = env.step(actions)
+    x = np.abs(np.linalg.norm(env._pos[1:] - env._pos[0], axis=1) - 300.0) / 300.0
+    assert np.all(x > 1.0)
+    w = urban_inspection_v1.REWARD_WEIGHTS.formation
+    np.testing.assert_allclose([infos[f]["reward_terms"]["formation"] for f in env.possible_agents[1:]],
+                               -w * x / (1 + x))  # fmt: skip
+    with pytest.raises(ValueError, match="formation_cost must be one of"):
+        urban_inspection_v1.parallel_env(formation_cost="soft")

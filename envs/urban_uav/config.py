@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass, field, fields
 
 from urban_uav.dynamics import AltitudeHold, UAVLimits
-from urban_uav.rewards import RewardWeights
+from urban_uav.rewards import FORMATION_COSTS, RewardWeights
 
 __all__ = ["MAX_FOLLOWERS", "EnvConfig"]
 
@@ -76,6 +76,9 @@ class EnvConfig:
         ``"potential"``-based ``gamma phi(s') - phi(s)`` with ``phi = -d / (v_max dt)``, policy-invariant
         when the learner's gamma is ``shaping_gamma`` (see :func:`~urban_uav.rewards.compute_rewards`).
     :param shaping_gamma: the gamma of the potential-based term; set it to your algorithm's.
+    :param formation_cost: the followers' ``formation`` term, with ``x = |d - d_form| / d_form``:
+        ``"capped"`` ``-w min(x, 1)`` (task v0 and v1; flat, so without a gradient, beyond ``2 d_form``) or
+        ``"saturating"`` ``-w x / (1 + x)`` (the same bound ``w``, a slope at any distance).
     :param limits: :class:`~urban_uav.dynamics.UAVLimits` or a dict of its fields.
     :param reward_weights: :class:`~urban_uav.rewards.RewardWeights` or a dict of its fields.
     :param render_mode: None, ``"rgb_array"`` or ``"human"``.
@@ -115,6 +118,7 @@ class EnvConfig:
     relative_scale: float | None = None
     progress_shaping: str = "clipped"
     shaping_gamma: float = 0.99
+    formation_cost: str = "capped"
     limits: UAVLimits | dict | None = field(default=None)
     reward_weights: RewardWeights | dict | None = field(default=None)
     render_mode: str | None = None
@@ -238,6 +242,8 @@ class EnvConfig:
             raise ValueError(
                 f"progress_shaping must be 'clipped' or 'potential', got {self.progress_shaping!r}"
             )
+        if self.formation_cost not in FORMATION_COSTS:
+            raise ValueError(f"formation_cost must be one of {FORMATION_COSTS}, got {self.formation_cost!r}")
         if not (isinstance(self.shaping_gamma, (int, float)) and 0.0 < self.shaping_gamma <= 1.0):
             raise ValueError(f"shaping_gamma must lie in (0, 1], got {self.shaping_gamma!r}")
         if self.progress_shaping == "potential":

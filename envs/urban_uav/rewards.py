@@ -9,10 +9,12 @@ import numpy as np
 from urban_uav.dynamics import wrap_angle
 from urban_uav.settings import coerce_settings
 
-__all__ = ["TERM_NAMES", "RewardWeights", "compute_rewards", "terms_dict"]
+__all__ = ["FORMATION_COSTS", "TERM_NAMES", "RewardWeights", "compute_rewards", "terms_dict"]
 
 #: Names of the terms in ``info["reward_terms"]``, in this order; their values sum to the reward.
 TERM_NAMES = ("time", "boundary", "obstacle", "target", "formation", "velocity", "team", "success", "failure")
+#: The shapes of the followers' formation cost (the env's ``formation_cost``; see :func:`compute_rewards`).
+FORMATION_COSTS = ("capped", "saturating")
 
 
 @dataclass(frozen=True)
@@ -24,10 +26,11 @@ class RewardWeights:
     ``target`` (leader only: the progress ``(d_prev - d_now) / (v_max dt)`` in [-1, 1]; not
     potential-based, its sum is a distance cost; the env's ``progress_shaping="potential"`` makes it
     ``gamma phi(s') - phi(s)``, see :func:`compute_rewards`), ``formation`` (followers only:
-    in [-1, 0]), ``velocity`` (speed/heading agreement, in [-1, 0]) and ``team`` (every agent, 0 in task
-    v0: ``team * (clip(progress / (v_max dt), -1, 1) - 1) / 2`` in [-team, 0], a cost every agent pays
-    while the leader does not close in on the target at top speed: team/2 per step while it hovers or
-    circles, so flying to the target beats hovering for followers too). At the end:
+    in [-1, 0]; capped or saturating, see :func:`compute_rewards`), ``velocity`` (speed/heading
+    agreement, in [-1, 0]) and ``team`` (every agent, 0 in task v0: ``team * (clip(progress / (v_max
+    dt), -1, 1) - 1) / 2`` in [-team, 0], a cost every agent pays while the leader does not close in on
+    the target at top speed: team/2 per step while it hovers or circles, so flying to the target beats
+    hovering for followers too). At the end:
     ``success_bonus`` to every agent when the leader reaches the target and ``failure_penalty``
     subtracted from every agent on a collision or on leaving the airspace.
 
@@ -114,6 +117,7 @@ def compute_rewards(
     success: bool,
     failure: bool,
     shaping_gamma: float | None = None,
+    formation_cost: str = "capped",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rewards of every agent (row 0 the leader) and their weighted terms.
 
@@ -136,6 +140,10 @@ def compute_rewards(
         ``phi = -d / (v_max dt)`` and ``phi = 0`` at a terminal state (success or failure); with the
         learner's gamma equal to it the term adds ``-phi(s_0)`` to every return and leaves the best
         policy unchanged (Ng, Harada and Russell, 1999).
+    :param formation_cost: the followers' ``formation`` term with ``x = |d - d_form| / d_form``: ``"capped"``
+        ``-w min(x, 1)`` (task v0 and v1), flat beyond ``x = 1``, where a follower that has fallen behind
+        gains nothing by closing in; ``"saturating"`` ``-w x / (1 + x)``, the same bound ``w`` (so the same
+        :meth:`RewardWeights.max_gamma`) and a slope ``w / (1 + x)^2`` at any distance.
     :return: (rewards (N,), weighted terms (len(TERM_NAMES), N), rows in :data:`TERM_NAMES` order).
     """
     n = speed.shape[0]
@@ -151,9 +159,13 @@ def compute_rewards(
     else:
         phi_now = 0.0 if (success or failure) else -d_now / (v_max * dt)
         terms[3, 0] = w.target * (shaping_gamma * phi_now + d_prev / (v_max * dt))
-    terms[4, 1:] = -w.formation * np.minimum(
-        np.abs(leader_distances - formation_distance) * (1.0 / formation_distance), 1.0
-    )
+    deviation = np.abs(leader_distances - formation_distance) * (1.0 / formation_distance)
+    if formation_cost == "capped":
+        terms[4, 1:] = -w.formation * np.minimum(deviation, 1.0)
+    elif formation_cost == "saturating":
+        terms[4, 1:] = -w.formation * deviation / (1.0 + deviation)
+    else:
+        raise ValueError(f"formation_cost must be one of {FORMATION_COSTS}, got {formation_cost!r}")
     # Leader: against the followers' mean speed and circular-mean heading; follower: against the leader.
     v_ref = np.full(n, speed[0])
     psi_ref = np.full(n, heading[0])

@@ -292,6 +292,7 @@ class UrbanInspectionEnv(ParallelEnv):
             success=success,
             failure=failure,
             shaping_gamma=self._shaping_gamma,
+            formation_cost=cfg.formation_cost,
         )
         self._target_dist = d_now
         clipped = np.minimum(np.maximum(action, -1.0), 1.0)

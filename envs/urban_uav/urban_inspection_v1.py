@@ -15,6 +15,8 @@ The same city, UAVs, limits, airspace and formation as version 0, with four sett
 
 ``progress_shaping="potential"`` (with ``shaping_gamma`` = the learner's gamma) swaps the leader's
 clipped progress term for potential-based shaping, which leaves the best policy unchanged.
+``formation_cost="saturating"`` swaps the followers' capped formation cost (flat once a follower is more than
+``2 d_form`` from the leader) for ``-w x / (1 + x)``, which keeps a slope at any distance.
 
 ``parallel_env(**kwargs)`` builds the ParallelEnv, ``env(**kwargs)`` its AEC form. A
 ``reward_weights`` dict overrides single fields of :data:`REWARD_WEIGHTS`; a
