@@ -274,11 +274,6 @@ class Processes:
             return len(self._live)
 
 
-def subprocess_runner(cmd: Sequence[str], log: Path, timeout: float | None = None) -> int:
-    """Run one command outside a grid (see :meth:`Processes.run`)."""
-    return Processes().run(cmd, log, timeout)
-
-
 @dataclass(frozen=True)
 class Outcome:
     """How one job went: ``skipped`` (already complete), ``done`` or ``failed``."""
@@ -294,7 +289,7 @@ def run_job(job: Job, args: argparse.Namespace, runner: Runner) -> Outcome:
 
     :param job: the run.
     :param args: parsed command line.
-    :param runner: runs one command (see :func:`subprocess_runner`).
+    :param runner: runs one command (:meth:`Processes.run`).
     """
     if job.is_complete():
         return Outcome(job, "skipped")

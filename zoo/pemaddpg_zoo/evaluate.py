@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -33,22 +32,12 @@ import yaml
 
 from pemaddpg_zoo import zoo_utils
 from pemaddpg_zoo.hyperparams import StoreDict
-from pemaddpg_zoo.report import paired_differences
+from pemaddpg_zoo.report import json_safe, paired_differences
 from pemaddpg_zoo.zoo_utils import EVAL_SEEDS, aggregate, env_name, find_run_dir, format_metrics, get_algo, make_env_fn
 
 SCRIPTED = "scripted"
 #: ``--paired-with`` references: name -> how to build it from the env factory.
 PAIRED_REFERENCES = {"planner": zoo_utils.scripted_planner}
-
-
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {key: _json_safe(item) for key, item in value.items()}
-    if isinstance(value, list):
-        return [_json_safe(item) for item in value]
-    return value
 
 
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
@@ -146,7 +135,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         "seeds": [r["seed"] for r in records],
         "paired": paired,
     }
-    (output_dir / "eval_metrics.json").write_text(json.dumps(_json_safe(result), indent=2) + "\n")
+    (output_dir / "eval_metrics.json").write_text(json.dumps(json_safe(result), indent=2) + "\n")
     with open(output_dir / "eval_episodes.csv", "w", newline="") as file:
         writer = csv.DictWriter(file, fieldnames=list(records[0]))
         writer.writeheader()

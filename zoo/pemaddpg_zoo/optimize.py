@@ -315,9 +315,9 @@ class Objective:
         trial.set_user_attr("worker", self.worker)
         hyperparams, seed = self.setup(trial)
         trial.set_user_attr("seed", seed)
-        trial.set_user_attr("hyperparams", _jsonable(hyperparams))
+        trial.set_user_attr("hyperparams", zoo_utils.plain_data(hyperparams))
         if self.verbose:
-            print(f"Trial {trial.number} ({self.worker}): {json.dumps(_jsonable(hyperparams))}", flush=True)
+            print(f"Trial {trial.number} ({self.worker}): {json.dumps(zoo_utils.plain_data(hyperparams))}", flush=True)
         built = self.build(hyperparams, seed)
         model, per_step = built.model, built.agents_per_step
         keep = self.optimization_log_path is not None
@@ -350,19 +350,6 @@ class Objective:
                 f"(one every {eval_freq} calls): raise n_timesteps or lower --n-evaluations."
             )
         return callback.last_value
-
-
-def _jsonable(value: Any) -> Any:
-    """Hyperparameters as JSON for the storage (classes and schedules by their repr)."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, (str, int, float, bool)) or value is None:
-        return value
-    if isinstance(value, np.generic):
-        return value.item()
-    return repr(value)
 
 
 def sampled_setup(algo: str, base: dict[str, Any], seed: int | None = None,
@@ -750,7 +737,7 @@ def hyperparameters_optimization(args: argparse.Namespace) -> optuna.Study:
     if grid:
         task.check(hyperparams_opt.apply_overrides({}, {k: v[0] for k, v in grid.items()}), "--grid")
     seed = args.seed if args.seed >= 0 else None
-    study_name = config.study_name or f"{args.algo}_{_file_name(args.env)}"
+    study_name = config.study_name or f"{args.algo}_{zoo_utils.env_name(args.env)}"
     settings = {"algo": args.algo, "env": args.env, "n_timesteps": task.n_timesteps,
                 "metric": config.optimization_metric, "n_eval_episodes": args.eval_episodes,
                 "n_evaluations": n_evaluations, "sampler": config.sampler, "grid": grid}  # fmt: skip
@@ -802,8 +789,3 @@ def load_trial_hyperparams(args: argparse.Namespace, base: dict[str, Any]) -> di
     if study.user_attrs.get("settings", {}).get("sampler") == "grid":
         return hyperparams_opt.apply_overrides(base, params)
     return hyperparams_opt.merge_hyperparams(base, hyperparams_opt.hyperparams_of_params(args.algo, params))
-
-
-def _file_name(env_id: str) -> str:
-    """``module:factory`` ids as they may appear in study and folder names."""
-    return env_id.replace(":", "-").replace("/", "-")

@@ -699,14 +699,14 @@ def _write_csv(path: Path, records: Sequence[Mapping]) -> None:
         writer.writerows(records)
 
 
-def _json_safe(obj):
-    # JSON has no NaN: missing numbers become null so any JSON reader can load the file
+def json_safe(obj: Any) -> Any:
+    """``obj`` with NaN and infinities as None: JSON has no NaN, so that any JSON reader loads the file."""
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
+        return {k: json_safe(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_json_safe(v) for v in obj]
+        return [json_safe(v) for v in obj]
     return obj
 
 
@@ -832,7 +832,7 @@ def write_report(out_dir: Path, study: Study) -> list[Path]:
 
     summary["runs"] = _per_run_records(study)
     with open(out_dir / "summary.json", "w") as f:
-        json.dump(_json_safe(summary), f, indent=2)
+        json.dump(json_safe(summary), f, indent=2)
     written.append(out_dir / "summary.json")
 
     lines = ["# Comparison study report", "", budget, ""]

@@ -342,9 +342,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="trials of the separate all-at-once study for fANOVA importances (0: none)")
     parser.add_argument("--importance-sampler", type=str, default="qmc", choices=["qmc", "random"])
     parser.add_argument("--report-only", action="store_true", help="write the report from the stored trials only")
-    parser.add_argument("-params", "--hyperparams", type=str, nargs="+", action=_store_dict(),
+    parser.add_argument("-params", "--hyperparams", type=str, nargs="+", action=StoreDict,
                         help="override the YAML's defaults, e.g. policy_kwargs:'dict(net_arch=[64, 64])'")
-    parser.add_argument("--env-kwargs", type=str, nargs="+", action=_store_dict(), help="e.g. max_steps:200")
+    parser.add_argument("--env-kwargs", type=str, nargs="+", action=StoreDict, help="e.g. max_steps:200")
     parser.add_argument("-conf", "--conf-file", type=str, default=None, help="hyperparameter YAML")
     parser.add_argument("--device", type=str, default="cpu", help="torch device")
     zoo_utils.add_num_threads_argument(parser)
@@ -353,11 +353,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--failed-trial-max-retry", type=int, default=3)
     parser.add_argument("--verbose", type=int, default=1)
     return parser.parse_args(argv)
-
-
-def _store_dict() -> type[argparse.Action]:
-
-    return StoreDict
 
 
 def _config(args: argparse.Namespace) -> optimize.OptunaConfig:
@@ -404,7 +399,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.metric == "mcr" and args.eval_episodes < optimize.MIN_MCR_EPISODES:
         optimize.check_metric("mcr", "none", args.eval_episodes)  # a warning: no pruning here
     config = _config(args)
-    name = args.study_name or f"sensitivity_{args.algo}_{optimize._file_name(args.env)}"
+    name = args.study_name or f"sensitivity_{args.algo}_{zoo_utils.env_name(args.env)}"
     settings = {"algo": args.algo, "env": args.env, "n_timesteps": task.n_timesteps, "metric": args.metric,
                 "n_eval_episodes": args.eval_episodes, "points": points, "seeds": seeds,
                 "env_kwargs": task.base.get("env_kwargs") or {}}  # fmt: skip

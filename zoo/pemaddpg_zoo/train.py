@@ -91,19 +91,6 @@ def git_commit() -> dict[str, Any]:
     return {"git_commit": git("rev-parse", "HEAD"), "git_dirty": None if status is None else bool(status)}
 
 
-def _yaml_safe(value: Any) -> Any:
-    """Values as YAML can write them: containers recursively, other objects as their repr."""
-    if isinstance(value, dict):
-        return {str(key): _yaml_safe(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_yaml_safe(item) for item in value]
-    if value is None or isinstance(value, (bool, int, float, str)):
-        return value
-    if isinstance(value, np.generic):
-        return value.item()
-    return repr(value)
-
-
 def recorded_hyperparams(hyperparams: dict[str, Any]) -> dict[str, Any]:
     """The hyperparameters as ``config.yml`` keeps them: kwargs dicts as :func:`literal_repr` strings, so that
     ``-i`` reads them back with :func:`literal_value` (classes included)."""
@@ -334,7 +321,7 @@ def train(args: argparse.Namespace) -> TrainResult:
     # Built now, so that a task without this demonstrator fails before the run folder is made.
     demonstrator = zoo_utils.DEMONSTRATORS[args.warm_start](env_fn) if args.warm_start else None
     if args.verbose > 0:
-        print(f"Hyperparameters from {source}:\n{yaml.safe_dump(_yaml_safe(recorded), sort_keys=True)}")
+        print(f"Hyperparameters from {source}:\n{yaml.safe_dump(zoo_utils.plain_data(recorded), sort_keys=True)}")
 
     if resume_dir is not None:
         from sb3_pemaddpg.common.checkpoints import PROGRESS_FILE
@@ -408,7 +395,7 @@ def train(args: argparse.Namespace) -> TrainResult:
             **git_commit(),
             "command": zoo_utils.command_line(),
         }
-    (run_dir / "config.yml").write_text(yaml.safe_dump(_yaml_safe(config), sort_keys=False))
+    (run_dir / "config.yml").write_text(yaml.safe_dump(zoo_utils.plain_data(config), sort_keys=False))
     if args.verbose > 0:
         print(f"Log path: {run_dir}")
 

@@ -334,6 +334,20 @@ def command_line() -> str:
 
 
 # -------------------------------------------------------------------------------------------- runs
+def plain_data(value: Any) -> Any:
+    """Values as YAML and JSON can write them (``config.yml``, the Optuna storage): containers recursively, numpy
+    scalars as Python numbers, other objects (classes, schedules) as their repr."""
+    if isinstance(value, dict):
+        return {str(key): plain_data(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain_data(item) for item in value]
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, np.generic):
+        return value.item()
+    return repr(value)
+
+
 def run_dir_name(env_id: str, exp_id: int) -> str:
     return f"{env_name(env_id)}_{exp_id}"
 
