@@ -284,25 +284,27 @@ def _stop_at(monkeypatch, steps: int, error: type[BaseException]) -> None:
 
 def test_a_run_stopped_by_ctrl_c_resumes_in_its_folder_to_the_full_budget(tmp_path, monkeypatch):
     _stop_at(monkeypatch, 130, KeyboardInterrupt)
-    stopped = train.main(tiny_args("maddpg", tmp_path, 200, "--checkpoint-freq", "100"))
+    stopped = train.main(tiny_args("maddpg", tmp_path, 300, "--checkpoint-freq", "100"))
     assert not stopped.completed
     # The periodic checkpoint and the one written on Ctrl-C; the budget is recorded in them.
     checkpoints = stopped.run_dir / train.CHECKPOINT_DIR
     assert sorted(p.name for p in checkpoints.iterdir()) == ["checkpoint_100", "checkpoint_130"]
-    assert json.loads((checkpoints / "checkpoint_130" / "progress.json").read_text())["total_timesteps"] == 200
+    assert json.loads((checkpoints / "checkpoint_130" / "progress.json").read_text())["total_timesteps"] == 300
     before = read_csv(stopped.run_dir / "episodes.csv")
     monkeypatch.undo()
 
     # By exp id under -f/--algo/--env; the run's own settings and budget.
     resumed = train.main(["--resume", "1", "--algo", "maddpg", "-f", str(tmp_path), "--verbose", "0"])
     assert resumed.completed and resumed.run_dir == stopped.run_dir
-    assert resumed.model.num_timesteps == 200
-    assert json.loads((resumed.run_dir / "training_complete.json").read_text())["num_timesteps"] == 200
+    assert resumed.model.num_timesteps == 300
+    assert json.loads((resumed.run_dir / "training_complete.json").read_text())["num_timesteps"] == 300
     assert not (tmp_path / "maddpg" / "urban_inspection_v0_2").exists()
     episodes = read_csv(resumed.run_dir / "episodes.csv")
     assert episodes[: len(before)] == before and len(episodes) > len(before)
     assert [int(row["episode"]) for row in episodes] == list(range(len(episodes)))
-    assert [int(row["timesteps"]) for row in read_csv(resumed.run_dir / "eval_metrics.csv")] == [100, 200]
+    # Evaluations and checkpoints at the uninterrupted run's steps, not 100 steps after the resume at 130.
+    assert [int(row["timesteps"]) for row in read_csv(resumed.run_dir / "eval_metrics.csv")] == [100, 200, 300]
+    assert sorted(p.name for p in checkpoints.iterdir()) == ["checkpoint_200", "checkpoint_300"]
     # The first segment's Monitor file is kept beside the new one, both read by SB3's load_results.
     assert (resumed.run_dir / "0.before_130.monitor.csv").is_file() and (resumed.run_dir / "0.monitor.csv").is_file()
     config = yaml.safe_load((resumed.run_dir / "config.yml").read_text())

@@ -23,7 +23,7 @@ _PREFIX = "checkpoint_"
 
 class ResumableCheckpointCallback(BaseCallback):
     """
-    Every ``save_freq`` env steps, write everything a training needs to continue: the model (networks,
+    At every multiple of ``save_freq`` env steps, write everything a training needs to continue: the model (networks,
     optimizers, noise sigma, step and episode counters, PER beta), the replay buffer with its sum-tree and
     max priority, the demonstration buffer of a warm start, and the total budget. Each checkpoint is
     written to a temporary folder and renamed into place (atomic on one file system), so a stop while
@@ -48,7 +48,9 @@ class ResumableCheckpointCallback(BaseCallback):
         self._last_saved = self.num_timesteps
 
     def _on_step(self) -> bool:
-        if self.num_timesteps - self._last_saved >= self.save_freq:
+        # At each multiple of save_freq, so that a run resumed from a stop between two checkpoints (the one a
+        # Ctrl-C writes) goes on checkpointing where the uninterrupted run would have.
+        if self.num_timesteps // self.save_freq > self._last_saved // self.save_freq:
             self._last_saved = self.num_timesteps
             path = save_checkpoint(self.model, self.save_path, self.keep)
             if self.verbose:

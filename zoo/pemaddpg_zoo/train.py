@@ -410,6 +410,9 @@ def train(args: argparse.Namespace) -> TrainResult:
         )  # fmt: skip
         if checkpoint is not None:
             eval_callback.restore(model.num_timesteps // per_step)
+            # SB3 evaluates when its call count is a multiple of eval_freq: count the calls before the stop too,
+            # so that a run resumed between two evaluations evaluates where the uninterrupted run would have.
+            eval_callback.n_calls = model.num_timesteps // model.n_envs
         callbacks.append(eval_callback)
     checkpoint_callback = None
     if checkpoint_freq > 0:
