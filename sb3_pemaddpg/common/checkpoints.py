@@ -23,9 +23,9 @@ _PREFIX = "checkpoint_"
 
 class ResumableCheckpointCallback(BaseCallback):
     """
-    At every multiple of ``save_freq`` env steps, write everything a training needs to continue: the model (networks,
-    optimizers, noise sigma, step and episode counters, PER beta), the replay buffer with its sum-tree and
-    max priority, the demonstration buffer of a warm start, and the total budget. Each checkpoint is
+    At every multiple of ``save_freq`` env steps, write everything a training needs to continue: the model
+    (networks, optimizers, noise sigma, step and episode counters, PER beta), the replay buffer with its
+    sum-tree and max priority, the demonstration buffer of a warm start, and the total budget. Each checkpoint is
     written to a temporary folder and renamed into place (atomic on one file system), so a stop while
     writing leaves the previous checkpoints intact; the last ``keep`` are kept.
 
