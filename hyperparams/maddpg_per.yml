@@ -16,11 +16,11 @@ urban_inspection_v0:
   noise_sigma: 0.2
 
 # Task v1: as maddpg.yml's v1 entry (gamma 0.99 for every algorithm of a comparison, 200 000-transition buffer,
-# 5 000-step random warm-up, actor pre-activation penalty 1e-3).
+# 5 000-step random warm-up, actor pre-activation penalty 1e-3, twin critics with delayed actor updates).
 urban_inspection_v1:
   n_timesteps: 100000
   policy: MlpPolicy
-  policy_kwargs: "dict(net_arch=[256, 256])"
+  policy_kwargs: "dict(net_arch=[256, 256], n_critics=2)"
   n_envs: 1
   env_kwargs:
     max_steps: 1000
@@ -33,6 +33,9 @@ urban_inspection_v1:
   gamma: 0.99
   noise_sigma: 0.2
   actor_preactivation_penalty: 1.0e-3
+  policy_delay: 2
+  target_policy_noise: 0.2
+  target_noise_clip: 0.5
 
 default:
   n_timesteps: 100000
