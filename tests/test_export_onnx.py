@@ -18,7 +18,7 @@ from stable_baselines3 import DDPG
 from stable_baselines3.common.vec_env import VecNormalize
 
 import sb3_pemaddpg
-from pemaddpg_zoo import evaluate, export, export_policy, zoo_utils
+from pemaddpg_zoo import evaluate, export, export_policy, runs
 from sb3_pemaddpg import MADDPG, PEMADDPG, OnnxPolicy, ParallelEnvToGymEnv, export_onnx, make_stacked_vec_env
 from sb3_pemaddpg.common.probe_envs import TargetActionProbe
 from sb3_pemaddpg.mappo import MAPPO
@@ -202,7 +202,7 @@ def test_seeded_urban_episodes_replayed_through_the_files(urban_attention):
     model, joint_path, agent_path = urban_attention
     stacked_env = ParallelEnvToGymEnv(urban_env())
     observations, actions = [], []
-    for seed in zoo_utils.EVAL_SEEDS[:5]:
+    for seed in runs.EVAL_SEEDS[:5]:
         obs, _ = stacked_env.reset(seed=seed)
         done = False
         while not done:
@@ -299,7 +299,7 @@ def test_clear_errors(urban_attention, tmp_path):
 
 def test_zoo_export_and_evaluate_onnx_without_a_torch_model(urban_attention, tmp_path, monkeypatch, capsys):
     model = urban_attention[0]
-    # A run folder as zoo/train.py lays it out (see zoo_utils): the final model and its config.
+    # A run folder as zoo/train.py lays it out (see pemaddpg_zoo.runs): the final model and its config.
     run_dir = tmp_path / "logs" / "pemaddpg" / "urban_inspection_v1_1"
     run_dir.mkdir(parents=True)
     model.save(run_dir / "urban_inspection_v1.zip")
@@ -326,8 +326,8 @@ def test_zoo_export_and_evaluate_onnx_without_a_torch_model(urban_attention, tmp
     def no_torch_model(*args, **kwargs):
         raise AssertionError("evaluate.py --onnx loaded a torch model")
 
-    monkeypatch.setattr(zoo_utils, "load_model", no_torch_model)
-    monkeypatch.setattr(zoo_utils, "load_model_file", no_torch_model)
+    monkeypatch.setattr(runs, "load_model", no_torch_model)
+    monkeypatch.setattr(runs, "load_model_file", no_torch_model)
     monkeypatch.setattr(PEMADDPG, "load", no_torch_model)
     onnx_result = evaluate.main(["--onnx", str(joint_path), "-n", "2"])  # algo, env and settings from the file
     assert "MCR" in capsys.readouterr().out

@@ -34,7 +34,7 @@ from pemaddpg_zoo.compare import (
     main,
     parse_args,
 )
-from pemaddpg_zoo.report import convergence_episode, mean_std, moving_average
+from pemaddpg_zoo.study_results import convergence_episode, mean_std, moving_average
 
 # ------------------------------------------------------------------------------------------ statistics
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from stable_baselines3.common.save_util import load_from_zip_file
 
-from pemaddpg_zoo import evaluate, export_policy, train, zoo_utils
-from pemaddpg_zoo.report import paired_differences
+from pemaddpg_zoo import episodes, evaluate, export_policy, registry, runs, train
+from pemaddpg_zoo.study_results import paired_differences
 
 TINY = ["-n", "100", "--seed", "0", "--verbose", "0", "--eval-freq", "-1", "--eval-episodes", "1",
         "--env-kwargs", "max_steps:40"]  # fmt: skip
@@ -18,17 +18,17 @@ PARAMS = {"pemaddpg": ["buffer_size:500", "batch_size:16", "learning_starts:20",
 
 
 def check_outputs(out: str, output_dir, n_episodes: int) -> dict:
-    for metric in zoo_utils.METRIC_KEYS:
+    for metric in episodes.METRIC_KEYS:
         assert metric in out
     result = json.loads((output_dir / "eval_metrics.json").read_text())
     assert {"aggregate", "episodes", "algo", "env", "n_episodes"} <= set(result)
     assert result["n_episodes"] == len(result["episodes"]) == n_episodes
-    assert set(zoo_utils.METRIC_KEYS) <= set(result["aggregate"])
+    assert set(episodes.METRIC_KEYS) <= set(result["aggregate"])
     # The fixed evaluation seeds, shared by every algorithm, disjoint from any training seed.
-    assert [e["seed"] for e in result["episodes"]] == zoo_utils.EVAL_SEEDS[:n_episodes]
+    assert [e["seed"] for e in result["episodes"]] == runs.EVAL_SEEDS[:n_episodes]
     with open(output_dir / "eval_episodes.csv", newline="") as file:
         rows = list(csv.DictReader(file))
-    assert len(rows) == n_episodes and {"team_reward", "end_cause", *zoo_utils.METRIC_KEYS} <= set(rows[0])
+    assert len(rows) == n_episodes and {"team_reward", "end_cause", *episodes.METRIC_KEYS} <= set(rows[0])
     return result
 
 
@@ -67,10 +67,10 @@ def test_a_policy_only_zip_reproduces_the_full_model(algo, tmp_path, capsys):
     assert path.stat().st_size < full_zip.stat().st_size
     # SB3's own load expects the optimizers' state; the zoo's loader does without it.
     with pytest.raises(KeyError, match="optimizer"):
-        zoo_utils.get_algo(algo).cls.load(path)
+        registry.get_algo(algo).cls.load(path)
     assert load_from_zip_file(path)[1].keys() == {"policy"} | {k for k in load_from_zip_file(full_zip)[1]
                                                                if "optimizer" not in k}  # fmt: skip
-    policy, full = zoo_utils.load_model_file(path, algo), zoo_utils.load_model_file(full_zip, algo)
+    policy, full = runs.load_model_file(path, algo), runs.load_model_file(full_zip, algo)
     obs = np.random.default_rng(0).uniform(-1, 1, (5, *full.observation_space.shape)).astype(np.float32)
     np.testing.assert_array_equal(policy.predict(obs, deterministic=True)[0], full.predict(obs, deterministic=True)[0])
 

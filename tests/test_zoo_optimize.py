@@ -22,7 +22,7 @@ from conftest import SAFETY_TIMEOUT_S
 from optuna.trial import TrialState
 from sqlalchemy.engine import make_url
 
-from pemaddpg_zoo import hyperparams_opt, optimize, train, zoo_utils
+from pemaddpg_zoo import commandline, hyperparams_opt, optimize, train
 from pemaddpg_zoo.hyperparams import check_hyperparams
 from sb3_pemaddpg.common.probe_envs import TargetActionProbe
 
@@ -166,7 +166,7 @@ def test_an_interrupted_search_writes_its_report_then_stops(tmp_path, monkeypatc
 
     def interrupted_second(trial):
         if trial.number == 1:
-            raise KeyboardInterrupt  # Ctrl-C, or SIGTERM through interrupts.stop_on_sigterm
+            raise KeyboardInterrupt  # Ctrl-C, or SIGTERM through commandline.stop_on_sigterm
         return sampler(trial)
 
     monkeypatch.setitem(hyperparams_opt.HYPERPARAMS_SAMPLER, "maddpg", interrupted_second)
@@ -322,7 +322,7 @@ SECRET = "planted-Secret-7q"
 
 
 def test_redaction_hides_every_url_password(monkeypatch):
-    redact = zoo_utils.redact_credentials
+    redact = commandline.redact_credentials
     assert redact("postgresql+psycopg2://optuna:pw@db:5432/o") == "postgresql+psycopg2://optuna:***@db:5432/o"
     command = f"train.py --storage postgresql://u:{SECRET}@h/db --x=mysql://a:b@{SECRET}@h/ -n 5"
     assert SECRET not in redact(command) and "--storage postgresql://u:***@h/db " in redact(command)

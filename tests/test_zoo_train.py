@@ -14,7 +14,8 @@ import torch as th
 import yaml
 from conftest import SAFETY_TIMEOUT_S, default_sigint
 
-from pemaddpg_zoo import train, zoo_utils
+from pemaddpg_zoo import callbacks, registry, runs, study_results, train
+from pemaddpg_zoo.episodes import EPISODE_COLUMNS, METRIC_KEYS, play_episodes
 from pemaddpg_zoo.hyperparams import resolve_hyperparams
 from sb3_pemaddpg import MADDPG
 
@@ -27,7 +28,7 @@ TINY_PARAMS = {
     "mappo": ["policy_kwargs:dict(net_arch=[8])", "n_steps:50", "batch_size:50", "n_epochs:1"],
     **{algo: OFF_POLICY for algo in ("pemaddpg", "maddpg", "maddpg_per", "maddpg_noise", "maddpg_attention", "ddpg")},
 }
-assert set(TINY_PARAMS) == set(zoo_utils.ALGOS)
+assert set(TINY_PARAMS) == set(registry.ALGOS)
 
 
 def tiny_args(algo: str, log_folder, n_timesteps: int = 200, *extra: str) -> list[str]:
@@ -40,7 +41,7 @@ def read_csv(path):
         return list(csv.DictReader(file))
 
 
-@pytest.mark.parametrize("algo", sorted(zoo_utils.ALGOS))
+@pytest.mark.parametrize("algo", sorted(registry.ALGOS))
 def test_each_algo_writes_the_run_folder(algo, tmp_path, capsys):
     result = train.main(tiny_args(algo, tmp_path))
     run_dir = tmp_path / algo / "urban_inspection_v0_1"
@@ -56,7 +57,7 @@ def test_each_algo_writes_the_run_folder(algo, tmp_path, capsys):
     assert done["num_timesteps"] == 200 and done["algo"] == algo and done["seed"] == 0
 
     episodes = read_csv(run_dir / "episodes.csv")
-    assert list(episodes[0]) == list(zoo_utils.EPISODE_COLUMNS)
+    assert list(episodes[0]) == list(EPISODE_COLUMNS)
     # One row per team episode (max_steps 50: at least 4 in 200 steps), not one per agent.
     assert len(episodes) >= 4 and [int(row["episode"]) for row in episodes] == list(range(len(episodes)))
     assert all(int(row["timesteps"]) <= 200 for row in episodes)
@@ -66,7 +67,7 @@ def test_each_algo_writes_the_run_folder(algo, tmp_path, capsys):
     assert [int(row["timesteps"]) for row in evals] == [100, 200]
     assert np.load(run_dir / "evaluations.npz")["timesteps"].tolist() == [100, 200]
     out = capsys.readouterr().out
-    for metric in zoo_utils.METRIC_KEYS:
+    for metric in METRIC_KEYS:
         assert metric in out
     assert "BVR" in out and "end causes (episodes)" in out and "out_of_bounds" in out
 
@@ -93,7 +94,7 @@ def test_ctrl_c_saves_the_model_without_training_complete(tmp_path, monkeypatch)
             raise KeyboardInterrupt
         return True
 
-    monkeypatch.setattr(zoo_utils.EpisodeLogCallback, "_on_step", interrupt)
+    monkeypatch.setattr(callbacks.EpisodeLogCallback, "_on_step", interrupt)
     result = train.main(tiny_args("pemaddpg", tmp_path, 200, "--save-replay-buffer"))
     assert not result.completed
     for name in ("urban_inspection_v0.zip", "replay_buffer.pkl", "config.yml"):
@@ -171,7 +172,7 @@ def test_hyperparams_resolution_uses_the_paper_settings():
     hyperparams, _ = resolve_hyperparams("maddpg", "urban_inspection_v0", overrides={"learning_rate": "lin_1e-3"},
                                                env_kwargs={"n_followers": 3})  # fmt: skip
     assert hyperparams["env_kwargs"] == {"max_steps": 1000, "n_followers": 3}
-    for algo in zoo_utils.ALGOS:  # every YAML entry is valid for its algo
+    for algo in registry.ALGOS:  # every YAML entry is valid for its algo
         for env_id in ("urban_inspection_v0", "mpe2.simple_spread_v3:parallel_env"):
             resolve_hyperparams(algo, env_id)
 
@@ -272,14 +273,14 @@ def test_third_party_env_by_module_factory(tmp_path):
 # ------------------------------------------------------------------------------ checkpoints and resume
 def _stop_at(monkeypatch, steps: int, error: type[BaseException]) -> None:
     """Make the training stop once it has done ``steps`` env steps (Ctrl-C, or a crash that saves nothing)."""
-    original = zoo_utils.EpisodeLogCallback._on_step
+    original = callbacks.EpisodeLogCallback._on_step
 
     def stop(self):
         if self.num_timesteps >= steps:
             raise error("stop")
         return original(self)
 
-    monkeypatch.setattr(zoo_utils.EpisodeLogCallback, "_on_step", stop)
+    monkeypatch.setattr(callbacks.EpisodeLogCallback, "_on_step", stop)
 
 
 def test_a_run_stopped_by_ctrl_c_resumes_in_its_folder_to_the_full_budget(tmp_path, monkeypatch):
@@ -401,30 +402,30 @@ def test_warm_start_refuses_what_it_cannot_do(algo, extra, match, tmp_path):
 
 # --------------------------------------------------------------------------------------- evaluations
 def test_validation_seeds_are_disjoint_from_training_and_evaluation_seeds():
-    seeds = zoo_utils.validation_seeds(20)
-    assert len(set(seeds)) == 20 and not set(seeds) & set(zoo_utils.EVAL_SEEDS)
-    assert min(seeds) >= zoo_utils.MAX_TRAIN_SEED
+    seeds = runs.validation_seeds(20)
+    assert len(set(seeds)) == 20 and not set(seeds) & set(runs.EVAL_SEEDS)
+    assert min(seeds) >= runs.MAX_TRAIN_SEED
     with pytest.raises(ValueError, match="Evaluation episodes"):
-        zoo_utils.validation_seeds(0)
+        runs.validation_seeds(0)
 
 
 def test_each_evaluation_plays_one_episode_per_validation_seed(tmp_path):
     # No learning (learning_starts above the budget): every evaluation is of the same policy.
     result = train.main(tiny_args("maddpg", tmp_path, 100, "--eval-freq", "50", "--eval-episodes", "3",
                                   "-params", *OFF_POLICY, "learning_starts:1000"))  # fmt: skip
-    env_fn = zoo_utils.make_env_fn("urban_inspection_v0", {"max_steps": 50})
-    records = zoo_utils.play_episodes(result.model, env_fn, zoo_utils.validation_seeds(3))
+    env_fn = registry.make_env_fn("urban_inspection_v0", {"max_steps": 50})
+    records = play_episodes(result.model, env_fn, runs.validation_seeds(3))
     evaluations = np.load(result.run_dir / "evaluations.npz")
     np.testing.assert_allclose(evaluations["results"][-1], [r["team_reward"] for r in records], rtol=1e-5)
     curve = read_csv(result.run_dir / "eval_metrics.csv")[-1]
     assert float(curve["n_episodes"]) == 3 and float(curve["end_timeout"]) + float(curve["end_collision"]) + float(
         curve["end_out_of_bounds"]) + float(curve["end_success"]) == 3  # fmt: skip
-    assert {"BVR", *zoo_utils.END_COUNT_KEYS} <= set(curve)
+    assert {"BVR", *study_results.END_COUNT_KEYS} <= set(curve)
 
 
 def test_every_algorithm_trains_task_v1_with_one_gamma():
     # A comparison on v1 optimizes one objective: the same discount for every algorithm.
-    gammas = {algo: resolve_hyperparams(algo, "urban_inspection_v1")[0]["gamma"] for algo in zoo_utils.ALGOS}
+    gammas = {algo: resolve_hyperparams(algo, "urban_inspection_v1")[0]["gamma"] for algo in registry.ALGOS}
     assert set(gammas.values()) == {0.99}, gammas
-    sources = {resolve_hyperparams(algo, "urban_inspection_v1")[1] for algo in zoo_utils.ALGOS}
+    sources = {resolve_hyperparams(algo, "urban_inspection_v1")[1] for algo in registry.ALGOS}
     assert all(source.endswith("[urban_inspection_v1]") for source in sources)

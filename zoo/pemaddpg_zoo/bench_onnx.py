@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
-from pemaddpg_zoo import zoo_utils
+from pemaddpg_zoo import registry, runs
 from sb3_pemaddpg import PEMADDPG, OnnxPolicy, export_onnx
 
 
@@ -62,9 +62,9 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     args = parser.parse_args(argv)
 
     th.set_num_threads(1)
-    env_fn = zoo_utils.make_env_fn(args.env)
+    env_fn = registry.make_env_fn(args.env)
     if args.model:
-        model = zoo_utils.load_model_file(args.model, args.algo, device="cpu")
+        model = runs.load_model_file(args.model, args.algo, device="cpu")
     else:
         model = PEMADDPG(env_fn(), buffer_size=1, seed=0, device="cpu", policy_kwargs=dict(net_arch=args.net_arch))
     agent = args.agent or model.agent_ids[0]

@@ -44,8 +44,9 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
-from pemaddpg_zoo.interrupts import EXIT_INTERRUPTED, stop_on_sigterm
-from pemaddpg_zoo.report import BASELINE, Budget, RunResult, Study, display_name, load_run, write_report
+from pemaddpg_zoo.commandline import EXIT_INTERRUPTED, stop_on_sigterm
+from pemaddpg_zoo.report import write_report
+from pemaddpg_zoo.study_results import BASELINE, Budget, RunResult, Study, display_name, load_run
 from urban_uav import EnvConfig
 
 ZOO_DIR = Path(__file__).resolve().parents[1]  # zoo/, the entry scripts
@@ -393,7 +394,7 @@ def run_grid(jobs: Sequence[Job], args: argparse.Namespace, runner: Runner | Non
 
 
 def collect(grid: Grid, args: argparse.Namespace) -> Study:
-    """Load every complete run into a :class:`~report.Study`; incomplete ones are listed as missing.
+    """Load every complete run into a :class:`~study_results.Study`; incomplete ones are listed as missing.
 
     :param grid: the study's runs.
     :param args: parsed command line.

@@ -11,7 +11,7 @@ Usage::
     python zoo/evaluate.py --model results/pemaddpg.zip          # a policy-only zip of zoo/export_policy.py
     python zoo/evaluate.py --onnx results/pemaddpg.onnx          # the joint ONNX file of zoo/export.py, no torch model
 
-Every algorithm plays the same episodes: episode ``k`` resets a fresh env with ``zoo_utils.EVAL_SEEDS[k]``,
+Every algorithm plays the same episodes: episode ``k`` resets a fresh env with ``runs.EVAL_SEEDS[k]``,
 and actions are deterministic. The env settings are the run's (its ``config.yml``), with ``--env-kwargs``
 merged over them. Writes ``eval_metrics.json`` ({"aggregate", "episodes", "algo", "env", "n_episodes", ...};
 NaN written as null) and ``eval_episodes.csv`` to the output dir, and PNG/GIF trajectories with ``--render``.
@@ -30,14 +30,17 @@ from typing import Any
 
 import yaml
 
-from pemaddpg_zoo import zoo_utils
+from pemaddpg_zoo import commandline, episodes, registry, runs
+from pemaddpg_zoo.episodes import aggregate, format_metrics
 from pemaddpg_zoo.hyperparams import StoreDict
-from pemaddpg_zoo.report import json_safe, paired_differences
-from pemaddpg_zoo.zoo_utils import EVAL_SEEDS, aggregate, env_name, find_run_dir, format_metrics, get_algo, make_env_fn
+from pemaddpg_zoo.registry import env_name, get_algo, make_env_fn
+from pemaddpg_zoo.report import json_safe
+from pemaddpg_zoo.runs import EVAL_SEEDS, find_run_dir
+from pemaddpg_zoo.study_results import paired_differences
 
 SCRIPTED = "scripted"
 #: ``--paired-with`` references: name -> how to build it from the env factory.
-PAIRED_REFERENCES = {"planner": zoo_utils.scripted_planner}
+PAIRED_REFERENCES = {"planner": registry.scripted_planner}
 
 
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
@@ -47,7 +50,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     :param args: the parsed command line (:func:`parse_args`)
     :return: the contents of ``eval_metrics.json`` plus ``output_dir``
     """
-    zoo_utils.set_num_threads(args.num_threads)
+    commandline.set_num_threads(args.num_threads)
     if not 1 <= args.n_episodes <= len(EVAL_SEEDS):
         raise ValueError(f"-n must be in [1, {len(EVAL_SEEDS)}] (the fixed evaluation seeds), got {args.n_episodes}.")
     env_kwargs = dict(args.env_kwargs or {})
@@ -75,18 +78,18 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
             raise ValueError(f"{args.onnx} was exported for agents {agent.agent_ids}; {args.env} has {env_agents}.")
         output_dir = Path(args.output_dir or model_file.with_suffix(""))
     elif args.model:
-        info = zoo_utils.read_policy_only_info(args.model) or {}
+        info = runs.read_policy_only_info(args.model) or {}
         # A policy-only zip knows its algo, task and settings; the flags name them for a plain SB3 zip.
         args.algo, args.env = info.get("algo", args.algo), info.get("env", args.env)
         env_kwargs = {**info.get("env_kwargs", {}), **env_kwargs}
         env_fn = make_env_fn(args.env, env_kwargs)
         spec = get_algo(args.algo)
-        agent = zoo_utils.load_model_file(args.model, args.algo, device=args.device)
+        agent = runs.load_model_file(args.model, args.algo, device=args.device)
         model_file = Path(args.model)
         output_dir = Path(args.output_dir or model_file.with_suffix(""))
     elif args.algo == SCRIPTED:
         env_fn = make_env_fn(args.env, env_kwargs)
-        agent, spec = zoo_utils.scripted_planner(env_fn), None
+        agent, spec = registry.scripted_planner(env_fn), None
         output_dir = Path(args.output_dir or Path(args.folder) / SCRIPTED / f"{env_name(args.env)}_eval")
     else:
         spec = get_algo(args.algo)
@@ -96,7 +99,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
             # The task the run trained on, unless told otherwise.
             env_kwargs = {**(yaml.safe_load(config_path.read_text()).get("env_kwargs") or {}), **env_kwargs}
         env_fn = make_env_fn(args.env, env_kwargs)
-        agent = zoo_utils.load_model(run_dir, args.algo, args.env, best=args.load_best, device=args.device)
+        agent = runs.load_model(run_dir, args.algo, args.env, best=args.load_best, device=args.device)
         output_dir = Path(args.output_dir or run_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
 
@@ -116,11 +119,11 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     elif run_dir is not None:
         model_name = "best_model.zip" if args.load_best else f"{env_name(args.env)}.zip"
     seeds = EVAL_SEEDS[: args.n_episodes]
-    records = zoo_utils.play_episodes(agent, env_fn, seeds, spec=spec, on_episode_end=render)
+    records = episodes.play_episodes(agent, env_fn, seeds, spec=spec, on_episode_end=render)
     agg = aggregate(records)
     paired = None
     if args.paired_with:
-        reference = zoo_utils.play_episodes(PAIRED_REFERENCES[args.paired_with](env_fn), env_fn, seeds)
+        reference = episodes.play_episodes(PAIRED_REFERENCES[args.paired_with](env_fn), env_fn, seeds)
         paired = {"reference": args.paired_with, "reference_aggregate": aggregate(reference),
                   **paired_differences(records, reference)}  # fmt: skip
     result = {
@@ -143,14 +146,14 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     source = str(model_file or run_dir or "scripted planner")
     print(f"{args.algo} on {args.env} ({source}), evaluation seeds {EVAL_SEEDS[0]}...: {format_metrics(agg)}")
     if paired is not None:
-        print(zoo_utils.format_paired(paired, f"the {args.paired_with}"))
+        print(episodes.format_paired(paired, f"the {args.paired_with}"))
     print(f"Wrote {output_dir / 'eval_metrics.json'} and eval_episodes.csv")
     return {**result, "output_dir": output_dir}
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(zoo_utils.ALGOS)} or scripted")
+    parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(registry.ALGOS)} or scripted")
     parser.add_argument("--env", type=str, default="urban_inspection_v0", help="env id (as trained)")
     parser.add_argument("-f", "--folder", type=str, default="logs", help="the log folder of train.py")
     parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
@@ -169,7 +172,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="default: the run folder (scripted: <folder>/scripted/<env>_eval)")
     parser.add_argument("--render", type=int, default=0, help="write PNG trajectories of the first K episodes")
     parser.add_argument("--gif", action="store_true", help="with --render: also a GIF of each")
-    zoo_utils.add_num_threads_argument(parser)
+    commandline.add_num_threads_argument(parser)
     parser.add_argument("--load-best", action="store_true", help="load best_model.zip instead of the final model")
     parser.add_argument("--device", type=str, default="auto", help="torch device")
     return parser.parse_args(argv)

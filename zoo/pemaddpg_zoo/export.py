@@ -23,8 +23,9 @@ from typing import Any
 
 import yaml
 
-from pemaddpg_zoo import zoo_utils
-from pemaddpg_zoo.zoo_utils import env_name, find_run_dir, get_algo
+from pemaddpg_zoo import runs
+from pemaddpg_zoo.registry import env_name, get_algo
+from pemaddpg_zoo.runs import find_run_dir
 from sb3_pemaddpg import PEMADDPG, export_onnx
 
 
@@ -59,7 +60,7 @@ def main(argv: list[str] | None = None) -> Path:
 
     run_dir, env_kwargs, source = None, {}, {}
     if args.model:
-        info = zoo_utils.read_policy_only_info(args.model) or {}
+        info = runs.read_policy_only_info(args.model) or {}
         args.algo, args.env = info.get("algo", args.algo), info.get("env", args.env)
         env_kwargs = info.get("env_kwargs") or {}
         source = {"model": str(args.model), **{k: info[k] for k in ("run_dir", "label") if k in info}}
@@ -69,13 +70,13 @@ def main(argv: list[str] | None = None) -> Path:
             "of the stacked algorithms (pemaddpg, maddpg and its variants)."
         )
     if args.model:
-        model = zoo_utils.load_model_file(args.model, args.algo, device="cpu")
+        model = runs.load_model_file(args.model, args.algo, device="cpu")
     else:
         run_dir = Path(args.run_dir) if args.run_dir else find_run_dir(args.folder, args.algo, args.env, args.exp_id)
         config_path = run_dir / "config.yml"
         config = yaml.safe_load(config_path.read_text()) if config_path.is_file() else {}
         env_kwargs = config.get("env_kwargs") or {}
-        model = zoo_utils.load_model(run_dir, args.algo, args.env, best=args.load_best, device="cpu")
+        model = runs.load_model(run_dir, args.algo, args.env, best=args.load_best, device="cpu")
         source = {"run_dir": str(run_dir), "model": "best_model.zip" if args.load_best else f"{env_name(args.env)}.zip",
                   "seed": config.get("seed"), "git_commit": config.get("git_commit")}  # fmt: skip
     extra: dict[str, Any] = {"algo": args.algo, "env": args.env, "env_kwargs": env_kwargs, **source}

@@ -9,7 +9,7 @@ Usage::
 
 The zip is SB3's format (``model.save``) less the optimizers' ``.pth`` entries, plus ``zoo_policy_only.json``
 (algo, env, env kwargs, the run it came from). SB3's ``load`` refuses it (it expects the optimizers' state);
-``zoo_utils.load_model_file`` (used by ``evaluate.py``) loads it: same actions as the full model, no training.
+``runs.load_model_file`` (used by ``evaluate.py``) loads it: same actions as the full model, no training.
 Like every model zip it is a pickle: load only files you trust.
 """
 
@@ -23,8 +23,9 @@ from typing import Any
 
 import yaml
 
-from pemaddpg_zoo import zoo_utils
-from pemaddpg_zoo.zoo_utils import POLICY_ONLY_ENTRY, env_name, find_run_dir, get_algo
+from pemaddpg_zoo import registry, runs
+from pemaddpg_zoo.registry import env_name, get_algo
+from pemaddpg_zoo.runs import POLICY_ONLY_ENTRY, find_run_dir
 
 
 def export_policy(model: Any, path: str | Path, info: dict[str, Any]) -> Path:
@@ -56,7 +57,7 @@ def export_policy(model: Any, path: str | Path, info: dict[str, Any]) -> Path:
 
 def main(argv: list[str] | None = None) -> Path:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(zoo_utils.ALGOS)}")
+    parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(registry.ALGOS)}")
     parser.add_argument("--env", type=str, default="urban_inspection_v1", help="env id (as trained)")
     parser.add_argument("-f", "--folder", type=str, default="logs", help="the log folder of train.py")
     parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
@@ -69,7 +70,7 @@ def main(argv: list[str] | None = None) -> Path:
     run_dir = Path(args.run_dir) if args.run_dir else find_run_dir(args.folder, args.algo, args.env, args.exp_id)
     config_path = run_dir / "config.yml"
     config = yaml.safe_load(config_path.read_text()) if config_path.is_file() else {}
-    model = zoo_utils.load_model(run_dir, args.algo, args.env, best=args.load_best, device="cpu")
+    model = runs.load_model(run_dir, args.algo, args.env, best=args.load_best, device="cpu")
     info = {
         "algo": args.algo,
         "env": args.env,

@@ -20,7 +20,7 @@ from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, Ornst
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn, optim
 
-from pemaddpg_zoo.zoo_utils import get_algo
+from pemaddpg_zoo.registry import get_algo
 
 REPO_ROOT = Path(__file__).resolve().parents[2]  # zoo/pemaddpg_zoo/ -> the repository
 HYPERPARAMS_DIR = REPO_ROOT / "hyperparams"
@@ -290,7 +290,7 @@ def create_model(
     Build a model from resolved hyperparameters (see :func:`resolve_hyperparams`).
 
     :param algo: the algorithm
-    :param env: the VecEnv (from :func:`zoo_utils.make_vec_env_for`)
+    :param env: the VecEnv (from :func:`registry.make_vec_env_for`)
     :param hyperparams: the resolved hyperparameters, YAML form
     :param seed: the model's seed
     :param device: the torch device

@@ -41,9 +41,10 @@ from optuna.trial import FrozenTrial, TrialState
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
-from pemaddpg_zoo import hyperparams_opt, zoo_utils
+from pemaddpg_zoo import hyperparams_opt, registry, runs
+from pemaddpg_zoo.callbacks import MetricsEvalCallback
+from pemaddpg_zoo.commandline import command_line, redact_credentials, set_num_threads
 from pemaddpg_zoo.hyperparams import check_hyperparams, create_model, parse_kwargs, resolve_hyperparams
-from pemaddpg_zoo.zoo_utils import MetricsEvalCallback, command_line, redact_credentials, set_num_threads
 
 SAMPLERS = ("tpe", "random", "qmc", "grid")
 PRUNERS = ("median", "halving", "none")
@@ -239,7 +240,7 @@ class TrialEvalCallback(MetricsEvalCallback):
         share of evaluation episodes whose last info says ``is_success``)
     :param n_evaluations: the trial's number of evaluations: the last one is never pruned (the trial has
         done all its work then; pruning it would only throw its result away). ``None``: any may be pruned
-    :param kwargs: the arguments of :class:`zoo_utils.MetricsEvalCallback`
+    :param kwargs: the arguments of :class:`callbacks.MetricsEvalCallback`
     """
 
     def __init__(
@@ -315,9 +316,9 @@ class Objective:
         trial.set_user_attr("worker", self.worker)
         hyperparams, seed = self.setup(trial)
         trial.set_user_attr("seed", seed)
-        trial.set_user_attr("hyperparams", zoo_utils.plain_data(hyperparams))
+        trial.set_user_attr("hyperparams", runs.plain_data(hyperparams))
         if self.verbose:
-            print(f"Trial {trial.number} ({self.worker}): {json.dumps(zoo_utils.plain_data(hyperparams))}", flush=True)
+            print(f"Trial {trial.number} ({self.worker}): {json.dumps(runs.plain_data(hyperparams))}", flush=True)
         built = self.build(hyperparams, seed)
         model, per_step = built.model, built.agents_per_step
         keep = self.optimization_log_path is not None
@@ -685,14 +686,14 @@ class ZooTask:
 
     def builder(self) -> ModelBuilder:
         """``(hyperparams, seed) -> TrialModel`` through ``create_model`` and the zoo's envs."""
-        spec = zoo_utils.get_algo(self.algo)
-        env_fn = zoo_utils.make_env_fn(self.env_id, self.base.get("env_kwargs") or {})
+        spec = registry.get_algo(self.algo)
+        env_fn = registry.make_env_fn(self.env_id, self.base.get("env_kwargs") or {})
 
         def build(hyperparams: dict[str, Any], seed: int | None) -> TrialModel:
-            env = zoo_utils.make_vec_env_for(spec, env_fn, self.n_envs, seed=seed)
-            eval_env = zoo_utils.make_vec_env_for(spec, env_fn, 1, seed=zoo_utils.VALIDATION_SEED)
+            env = registry.make_vec_env_for(spec, env_fn, self.n_envs, seed=seed)
+            eval_env = registry.make_vec_env_for(spec, env_fn, 1, seed=runs.VALIDATION_SEED)
             model = create_model(self.algo, env, hyperparams, seed, self.device, None, verbose=0)
-            return TrialModel(model, eval_env, zoo_utils.agents_per_step(spec, env))
+            return TrialModel(model, eval_env, registry.agents_per_step(spec, env))
 
         return build
 
@@ -737,7 +738,7 @@ def hyperparameters_optimization(args: argparse.Namespace) -> optuna.Study:
     if grid:
         task.check(hyperparams_opt.apply_overrides({}, {k: v[0] for k, v in grid.items()}), "--grid")
     seed = args.seed if args.seed >= 0 else None
-    study_name = config.study_name or f"{args.algo}_{zoo_utils.env_name(args.env)}"
+    study_name = config.study_name or f"{args.algo}_{registry.env_name(args.env)}"
     settings = {"algo": args.algo, "env": args.env, "n_timesteps": task.n_timesteps,
                 "metric": config.optimization_metric, "n_eval_episodes": args.eval_episodes,
                 "n_evaluations": n_evaluations, "sampler": config.sampler, "grid": grid}  # fmt: skip

@@ -24,7 +24,7 @@ from typing import Any
 import gymnasium as gym
 
 from pemaddpg_zoo.hyperparams import HYPERPARAMS_DIR
-from pemaddpg_zoo.zoo_utils import ENVS, get_env_factory
+from pemaddpg_zoo.registry import ENVS, get_env_factory
 
 #: The algorithms rl_zoo3's ``train()`` can build as they are (stacked envs, no fixed variant settings).
 RL_ZOO3_ALGOS = ("pemaddpg", "maddpg")
@@ -35,7 +35,7 @@ def make_stacked_env(env_id: str, **env_kwargs: Any) -> gym.Env:
     The gymnasium env behind the id ``env_id``: the PettingZoo parallel env of the zoo's ``env_id`` through
     the stacked adapter.
 
-    :param env_id: a name of :data:`~pemaddpg_zoo.zoo_utils.ENVS`
+    :param env_id: a name of :data:`~pemaddpg_zoo.registry.ENVS`
     :param env_kwargs: the env's settings (rl_zoo3's ``--env-kwargs`` and the YAML's ``env_kwargs``)
     """
     from sb3_pemaddpg import ParallelEnvToGymEnv

@@ -34,9 +34,9 @@ from optuna.pruners import NopPruner
 from optuna.samplers import GridSampler, QMCSampler, RandomSampler
 from optuna.trial import FrozenTrial, TrialState
 
-from pemaddpg_zoo import hyperparams_opt, optimize, zoo_utils
+from pemaddpg_zoo import commandline, hyperparams_opt, optimize, registry
+from pemaddpg_zoo.commandline import EXIT_INTERRUPTED, stop_on_sigterm
 from pemaddpg_zoo.hyperparams import StoreDict
-from pemaddpg_zoo.interrupts import EXIT_INTERRUPTED, stop_on_sigterm
 
 DEFAULT_POINT = "default"
 #: The paper's sensitivity parameters and default grids around the urban task's settings (each grid holds
@@ -347,7 +347,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--env-kwargs", type=str, nargs="+", action=StoreDict, help="e.g. max_steps:200")
     parser.add_argument("-conf", "--conf-file", type=str, default=None, help="hyperparameter YAML")
     parser.add_argument("--device", type=str, default="cpu", help="torch device")
-    zoo_utils.add_num_threads_argument(parser)
+    commandline.add_num_threads_argument(parser)
     parser.add_argument("--heartbeat-interval", type=int, default=60)
     parser.add_argument("--heartbeat-grace-period", type=int, default=None)
     parser.add_argument("--failed-trial-max-retry", type=int, default=3)
@@ -380,7 +380,7 @@ def requeue_failed(study: optuna.Study, points: Sequence[str], seeds: Sequence[i
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = parse_args(argv)
-    zoo_utils.set_num_threads(args.num_threads)
+    commandline.set_num_threads(args.num_threads)
     task_args = argparse.Namespace(algo=args.algo, env=args.env, conf_file=args.conf_file, hyperparams=args.hyperparams,
                                    env_kwargs=args.env_kwargs, n_envs=None, n_timesteps=args.n_timesteps,
                                    device=args.device)  # fmt: skip
@@ -399,7 +399,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.metric == "mcr" and args.eval_episodes < optimize.MIN_MCR_EPISODES:
         optimize.check_metric("mcr", "none", args.eval_episodes)  # a warning: no pruning here
     config = _config(args)
-    name = args.study_name or f"sensitivity_{args.algo}_{zoo_utils.env_name(args.env)}"
+    name = args.study_name or f"sensitivity_{args.algo}_{registry.env_name(args.env)}"
     settings = {"algo": args.algo, "env": args.env, "n_timesteps": task.n_timesteps, "metric": args.metric,
                 "n_eval_episodes": args.eval_episodes, "points": points, "seeds": seeds,
                 "env_kwargs": task.base.get("env_kwargs") or {}}  # fmt: skip
@@ -447,7 +447,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         plot_parameter(rows, param, metric_label, os.path.join(args.output, f"{param}.png"))
     missing = [(p, s) for p in points for s in seeds if (p, s) not in cells]
     given = [a for a in (sys.argv[1:] if argv is None else argv) if a != "--report-only"]
-    settings["command"] = zoo_utils.redact_credentials("python zoo/sensitivity.py " + shlex.join(given))
+    settings["command"] = commandline.redact_credentials("python zoo/sensitivity.py " + shlex.join(given))
     report = write_report(args.output, rows, list(grids), settings, cells, optimize.state_counts(study), missing,
                           importances, n_importance)  # fmt: skip
     if args.verbose:

@@ -8,7 +8,7 @@ Quick start (a few minutes on 2 cores)::
 Hyperparameters come from ``hyperparams/<algo>.yml`` (the env id's entry, else ``default``), then
 ``-params key:value`` overrides; ``--env-kwargs`` is merged key by key over the YAML's ``env_kwargs``.
 ``-n`` counts environment steps for every algorithm (the agents-as-envs algorithms ``ddpg`` and ``mappo``
-make ``n_agents`` SB3 timesteps of each). The run folder layout is described in ``zoo/zoo_utils.py``.
+make ``n_agents`` SB3 timesteps of each). The run folder layout is described in ``pemaddpg_zoo/runs.py``.
 
 From Python: :func:`resolve_hyperparams` -> :func:`create_model` builds a model from resolved
 hyperparameters, :func:`train` runs a whole training from parsed arguments (see :func:`parse_args`).
@@ -25,15 +25,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import signal
-import subprocess
 import sys
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -43,15 +40,12 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, ProgressBarCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from pemaddpg_zoo import optimize, zoo_utils
-from pemaddpg_zoo.hyperparams import REPO_ROOT, StoreDict, create_model, literal_repr, resolve_hyperparams
-from pemaddpg_zoo.interrupts import EXIT_INTERRUPTED, stop_on_sigterm
-from pemaddpg_zoo.zoo_utils import (
-    MAX_TRAIN_SEED,
-    VALIDATION_SEED,
+from pemaddpg_zoo import commandline, episodes, optimize, registry, runs
+from pemaddpg_zoo.callbacks import CsvWriter, EpisodeLogCallback, MetricsEvalCallback
+from pemaddpg_zoo.commandline import EXIT_INTERRUPTED, stop_on_sigterm
+from pemaddpg_zoo.hyperparams import StoreDict, create_model, resolve_hyperparams
+from pemaddpg_zoo.registry import (
     AlgoSpec,
-    EpisodeLogCallback,
-    MetricsEvalCallback,
     agents_per_step,
     env_name,
     get_algo,
@@ -59,57 +53,18 @@ from pemaddpg_zoo.zoo_utils import (
     make_env_fn,
     make_vec_env_for,
 )
+from pemaddpg_zoo.runs import MAX_TRAIN_SEED, VALIDATION_SEED
 
-#: The run folder's checkpoints (``--checkpoint-freq``), read by ``--resume`` and ``compare.py``.
-CHECKPOINT_DIR = "checkpoints"
 DEFAULT_CHECKPOINT_FREQ = 10_000
-VERSIONED_PACKAGES = ("sb3-pemaddpg", "stable_baselines3", "rl_zoo3", "torch", "numpy", "gymnasium", "pettingzoo",
-                      "supersuit")  # fmt: skip
 
 
 # ------------------------------------------------------------------------------------------ run files
-def package_versions() -> dict[str, str]:
-    versions = {"python": platform.python_version()}
-    for name in VERSIONED_PACKAGES:
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = "not installed"
-    return versions
 
 
-def git_commit() -> dict[str, Any]:
-    """The repository's commit and whether the working tree had changes (``None`` outside git)."""
-    def git(*args: str) -> str | None:
-        try:
-            out = subprocess.run(["git", *args], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)
-        except (OSError, subprocess.SubprocessError):
-            return None
-        return out.stdout.strip() if out.returncode == 0 else None
-
-    status = git("status", "--porcelain", "--untracked-files=no")
-    return {"git_commit": git("rev-parse", "HEAD"), "git_dirty": None if status is None else bool(status)}
 
 
-def recorded_hyperparams(hyperparams: dict[str, Any]) -> dict[str, Any]:
-    """The hyperparameters as ``config.yml`` keeps them: kwargs dicts as :func:`literal_repr` strings, so that
-    ``-i`` reads them back with :func:`literal_value` (classes included)."""
-    out = dict(hyperparams)
-    for key in ("policy_kwargs", "replay_buffer_kwargs"):
-        if isinstance(out.get(key), dict):
-            out[key] = literal_repr(out[key])
-    return out
 
 
-def _read_config(path: Path) -> dict[str, Any]:
-    """A run's ``config.yml`` (safe YAML: no Python objects)."""
-    try:
-        config = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as error:
-        raise ValueError(f"{path} is not valid YAML ({error}).") from None
-    if not isinstance(config, dict) or not isinstance(config.get("hyperparams", {}), dict):
-        raise ValueError(f"{path} is not a zoo run's config.yml (a mapping with 'hyperparams').")
-    return config
 
 
 def _defer_sigint() -> Callable[[], None]:
@@ -120,42 +75,10 @@ def _defer_sigint() -> Callable[[], None]:
     return lambda: [signal.signal(signum, handler) for signum, handler in previous.items()] and None
 
 
-def _copy_previous_episodes(previous_dir: Path, run_dir: Path, up_to_timesteps: int) -> tuple[int, float]:
-    """Start a run's ``episodes.csv`` with the rows of ``previous_dir``'s up to the step counter (a run trained
-    on with ``-i``, or a run resumed in its own folder); returns the episode count and wall time so far."""
-    rows = zoo_utils.keep_rows_up_to(previous_dir / "episodes.csv", run_dir / "episodes.csv", up_to_timesteps,
-                                     zoo_utils.EPISODE_COLUMNS)  # fmt: skip
-    return len(rows), float(rows[-1]["wall_time_s"]) if rows else 0.0
 
 
-def _resume_target(resume: str, log_folder: str, algo: str, env_id: str) -> tuple[Path, Path]:
-    """
-    The run folder and checkpoint that ``--resume`` names: a run folder (its latest checkpoint), a checkpoint
-    folder inside one, or an exp id of ``-f``/``--algo``/``--env``.
-    """
-    from sb3_pemaddpg.common.checkpoints import PROGRESS_FILE, list_checkpoints
-
-    path = zoo_utils.find_run_dir(log_folder, algo, env_id, int(resume)) if resume.isdigit() else Path(resume)
-    if (path / PROGRESS_FILE).is_file():
-        return path.parent.parent, path
-    found = list_checkpoints(path / CHECKPOINT_DIR)
-    if not (path / "config.yml").is_file() or not found:
-        raise FileNotFoundError(
-            f"--resume {resume!r}: {path} is not a run folder with checkpoints ({CHECKPOINT_DIR}/checkpoint_*, written "
-            "with --checkpoint-freq) nor one of its checkpoints."
-        )
-    if (path / "training_complete.json").is_file():
-        raise ValueError(f"--resume {resume!r}: {path} finished its training; train on with -i and -n.")
-    return path, found[-1]
 
 
-def _move_monitor_files(run_dir: Path, steps: int) -> None:
-    """Keep a resumed run's Monitor files beside the new ones (SB3's Monitor truncates its file):
-    ``0.monitor.csv`` -> ``0.before_<steps>.monitor.csv``, which SB3's ``load_results`` reads with the rest."""
-    for path in run_dir.glob("*.monitor.csv"):
-        stem = path.name[: -len(".monitor.csv")]
-        if ".before_" not in stem:
-            path.rename(run_dir / f"{stem}.before_{steps}.monitor.csv")
 
 
 def _warm_start(model: BaseAlgorithm, demonstrator: Any, args: argparse.Namespace, spec: AlgoSpec, env_fn: Callable,
@@ -189,7 +112,7 @@ def _check_warm_start(args: argparse.Namespace, spec: AlgoSpec) -> None:
     if not args.warm_start:
         return
     if not hasattr(spec.cls, "warm_start"):
-        able = sorted(name for name, entry in zoo_utils.ALGOS.items() if hasattr(entry.cls, "warm_start"))
+        able = sorted(name for name, entry in registry.ALGOS.items() if hasattr(entry.cls, "warm_start"))
         raise ValueError(f"--warm-start: {args.algo} ({spec.cls.__name__}) cannot warm-start; use one of {able}.")
     if args.trained_agent or args.resume:
         raise ValueError("--warm-start starts a new training: it cannot go with -i or --resume.")
@@ -202,12 +125,12 @@ def _reattach_demonstrator(model: BaseAlgorithm, config: dict[str, Any] | None, 
     if not getattr(model, "query_demonstrator", False) or model.anchor_demonstrator is not None:
         return
     name = ((config or {}).get("warm_start") or {}).get("demonstrator")
-    if name not in zoo_utils.DEMONSTRATORS:
+    if name not in registry.DEMONSTRATORS:
         raise ValueError(
             "The model queries a demonstrator in its anchor (--query-demonstrator), and its run's config.yml names "
-            f"none this zoo knows ({name!r}; known: {sorted(zoo_utils.DEMONSTRATORS)})."
+            f"none this zoo knows ({name!r}; known: {sorted(registry.DEMONSTRATORS)})."
         )
-    model.anchor_demonstrator = zoo_utils.DEMONSTRATORS[name](env_fn)
+    model.anchor_demonstrator = registry.DEMONSTRATORS[name](env_fn)
 
 
 def _checkpoint_freq(args: argparse.Namespace, model_cls: type) -> int:
@@ -250,7 +173,7 @@ def _seed(args: argparse.Namespace, n_envs: int) -> int:
     if args.seed + n_envs > MAX_TRAIN_SEED:
         raise ValueError(
             f"--seed {args.seed}: training seeds (seed + env copy) must stay below {MAX_TRAIN_SEED}, apart from the "
-            f"validation ({VALIDATION_SEED}...) and evaluation ({zoo_utils.EVAL_SEEDS[0]}...) seeds."
+            f"validation ({VALIDATION_SEED}...) and evaluation ({runs.EVAL_SEEDS[0]}...) seeds."
         )
     return args.seed
 
@@ -268,8 +191,8 @@ def train(args: argparse.Namespace) -> TrainResult:
         if args.trained_agent or args.hyperparams or args.env_kwargs or args.trial_id is not None:
             raise ValueError("--resume continues a run with its own settings: drop -i, -params, --env-kwargs, "
                              "--trial-id.")  # fmt: skip
-        resume_dir, checkpoint = _resume_target(args.resume, args.log_folder, args.algo, args.env)
-        previous_config = _read_config(resume_dir / "config.yml")
+        resume_dir, checkpoint = runs.resume_target(args.resume, args.log_folder, args.algo, args.env)
+        previous_config = runs.read_config(resume_dir / "config.yml")
         # The run's own algorithm, task, seed, budget and evaluations.
         args.algo, args.env, args.seed = previous_config["algo"], previous_config["env"], previous_config["seed"]
         args.n_envs = previous_config["hyperparams"].get("n_envs")
@@ -282,7 +205,7 @@ def train(args: argparse.Namespace) -> TrainResult:
     get_env_factory(args.env)  # an unknown env id fails before anything is written
     _check_warm_start(args, spec)
     checkpoint_freq = _checkpoint_freq(args, spec.cls)
-    zoo_utils.set_num_threads(args.num_threads)
+    commandline.set_num_threads(args.num_threads)
 
     base, previous_dir, trained_agent_config = None, None, None
     if previous_config is not None:
@@ -293,7 +216,7 @@ def train(args: argparse.Namespace) -> TrainResult:
         previous_dir = Path(args.trained_agent).parent
         if (previous_dir / "config.yml").is_file():
             # The trained agent's own settings (env kwargs included), so that it resumes on the same task.
-            trained_agent_config = _read_config(previous_dir / "config.yml")
+            trained_agent_config = runs.read_config(previous_dir / "config.yml")
             base = trained_agent_config.get("hyperparams")
     hyperparams, source = resolve_hyperparams(
         args.algo, args.env, args.conf_file, args.hyperparams, args.env_kwargs, base=base
@@ -313,23 +236,23 @@ def train(args: argparse.Namespace) -> TrainResult:
     seed = _seed(args, n_envs)
     n_eval_envs = args.n_eval_envs or args.eval_episodes
     if args.eval_freq > 0:
-        zoo_utils.validation_seeds(args.eval_episodes)  # a count the validation seeds cannot hold fails now
+        runs.validation_seeds(args.eval_episodes)  # a count the validation seeds cannot hold fails now
     env_kwargs = hyperparams["env_kwargs"]
-    recorded = recorded_hyperparams(hyperparams)
+    recorded = runs.recorded_hyperparams(hyperparams)
     env_fn = make_env_fn(args.env, env_kwargs)
-    zoo_utils.check_env(spec, env_fn)  # an unknown env kwarg or an unsupported space: no empty run folder
+    registry.check_env(spec, env_fn)  # an unknown env kwarg or an unsupported space: no empty run folder
     # Built now, so that a task without this demonstrator fails before the run folder is made.
-    demonstrator = zoo_utils.DEMONSTRATORS[args.warm_start](env_fn) if args.warm_start else None
+    demonstrator = registry.DEMONSTRATORS[args.warm_start](env_fn) if args.warm_start else None
     if args.verbose > 0:
-        print(f"Hyperparameters from {source}:\n{yaml.safe_dump(zoo_utils.plain_data(recorded), sort_keys=True)}")
+        print(f"Hyperparameters from {source}:\n{yaml.safe_dump(runs.plain_data(recorded), sort_keys=True)}")
 
     if resume_dir is not None:
         from sb3_pemaddpg.common.checkpoints import PROGRESS_FILE
 
         run_dir = resume_dir
-        _move_monitor_files(run_dir, json.loads((checkpoint / PROGRESS_FILE).read_text())["num_timesteps"])
+        runs.move_monitor_files(run_dir, json.loads((checkpoint / PROGRESS_FILE).read_text())["num_timesteps"])
     else:
-        run_dir = zoo_utils.new_run_dir(args.log_folder, args.algo, args.env)
+        run_dir = runs.new_run_dir(args.log_folder, args.algo, args.env)
     vec_env_cls = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}[args.vec_env]
     env = make_vec_env_for(spec, env_fn, n_envs, seed=seed, vec_env_cls=vec_env_cls, monitor_dir=str(run_dir))
     per_step = agents_per_step(spec, env)
@@ -348,9 +271,9 @@ def train(args: argparse.Namespace) -> TrainResult:
             print(f"Resuming {run_dir} from {checkpoint}")
         model, budget = load_checkpoint(spec.cls, checkpoint, env, **load_kwargs)
         _reattach_demonstrator(model, previous_config, env_fn)
-        first_episode, wall_offset = _copy_previous_episodes(run_dir, run_dir, model.num_timesteps // per_step)
-        zoo_utils.keep_rows_up_to(run_dir / "eval_metrics.csv", run_dir / "eval_metrics.csv",
-                                  model.num_timesteps // per_step, zoo_utils.EVAL_METRICS_COLUMNS)  # fmt: skip
+        first_episode, wall_offset = runs.copy_previous_episodes(run_dir, run_dir, model.num_timesteps // per_step)
+        runs.keep_rows_up_to(run_dir / "eval_metrics.csv", run_dir / "eval_metrics.csv",
+                                  model.num_timesteps // per_step, episodes.EVAL_METRICS_COLUMNS)  # fmt: skip
     elif args.trained_agent:
         if args.verbose > 0:
             print(f"Loading the trained agent {args.trained_agent}")
@@ -361,7 +284,7 @@ def train(args: argparse.Namespace) -> TrainResult:
             if args.verbose > 0:
                 print(f"Loading the replay buffer {buffer_path}")
             model.load_replay_buffer(buffer_path)
-        first_episode, wall_offset = _copy_previous_episodes(previous_dir, run_dir, model.num_timesteps // per_step)
+        first_episode, wall_offset = runs.copy_previous_episodes(previous_dir, run_dir, model.num_timesteps // per_step)
     else:
         model = create_model(args.algo, env, hyperparams, seed, args.device, tensorboard_log, args.verbose)
         if demonstrator is not None:
@@ -370,8 +293,8 @@ def train(args: argparse.Namespace) -> TrainResult:
     if previous_config is not None:
         config = previous_config
         config.setdefault("resumes", []).append({
-            "checkpoint": checkpoint.name, "num_timesteps": model.num_timesteps // per_step, **git_commit(),
-            "command": zoo_utils.command_line(),
+            "checkpoint": checkpoint.name, "num_timesteps": model.num_timesteps // per_step, **runs.git_commit(),
+            "command": commandline.command_line(),
         })  # fmt: skip
     else:
         config = {
@@ -391,11 +314,11 @@ def train(args: argparse.Namespace) -> TrainResult:
             "checkpoint_freq": checkpoint_freq,
             "trained_agent": args.trained_agent or None,
             "initial_num_timesteps": model.num_timesteps // per_step,
-            "versions": package_versions(),
-            **git_commit(),
-            "command": zoo_utils.command_line(),
+            "versions": runs.package_versions(),
+            **runs.git_commit(),
+            "command": commandline.command_line(),
         }
-    (run_dir / "config.yml").write_text(yaml.safe_dump(zoo_utils.plain_data(config), sort_keys=False))
+    (run_dir / "config.yml").write_text(yaml.safe_dump(runs.plain_data(config), sort_keys=False))
     if args.verbose > 0:
         print(f"Log path: {run_dir}")
 
@@ -418,7 +341,7 @@ def train(args: argparse.Namespace) -> TrainResult:
     if checkpoint_freq > 0:
         from sb3_pemaddpg.common.checkpoints import ResumableCheckpointCallback
 
-        checkpoint_callback = ResumableCheckpointCallback(checkpoint_freq * per_step, run_dir / CHECKPOINT_DIR,
+        checkpoint_callback = ResumableCheckpointCallback(checkpoint_freq * per_step, run_dir / runs.CHECKPOINT_DIR,
                                                           verbose=args.verbose)  # fmt: skip
         callbacks.append(checkpoint_callback)
     if args.save_freq > 0:
@@ -449,8 +372,8 @@ def train(args: argparse.Namespace) -> TrainResult:
         for callback in callbacks:
             if not isinstance(callback, CheckpointCallback):
                 callback.on_training_end()  # flush and close the CSV files, also after Ctrl-C
-        zoo_utils.close_vec_env(env)
-        zoo_utils.close_vec_env(eval_callback.eval_env if eval_callback else None)
+        registry.close_vec_env(env)
+        registry.close_vec_env(eval_callback.eval_env if eval_callback else None)
 
     # An explicit suffix: SB3 adds none to names with a dot (module:factory env ids).
     model.save(run_dir / f"{env_name(args.env)}.zip")
@@ -463,7 +386,7 @@ def train(args: argparse.Namespace) -> TrainResult:
             from sb3_pemaddpg.common.checkpoints import save_checkpoint
 
             # The stop is a checkpoint too: --resume loses none of the steps done.
-            path = save_checkpoint(model, run_dir / CHECKPOINT_DIR)
+            path = save_checkpoint(model, run_dir / runs.CHECKPOINT_DIR)
             print(f"Checkpoint {path}: continue with python zoo/train.py --resume {run_dir}", flush=True)
         if allow_sigint is not None:
             allow_sigint()
@@ -472,9 +395,9 @@ def train(args: argparse.Namespace) -> TrainResult:
     metrics = eval_callback.last_aggregate if eval_callback is not None else None
     if metrics is None:
         # No evaluation during training: a final one on the validation seeds, written like the others.
-        records = zoo_utils.play_episodes(model, env_fn, zoo_utils.validation_seeds(args.eval_episodes), spec=spec)
-        metrics = {"timesteps": model.num_timesteps // per_step, **zoo_utils.aggregate(records)}
-        writer = zoo_utils._CsvWriter(run_dir / "eval_metrics.csv", zoo_utils.EVAL_METRICS_COLUMNS)
+        records = episodes.play_episodes(model, env_fn, runs.validation_seeds(args.eval_episodes), spec=spec)
+        metrics = {"timesteps": model.num_timesteps // per_step, **episodes.aggregate(records)}
+        writer = CsvWriter(run_dir / "eval_metrics.csv", episodes.EVAL_METRICS_COLUMNS)
         writer.write(metrics)
         writer.close()
     steps = (model.num_timesteps - start_timesteps) // per_step
@@ -489,16 +412,16 @@ def train(args: argparse.Namespace) -> TrainResult:
     }
     (run_dir / "training_complete.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"Trained {steps} env steps in {wall_time:.1f} s ({summary['steps_per_second']:.1f} steps/s).")
-    print(f"Evaluation at {int(metrics['timesteps'])} steps: {zoo_utils.format_metrics(metrics)}")
+    print(f"Evaluation at {int(metrics['timesteps'])} steps: {episodes.format_metrics(metrics)}")
     return TrainResult(run_dir, model, True, metrics)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """The command line, rl-zoo's flag names and meanings."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(zoo_utils.ALGOS)}")
+    parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(registry.ALGOS)}")
     parser.add_argument("--env", type=str, default="urban_inspection_v0",
-                        help=f"one of {sorted(zoo_utils.ENVS)} or module:factory of a PettingZoo parallel env")
+                        help=f"one of {sorted(registry.ENVS)} or module:factory of a PettingZoo parallel env")
     parser.add_argument("-tb", "--tensorboard-log", nargs="?", const="", default=None,
                         help="TensorBoard events: in the run folder (no value) or under FOLDER/<env>/")
     parser.add_argument("-i", "--trained-agent", type=str, default="",
@@ -506,7 +429,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                              "The model and buffer are pickles: load only files you trust")
     parser.add_argument("-n", "--n-timesteps", type=int, default=-1,
                         help="environment steps (further steps with -i); default: the YAML's n_timesteps")
-    zoo_utils.add_num_threads_argument(parser)
+    commandline.add_num_threads_argument(parser)
     parser.add_argument("--log-interval", type=int, default=-1, help="log every N episodes/rollouts (-1: default)")
     parser.add_argument("--eval-freq", type=int, default=10_000,
                         help="evaluate every N environment steps (<= 0: only a final evaluation); eval_metrics.csv "
@@ -521,13 +444,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="SB3 model snapshot (rl_model_<steps>_steps.zip) every N environment steps")
     parser.add_argument("--checkpoint-freq", type=int, default=None,
                         help=f"resumable checkpoint (model, replay and demonstration buffers, budget; the last two "
-                             f"kept, in {CHECKPOINT_DIR}/) every N environment steps; 0: off (default "
+                             f"kept, in {runs.CHECKPOINT_DIR}/) every N environment steps; 0: off (default "
                              f"{DEFAULT_CHECKPOINT_FREQ:,} for off-policy algorithms, off for MAPPO)")
     parser.add_argument("--resume", type=str, default="",
                         help="continue an unfinished run in its own folder from its latest checkpoint: the run "
                              "folder, one of its checkpoint folders, or its exp id under -f/--algo/--env (its own "
                              "settings and budget; statistically, not bitwise, the same as an uninterrupted run)")
-    parser.add_argument("--warm-start", type=str, default="", choices=["", *zoo_utils.DEMONSTRATORS],
+    parser.add_argument("--warm-start", type=str, default="", choices=["", *registry.DEMONSTRATORS],
                         help="before learning, record this demonstrator (planner: urban_uav's ScriptedPlanner "
                              "on the training task), clone the actors from it, warm the critics up, then train "
                              "with an anchor to it (PE-MADDPG and the MADDPG variants)")

@@ -16,7 +16,7 @@ import collections
 import numpy as np
 import torch as th
 
-from pemaddpg_zoo import zoo_utils
+from pemaddpg_zoo import runs
 from sb3_pemaddpg import MADDPG, PEMADDPG
 from sb3_pemaddpg.env_adapter import ParallelEnvToGymEnv
 from urban_uav import urban_inspection_v1
@@ -33,7 +33,7 @@ def main() -> None:
     env = ParallelEnvToGymEnv(urban_inspection_v1.parallel_env(max_steps=1000))
     gamma = model.gamma
     q_all, g_all, pre_all, ends = [], [], [], collections.Counter()
-    for seed in zoo_utils.validation_seeds(args.episodes):
+    for seed in runs.validation_seeds(args.episodes):
         obs, _ = env.reset(seed=seed)
         observations, actions, rewards, done, info = [], [], [], False, {}
         while not done:

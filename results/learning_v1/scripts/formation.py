@@ -17,7 +17,7 @@ import argparse
 import numpy as np
 import torch as th
 
-from pemaddpg_zoo import zoo_utils
+from pemaddpg_zoo import runs
 from sb3_pemaddpg import ParallelEnvToGymEnv
 from urban_uav import urban_inspection_v1
 
@@ -29,14 +29,14 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=20)
     args = parser.parse_args()
     th.set_num_threads(1)
-    model = zoo_utils.load_model_file(args.model, args.algo, device="cpu")
+    model = runs.load_model_file(args.model, args.algo, device="cpu")
     par_env = urban_inspection_v1.parallel_env(max_steps=1000)
     env = ParallelEnvToGymEnv(par_env)
     d_form = par_env.config.formation_distance
     tolerance = par_env.config.formation_tolerance * d_form
     followers = par_env.possible_agents[1:]
     rows = []
-    for seed in zoo_utils.validation_seeds(args.episodes):
+    for seed in runs.validation_seeds(args.episodes):
         obs, _ = env.reset(seed=seed)
         done, deviation, speed, formation = False, [], [], np.zeros(len(followers))
         while not done:

@@ -1,0 +1,64 @@
+"""How the zoo's scripts run from a command line: the ``--num-threads`` flag, the command line as it is
+recorded (credentials redacted), and stopping on Ctrl-C or SIGTERM with exit status 130. Free of torch at
+import time (``compare.py`` imports it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import signal
+import sys
+from typing import Any
+
+#: The exit status of a script stopped by Ctrl-C or SIGTERM (a shell's 128 + SIGINT).
+EXIT_INTERRUPTED = 128 + signal.SIGINT
+
+
+def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def stop_on_sigterm() -> None:
+    """
+    Make SIGTERM (``kill``, a batch scheduler's preemption, ``docker stop``) stop a script as Ctrl-C does.
+    It is also the only way to stop a script started in the background by a non-interactive shell, which
+    starts it with SIGINT ignored (POSIX). Call it from the main thread.
+    """
+    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+
+
+def add_num_threads_argument(parser: argparse.ArgumentParser) -> None:
+    """``--num-threads``, default 1: see :func:`set_num_threads`."""
+    parser.add_argument("--num-threads", type=int, default=1,
+                        help="torch threads of this process (default 1: the zoo's small networks run fastest on "
+                             "one, and several slow down many times over when another process holds a core; "
+                             "0 or -1: torch's default)")  # fmt: skip
+
+
+def set_num_threads(num_threads: int) -> None:
+    """
+    :param num_threads: torch threads (``<= 0``: leave torch's default, one per core)
+    """
+    if num_threads > 0:
+        import torch as th
+
+        th.set_num_threads(num_threads)
+
+
+#: ``scheme://user:password@`` in a URL; the password runs to the last ``@`` before a space, so that one
+#: with an unencoded ``@`` is hidden whole.
+_URL_PASSWORD = re.compile(r"(?P<head>[A-Za-z][A-Za-z0-9+.\-]*://[^:/@\s]*):\S*@")
+
+
+def redact_credentials(text: str) -> str:
+    """
+    ``text`` with the password of every URL in it replaced by ``***`` (``postgresql://u:***@host/db``),
+    for anything that is recorded: reports, study attributes, ``config.yml``, logs, printed commands.
+    """
+    return _URL_PASSWORD.sub(r"\g<head>:***@", text)
+
+
+def command_line() -> str:
+    """This process's command line as it is recorded, credentials redacted."""
+    return redact_credentials(" ".join(getattr(sys, "orig_argv", sys.argv)))

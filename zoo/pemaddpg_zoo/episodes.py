@@ -1,0 +1,187 @@
+"""Playing seeded episodes with any trained agent (or the scripted planner), their metrics and end causes,
+and the text summaries every script prints.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from pettingzoo.utils.env import ParallelEnv
+
+from pemaddpg_zoo.registry import AlgoSpec
+from pemaddpg_zoo.study_results import END_COUNT_KEYS, SUCCESS_ONLY, end_counts
+from sb3_pemaddpg import ParallelEnvToGymEnv
+from sb3_pemaddpg.common.agents_as_envs import AgentsVecEnv
+from urban_uav.metrics import END_CAUSES, END_DETAILS
+
+METRIC_KEYS = ("MCR", "OAR", "FKR", "FT", "FD", "EP")
+#: Columns of ``episodes.csv``: per-episode metrics as the env reports them (MCR and OAR 0/1, FKR a fraction).
+EPISODE_COLUMNS = ("episode", "timesteps", "team_reward", "is_success", *METRIC_KEYS, "end_cause", "end_detail",
+                   "wall_time_s")  # fmt: skip
+#: Columns of ``eval_metrics.csv``: :func:`summarize_episodes` of the evaluation's episodes (MCR, OAR, BVR,
+#: FKR in %; FT, FD, EP means over the successful episodes, NaN when none succeeded; end counts).
+EVAL_METRICS_COLUMNS = ("timesteps", "mean_reward", "std_reward", *METRIC_KEYS, "BVR", "n_episodes", "n_success",
+                        *END_COUNT_KEYS)  # fmt: skip
+
+
+def _episode_record(seed: int, agents: Sequence[str], returns: np.ndarray, length: int, info: dict) -> dict[str, Any]:
+    metrics = info.get("episode_metrics", {})
+    record: dict[str, Any] = {
+        "seed": seed,
+        "team_reward": float(np.mean(returns)),
+        "is_success": bool(info.get("is_success", False)),
+        "length": length,
+    }
+    for key in METRIC_KEYS:
+        record[key] = float(metrics[key]) if key in metrics else float("nan")
+    record["end_cause"] = str(metrics.get("end_cause", ""))
+    record["end_detail"] = str(metrics.get("end_detail", ""))
+    record.update({f"return_{agent}": float(value) for agent, value in zip(agents, returns)})
+    return record
+
+
+def play_episodes(
+    agent: Any,
+    env_fn: Callable[[], ParallelEnv],
+    seeds: Sequence[int],
+    spec: AlgoSpec | None = None,
+    deterministic: bool = True,
+    on_episode_end: Callable[[int, dict[str, Any], Any], None] | None = None,
+) -> list[dict[str, Any]]:
+    """
+    Play one episode per seed on a fresh env, each reset with its seed.
+
+    :param agent: anything with SB3's ``predict``: a stacked model (PE-MADDPG, MADDPG), an agents-as-envs
+        model (DDPG, MAPPO: give its ``spec``) or ``urban_uav.ScriptedPlanner``
+    :param env_fn: builds the PettingZoo parallel env
+    :param seeds: the episode seeds (e.g. :data:`EVAL_SEEDS`)
+    :param spec: the algorithm's registry entry (``None``: stacked observations, as the scripted planner reads)
+    :param deterministic: deterministic actions
+    :param on_episode_end: called as ``f(index, record, history)`` after each episode, ``history`` the env's
+        ``EpisodeHistory`` of it (``None`` when the env keeps none), e.g. to render it
+    :return: one record per episode: seed, team_reward (mean of the agents' returns), is_success, length,
+        MCR, OAR, FKR, FT, FD, EP (NaN when the env reports no ``episode_metrics``), end_cause, end_detail,
+        and ``return_<agent>`` for every agent
+    """
+    if spec is not None and spec.env_kind == "agents":
+        # The agents-as-envs VecEnv itself builds each agent's observation, as in training.
+        vec_env = AgentsVecEnv([env_fn], agent_id=spec.agent_id, global_state=spec.global_state)
+        stacked_env = vec_env.envs[0]
+    else:
+        vec_env = None
+        stacked_env = ParallelEnvToGymEnv(env_fn())
+    agents = stacked_env.possible_agents
+    records = []
+    try:
+        for index, seed in enumerate(seeds):
+            returns = np.zeros(len(agents))
+            if vec_env is not None:
+                vec_env.seed(int(seed))
+                obs = vec_env.reset()
+            else:
+                obs, _ = stacked_env.reset(seed=int(seed))
+            # Held before the last step: the agents-as-envs VecEnv resets (a new history) when the episode ends.
+            history = getattr(stacked_env.parallel_env.unwrapped, "history", None)
+            length, done = 0, False
+            while not done:
+                action, _ = agent.predict(obs, deterministic=deterministic)
+                if vec_env is not None:
+                    obs, rewards, dones, infos = vec_env.step(action)
+                    returns += rewards
+                    done, info = bool(dones[0]), infos[0]
+                else:
+                    obs, _, terminated, truncated, info = stacked_env.step(action)
+                    returns += info["agent_rewards"]
+                    done = terminated or truncated
+                length += 1
+            record = _episode_record(int(seed), agents, returns, length, info)
+            records.append(record)
+            if on_episode_end is not None:
+                on_episode_end(index, record, history)
+    finally:
+        (vec_env or stacked_env).close()
+    return records
+
+
+def summarize_episodes(episode_metrics: Sequence[Mapping[str, Any]]) -> dict[str, float]:
+    """
+    ``urban_uav.aggregate_metrics`` (MCR, OAR, BVR, FKR in %; FT, FD, EP over the successful episodes) plus
+    the episode counts by end (:data:`END_COUNT_KEYS`), so that a summary shows why episodes ended.
+
+    :param episode_metrics: the episodes' ``episode_metrics`` (or :func:`play_episodes` records)
+    :return: the aggregate
+    """
+    from urban_uav import aggregate_metrics
+
+    return {**aggregate_metrics(episode_metrics), **end_counts(episode_metrics)}
+
+
+def aggregate(records: Sequence[dict[str, Any]]) -> dict[str, float]:
+    """
+    :func:`summarize_episodes` of :func:`play_episodes` records plus the team reward's mean and std; the
+    metrics are NaN when the env reports none (non-urban envs).
+    """
+    rewards = np.array([r["team_reward"] for r in records], dtype=float)
+    out = {"mean_reward": float(rewards.mean()), "std_reward": float(rewards.std())}
+    with_metrics = [r for r in records if not np.isnan(r["MCR"])]
+    if with_metrics:
+        out.update(summarize_episodes(with_metrics))
+    else:
+        out.update({key: float("nan") for key in METRIC_KEYS})
+        out.update(n_episodes=float(len(records)), n_success=float("nan"))
+    return out
+
+
+def format_end_causes(agg: Mapping[str, float]) -> str:
+    """The end counts of an aggregate on one line, e.g. ``success 3, timeout 1, collision 2 (building 2, uav
+    0), out_of_bounds 4 (floor 3, ceiling 0, wall 1)``; ``""`` when it has none."""
+    if not all(key in agg for key in END_COUNT_KEYS):
+        return ""
+    parts = []
+    for cause in END_CAUSES:
+        text = f"{cause} {int(agg[f'end_{cause}'])}"
+        details = [detail for detail in END_DETAILS[cause] if detail]
+        if details:
+            text += " (" + ", ".join(f"{detail} {int(agg[f'end_{detail}'])}" for detail in details) + ")"
+        parts.append(text)
+    return ", ".join(parts)
+
+
+def format_paired(paired: Mapping[str, float], reference: str = "the planner") -> str:
+    """:func:`paired_differences` as one line."""
+    n = int(paired["n_common"])
+    if n == 0:
+        return f"paired vs {reference}: no seed where both succeeded"
+    cells = [f"d{key} {paired[f'd{key}']:+.2f} (vs {paired[f'{key}_ref']:.2f})" for key in SUCCESS_ONLY]
+    return f"paired vs {reference} on the {n} seeds where both succeeded (mean difference): " + ", ".join(cells)
+
+
+def format_metrics(agg: dict[str, float]) -> str:
+    """The paper-style table of an aggregate: MCR, OAR (BVR beside it), FKR in %, FT, FD, EP over successful
+    episodes, and the end causes."""
+    def cell(key: str, unit: str = "") -> str:
+        std = agg.get(f"{key}_std")
+        value = agg[key]
+        return f"{value:.2f}{unit}" + (f" +- {std:.2f}" if std is not None and not np.isnan(std) else "")
+
+    rows = [
+        ("MCR (mission completion rate, %)", cell("MCR")),
+        ("OAR (obstacle avoidance rate, %)", cell("OAR")),
+        *([("BVR (boundary violation rate, %)", cell("BVR"))] if "BVR" in agg else []),
+        ("FKR (formation keeping rate, %)", cell("FKR")),
+        ("FT  (flight time, steps; successful episodes)", cell("FT")),
+        ("FD  (flight distance, m; successful episodes)", cell("FD")),
+        ("EP  (energy proxy; successful episodes)", cell("EP")),
+        ("team reward (mean of the agents' returns)", cell("mean_reward")),
+    ]
+    ends = format_end_causes(agg)
+    if ends:
+        rows.append(("end causes (episodes)", ends))
+    n_success = agg.get("n_success", float("nan"))
+    header = f"{int(agg.get('n_episodes', 0))} episodes"
+    if not np.isnan(n_success):
+        header += f", {int(n_success)} successful"
+    width = max(len(name) for name, _ in rows)
+    return "\n".join([header] + [f"  {name:<{width}}  {value}" for name, value in rows])

@@ -1,0 +1,290 @@
+"""Seeds, run folders and models: where a training run's files go and how they are found and loaded.
+
+Run folder (``zoo/train.py`` writes it, ``zoo/evaluate.py`` and ``zoo/compare.py`` read it)::
+
+    <log-folder>/<algo>/<env_name>_<exp_id>/
+        <env_name>.zip            final model (also written on Ctrl-C)
+        best_model.zip            best model of the evaluations during training (when --eval-freq > 0)
+        replay_buffer.pkl         with --save-replay-buffer (off-policy algorithms)
+        config.yml                resolved hyperparameters, env kwargs, seeds, package versions, git commit
+        *.monitor.csv             SB3 Monitor (stacked algorithms: one team row per episode and env copy;
+                                  agents-as-envs algorithms: VecMonitor, one row per agent and episode)
+        evaluations.npz           SB3 EvalCallback's (timesteps, results, ep_lengths)
+        eval_metrics.csv          EVAL_METRICS_COLUMNS, one row per evaluation: the learning curve (MCR
+                                  against environment steps, one deterministic episode per validation seed)
+        episodes.csv              EPISODE_COLUMNS, one row per finished training episode of the team
+        checkpoints/              checkpoint_<steps>/ folders (--checkpoint-freq; the last two), for --resume
+        *.before_<steps>.monitor.csv  the Monitor files of a run resumed at <steps> (SB3's load_results reads all)
+        training_complete.json    only when training finished normally (not on Ctrl-C)
+        <algo>_1/                 TensorBoard events with ``-tb`` and no folder
+
+``env_name`` is the env id with ``:`` and ``/`` replaced by ``-`` (``module:factory`` ids). All step
+counts in these files (``timesteps``, ``num_timesteps``) are environment steps (joint steps of the
+team), for every algorithm: SB3's own counter of the agents-as-envs algorithms (``ddpg``, ``mappo``)
+counts agent transitions, ``n_agents`` per environment step, and is divided by ``n_agents`` here.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import platform
+import subprocess
+import zipfile
+from collections.abc import Sequence
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from rl_zoo3.utils import get_latest_run_id
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from pemaddpg_zoo.episodes import EPISODE_COLUMNS
+from pemaddpg_zoo.hyperparams import REPO_ROOT, literal_repr
+from pemaddpg_zoo.registry import env_name, get_algo
+
+#: The run folder's checkpoints (``--checkpoint-freq``), read by ``--resume`` and ``compare.py``.
+CHECKPOINT_DIR = "checkpoints"
+VERSIONED_PACKAGES = ("sb3-pemaddpg", "stable_baselines3", "rl_zoo3", "torch", "numpy", "gymnasium", "pettingzoo",
+                      "supersuit")  # fmt: skip
+
+#: Final evaluations (``zoo/evaluate.py``) play one episode per seed of this list, the same for every
+#: algorithm. Each episode resets a fresh env with its seed, so it is the first draw of that seed's stream.
+EVAL_SEEDS: list[int] = list(range(1_000_000, 1_000_100))
+#: The evaluations during training (EvalCallback, best-model selection) reseed their env copies with
+#: ``VALIDATION_SEED + i`` before each evaluation, so that every evaluation plays the same episodes and
+#: model selection never sees the final evaluation's episodes.
+VALIDATION_SEED = 500_000
+#: Training env copy ``i`` gets ``seed + i`` (its episodes continue that seed's stream), and the training
+#: seed must stay below this bound, so training, validation and final evaluation never share a seed.
+MAX_TRAIN_SEED = 100_000
+
+
+def validation_seeds(n_episodes: int) -> list[int]:
+    """
+    The seeds of an evaluation during training with ``n_episodes`` episodes: ``VALIDATION_SEED + i``, one
+    env copy and one episode each (the learning curve), disjoint from the training seeds and
+    :data:`EVAL_SEEDS`.
+
+    :param n_episodes: episodes per evaluation
+    :return: the seeds
+    """
+    if not 1 <= n_episodes <= EVAL_SEEDS[0] - VALIDATION_SEED:
+        raise ValueError(f"Evaluation episodes must be in [1, {EVAL_SEEDS[0] - VALIDATION_SEED}], got {n_episodes}.")
+    return list(range(VALIDATION_SEED, VALIDATION_SEED + n_episodes))
+
+
+def plain_data(value: Any) -> Any:
+    """Values as YAML and JSON can write them (``config.yml``, the Optuna storage): containers recursively, numpy
+    scalars as Python numbers, other objects (classes, schedules) as their repr."""
+    if isinstance(value, dict):
+        return {str(key): plain_data(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain_data(item) for item in value]
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, np.generic):
+        return value.item()
+    return repr(value)
+
+
+def run_dir_name(env_id: str, exp_id: int) -> str:
+    return f"{env_name(env_id)}_{exp_id}"
+
+
+def new_run_dir(log_folder: str, algo: str, env_id: str) -> Path:
+    """The next run folder ``<log_folder>/<algo>/<env_name>_<latest + 1>`` (rl-zoo numbering), created."""
+    log_path = os.path.join(log_folder, algo)
+    path = Path(log_path) / run_dir_name(env_id, get_latest_run_id(log_path, env_name(env_id)) + 1)
+    path.mkdir(parents=True, exist_ok=False)
+    return path
+
+
+def find_run_dir(log_folder: str, algo: str, env_id: str, exp_id: int | None = None) -> Path:
+    """
+    :param log_folder: the ``-f`` folder
+    :param algo: the algorithm
+    :param env_id: the env id
+    :param exp_id: the run number (``None`` or ``0``: the latest)
+    :return: the run folder
+    """
+    log_path = os.path.join(log_folder, algo)
+    if not exp_id:
+        exp_id = get_latest_run_id(log_path, env_name(env_id))
+        if exp_id == 0:
+            raise FileNotFoundError(f"No run of {algo} on {env_id} under {log_path}/ (train one with zoo/train.py).")
+    path = Path(log_path) / run_dir_name(env_id, exp_id)
+    if not path.is_dir():
+        raise FileNotFoundError(f"Run folder {path} does not exist.")
+    return path
+
+
+def load_model(run_dir: str | Path, algo: str, env_id: str, best: bool = False, device: str = "auto") -> BaseAlgorithm:
+    """
+    Load the final (or best) model of a run.
+
+    :param run_dir: the run folder
+    :param algo: the algorithm that trained it
+    :param env_id: the env id
+    :param best: load ``best_model.zip`` instead of ``<env_name>.zip``
+    :param device: the torch device
+    :return: the model (no env attached)
+    """
+    path = Path(run_dir) / ("best_model.zip" if best else f"{env_name(env_id)}.zip")
+    if not path.is_file():
+        hint = " (the run did not evaluate during training: drop --load-best)" if best else ""
+        raise FileNotFoundError(f"No model at {path}{hint}.")
+    return load_model_file(path, algo, device)
+
+
+#: The entry of a policy-only zip (``zoo/export_policy.py``) that records where it came from.
+POLICY_ONLY_ENTRY = "zoo_policy_only.json"
+
+
+def load_model_file(path: str | Path, algo: str, device: str = "auto") -> BaseAlgorithm:
+    """
+    Load a model ``.zip``: a full SB3 save, or a policy-only zip of ``zoo/export_policy.py`` (SB3's ``load``
+    insists on the optimizers' state, which such a zip leaves out: its networks are loaded as SB3 would,
+    without the optimizers; it can predict, not train on).
+
+    :param path: the ``.zip`` (a pickle: load only files you trust)
+    :param algo: the algorithm that trained it
+    :param device: the torch device
+    :return: the model (no env attached)
+    """
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    cls = get_algo(algo).cls
+    with zipfile.ZipFile(path) as archive:
+        policy_only = POLICY_ONLY_ENTRY in archive.namelist()
+    if not policy_only:
+        return cls.load(path, device=device)
+    data, params, pytorch_variables = load_from_zip_file(path, device=device)
+    # SB3's load, up to set_parameters, which here loads only the networks the zip has.
+    model = cls(policy=data["policy_class"], env=None, device=device, _init_setup_model=False)
+    model.__dict__.update(data)
+    model._setup_model()
+    model.set_parameters(params, exact_match=False, device=device)
+    for name, value in (pytorch_variables or {}).items():
+        if value is not None:
+            from stable_baselines3.common.utils import recursive_setattr
+
+            recursive_setattr(model, f"{name}.data", value.data)
+    return model
+
+
+def read_policy_only_info(path: str | Path) -> dict[str, Any] | None:
+    """What ``zoo/export_policy.py`` recorded in a policy-only zip (algo, env, env_kwargs, source), else ``None``."""
+    with zipfile.ZipFile(path) as archive:
+        if POLICY_ONLY_ENTRY not in archive.namelist():
+            return None
+        return json.loads(archive.read(POLICY_ONLY_ENTRY))
+
+
+def keep_rows_up_to(source: str | Path, target: str | Path, up_to_timesteps: int, columns: Sequence[str]) -> list[dict]:
+    """
+    Write to ``target`` the rows of the CSV file ``source`` with ``timesteps <= up_to_timesteps`` (a resumed
+    run's ``episodes.csv`` and ``eval_metrics.csv`` continue from its checkpoint; ``target`` may be
+    ``source``).
+
+    :param source: the CSV file (missing: nothing written)
+    :param target: the file written, with ``columns``
+    :param up_to_timesteps: the last step count kept
+    :param columns: the columns written
+    :return: the rows kept
+    """
+    source = Path(source)
+    if not source.is_file():
+        return []
+    with open(source, newline="") as file:
+        rows = [row for row in csv.DictReader(file) if float(row["timesteps"]) <= up_to_timesteps]
+    with open(target, "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(columns), extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    return rows
+
+
+# ------------------------------------------------------------------------------------------ run files
+def package_versions() -> dict[str, str]:
+    versions = {"python": platform.python_version()}
+    for name in VERSIONED_PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+def git_commit() -> dict[str, Any]:
+    """The repository's commit and whether the working tree had changes (``None`` outside git)."""
+    def git(*args: str) -> str | None:
+        try:
+            out = subprocess.run(["git", *args], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return out.stdout.strip() if out.returncode == 0 else None
+
+    status = git("status", "--porcelain", "--untracked-files=no")
+    return {"git_commit": git("rev-parse", "HEAD"), "git_dirty": None if status is None else bool(status)}
+
+
+def recorded_hyperparams(hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """The hyperparameters as ``config.yml`` keeps them: kwargs dicts as :func:`literal_repr` strings, so that
+    ``-i`` reads them back with :func:`literal_value` (classes included)."""
+    out = dict(hyperparams)
+    for key in ("policy_kwargs", "replay_buffer_kwargs"):
+        if isinstance(out.get(key), dict):
+            out[key] = literal_repr(out[key])
+    return out
+
+
+def read_config(path: Path) -> dict[str, Any]:
+    """A run's ``config.yml`` (safe YAML: no Python objects)."""
+    try:
+        config = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        raise ValueError(f"{path} is not valid YAML ({error}).") from None
+    if not isinstance(config, dict) or not isinstance(config.get("hyperparams", {}), dict):
+        raise ValueError(f"{path} is not a zoo run's config.yml (a mapping with 'hyperparams').")
+    return config
+
+
+def copy_previous_episodes(previous_dir: Path, run_dir: Path, up_to_timesteps: int) -> tuple[int, float]:
+    """Start a run's ``episodes.csv`` with the rows of ``previous_dir``'s up to the step counter (a run trained
+    on with ``-i``, or a run resumed in its own folder); returns the episode count and wall time so far."""
+    rows = keep_rows_up_to(previous_dir / "episodes.csv", run_dir / "episodes.csv", up_to_timesteps, EPISODE_COLUMNS)
+    return len(rows), float(rows[-1]["wall_time_s"]) if rows else 0.0
+
+
+def resume_target(resume: str, log_folder: str, algo: str, env_id: str) -> tuple[Path, Path]:
+    """
+    The run folder and checkpoint that ``--resume`` names: a run folder (its latest checkpoint), a checkpoint
+    folder inside one, or an exp id of ``-f``/``--algo``/``--env``.
+    """
+    from sb3_pemaddpg.common.checkpoints import PROGRESS_FILE, list_checkpoints
+
+    path = find_run_dir(log_folder, algo, env_id, int(resume)) if resume.isdigit() else Path(resume)
+    if (path / PROGRESS_FILE).is_file():
+        return path.parent.parent, path
+    found = list_checkpoints(path / CHECKPOINT_DIR)
+    if not (path / "config.yml").is_file() or not found:
+        raise FileNotFoundError(
+            f"--resume {resume!r}: {path} is not a run folder with checkpoints ({CHECKPOINT_DIR}/checkpoint_*, written "
+            "with --checkpoint-freq) nor one of its checkpoints."
+        )
+    if (path / "training_complete.json").is_file():
+        raise ValueError(f"--resume {resume!r}: {path} finished its training; train on with -i and -n.")
+    return path, found[-1]
+
+
+def move_monitor_files(run_dir: Path, steps: int) -> None:
+    """Keep a resumed run's Monitor files beside the new ones (SB3's Monitor truncates its file):
+    ``0.monitor.csv`` -> ``0.before_<steps>.monitor.csv``, which SB3's ``load_results`` reads with the rest."""
+    for path in run_dir.glob("*.monitor.csv"):
+        stem = path.name[: -len(".monitor.csv")]
+        if ".before_" not in stem:
+            path.rename(run_dir / f"{stem}.before_{steps}.monitor.csv")
