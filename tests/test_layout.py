@@ -83,3 +83,14 @@ def test_every_zoo_script_prints_its_help(script):
                             timeout=300)  # fmt: skip
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.startswith("usage:") and f"{script.name}" in result.stdout.splitlines()[0]
+
+
+#: The zoo's modules stay short enough to read in one sitting (issue 11: one module per concern).
+MAX_ZOO_MODULE_LINES = 400
+
+
+def test_no_zoo_module_is_longer_than_400_lines():
+    lengths = {path.name: len(path.read_text().splitlines()) for path in PACKAGES["pemaddpg_zoo"].glob("*.py")}
+    assert len(lengths) > 20, lengths  # the package was found
+    too_long = {name: n for name, n in lengths.items() if n > MAX_ZOO_MODULE_LINES}
+    assert not too_long, f"split these modules by concern: {too_long}"

@@ -22,7 +22,8 @@ import numpy as np
 import pytest
 from conftest import SAFETY_TIMEOUT_S, default_sigint, processes_mentioning
 
-from pemaddpg_zoo.compare import (
+from pemaddpg_zoo.compare import main, parse_args
+from pemaddpg_zoo.study_grid import (
     BUDGET_FILE,
     DONE_FILE,
     ENV_ID,
@@ -31,8 +32,6 @@ from pemaddpg_zoo.compare import (
     ZOO_DIR,
     _job_budget,
     build_grid,
-    main,
-    parse_args,
 )
 from pemaddpg_zoo.study_results import convergence_episode, mean_std, moving_average
 

@@ -22,7 +22,7 @@ from conftest import SAFETY_TIMEOUT_S
 from optuna.trial import TrialState
 from sqlalchemy.engine import make_url
 
-from pemaddpg_zoo import commandline, hyperparams_opt, optimize, train
+from pemaddpg_zoo import commandline, hyperparams_opt, optuna_objective, optuna_storage, registry, train
 from pemaddpg_zoo.hyperparams import check_hyperparams
 from sb3_pemaddpg.common.probe_envs import TargetActionProbe
 
@@ -39,7 +39,7 @@ def search_argv(log_folder: Path, *extra: str, algo: str = "maddpg", env: str = 
 
 
 def load(log_folder: Path, name: str) -> optuna.Study:
-    return optuna.load_study(study_name=name, storage=optimize.default_storage_url(str(log_folder)))
+    return optuna.load_study(study_name=name, storage=optuna_storage.default_storage_url(str(log_folder)))
 
 
 # ----------------------------------------------------------------------------------------- samplers
@@ -98,8 +98,8 @@ def test_bad_search_flags_fail_before_any_trial(tmp_path, extra, message):
 
 def test_mcr_without_pruning_only_warns(tmp_path):
     with pytest.warns(UserWarning, match="too coarse"):
-        optimize.check_metric("mcr", "none", 5)
-    optimize.check_metric("mcr", "median", optimize.MIN_MCR_EPISODES)  # enough episodes: no error
+        optuna_objective.check_metric("mcr", "none", 5)
+    optuna_objective.check_metric("mcr", "median", optuna_objective.MIN_MCR_EPISODES)  # enough episodes: no error
 
 
 def test_continuing_a_study_with_other_settings_is_refused(tmp_path):
@@ -135,13 +135,14 @@ def test_tiny_search_with_pruning_finishes_in_sqlite_and_a_rerun_continues(tmp_p
                            steps=300))  # fmt: skip
     study = load(tmp_path, "tiny")
     assert [t.number for t in study.trials] == list(range(10))
-    assert len(optuna.get_all_study_names(optimize.default_storage_url(str(tmp_path)))) == 1
+    assert len(optuna.get_all_study_names(optuna_storage.default_storage_url(str(tmp_path)))) == 1
 
     # --trial-id trains with a stored trial's hyperparameters.
     best = study.best_trial
     result = train.main(["--algo", "maddpg", "--env", PROBE, "-n", "150", "-f", str(tmp_path / "runs"), "--verbose",
                          "0", "--eval-freq", "-1", "--eval-episodes", "2", "--study-name", "tiny", "--storage",
-                         optimize.default_storage_url(str(tmp_path)), "--trial-id", str(best.number)])  # fmt: skip
+                         optuna_storage.default_storage_url(str(tmp_path)), "--trial-id",
+                         str(best.number)])  # fmt: skip
     assert result.model.lr_schedule(1.0) == pytest.approx(best.params["learning_rate"])
     assert result.model.tau == pytest.approx(best.params["tau"])
 
@@ -222,7 +223,7 @@ def storage_url(request, tmp_path):
 
 def zoo_env(storage: str) -> dict[str, str]:
     """A subprocess's environment: the storage URL in ``SB3_PEMADDPG_STORAGE``, never in its argv."""
-    return {**os.environ, optimize.STORAGE_ENV: storage, "PYTHONPATH": str(REPO / "zoo"), "MPLBACKEND": "Agg"}
+    return {**os.environ, optuna_storage.STORAGE_ENV: storage, "PYTHONPATH": str(REPO / "zoo"), "MPLBACKEND": "Agg"}
 
 
 def worker(storage: str, study: str, log_folder: Path, total: int, steps: int = 300,
@@ -329,11 +330,11 @@ def test_redaction_hides_every_url_password(monkeypatch):
     for unchanged in ("sqlite:////tmp/x.db", "postgresql://u@h/db", "http://host:80/path"):
         assert redact(unchanged) == unchanged
     # --storage, else the environment variable, else the log folder's SQLite file.
-    monkeypatch.delenv(optimize.STORAGE_ENV, raising=False)
-    assert optimize.storage_url(None, "logs") == optimize.default_storage_url("logs")
-    monkeypatch.setenv(optimize.STORAGE_ENV, "sqlite:///env.db")
-    assert optimize.storage_url(None, "logs") == "sqlite:///env.db"
-    assert optimize.storage_url("sqlite:///flag.db", "logs") == "sqlite:///flag.db"
+    monkeypatch.delenv(optuna_storage.STORAGE_ENV, raising=False)
+    assert optuna_storage.storage_url(None, "logs") == optuna_storage.default_storage_url("logs")
+    monkeypatch.setenv(optuna_storage.STORAGE_ENV, "sqlite:///env.db")
+    assert optuna_storage.storage_url(None, "logs") == "sqlite:///env.db"
+    assert optuna_storage.storage_url("sqlite:///flag.db", "logs") == "sqlite:///flag.db"
 
 
 def test_the_storage_password_is_recorded_nowhere(storage_url, tmp_path, tmp_path_factory):
@@ -368,7 +369,7 @@ def test_the_storage_password_is_recorded_nowhere(storage_url, tmp_path, tmp_pat
             assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
             if on_command_line:  # printed logs: redacted (SQLite's path is no credential and may be printed)
                 assert SECRET not in done.stdout + done.stderr
-        assert (logs / "runs" / "maddpg" / f"{train.env_name(PROBE)}_1" / "config.yml").is_file()
+        assert (logs / "runs" / "maddpg" / f"{registry.env_name(PROBE)}_1" / "config.yml").is_file()
         assert (logs / "sensitivity" / "report.md").is_file() and (logs / "maddpg" / f"optuna_{name}").is_dir()
         written = [path for path in tmp_path.rglob("*") if path.is_file()]
         assert len(written) > 10

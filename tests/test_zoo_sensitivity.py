@@ -9,7 +9,7 @@ import pytest
 from optuna.distributions import CategoricalDistribution
 from optuna.trial import TrialState, create_trial
 
-from pemaddpg_zoo import optimize, sensitivity
+from pemaddpg_zoo import optuna_storage, sensitivity, sensitivity_results
 
 PROBE = "sb3_pemaddpg.common.probe_envs:TargetActionProbe"
 optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -23,15 +23,15 @@ def argv(tmp_path, *extra: str) -> list[str]:
 
 
 def load(tmp_path, name: str = "s") -> optuna.Study:
-    return optuna.load_study(study_name=name, storage=optimize.default_storage_url(str(tmp_path)))
+    return optuna.load_study(study_name=name, storage=optuna_storage.default_storage_url(str(tmp_path)))
 
 
 def test_points_share_the_default_and_keep_the_noise_order():
     base = {"learning_rate": 1e-4, "noise_sigma": 0.2, "noise_sigma_min": 0.02, "noise_sigma_max": 0.5}
     points = sensitivity.build_points(base, {"learning_rate": [3e-5, 1e-4, 3e-4], "noise_sigma": [0.1, 0.2]})
     assert points == ["default", "learning_rate=3e-05", "learning_rate=0.0003", "noise_sigma=0.1"]
-    assert [sensitivity.parse_point(p) for p in points[1:]] == [{"learning_rate": 3e-5}, {"learning_rate": 3e-4},
-                                                                 {"noise_sigma": 0.1}]  # fmt: skip
+    assert [sensitivity_results.parse_point(p) for p in points[1:]] == [
+        {"learning_rate": 3e-5}, {"learning_rate": 3e-4}, {"noise_sigma": 0.1}]  # fmt: skip
     with pytest.raises(ValueError, match="noise_sigma_min < noise_sigma < noise_sigma_max"):
         sensitivity.build_points(base, {"noise_sigma": [0.2, 0.6]})
     with pytest.raises(ValueError, match="must contain its default"):

@@ -288,7 +288,7 @@ def test_a_run_stopped_by_ctrl_c_resumes_in_its_folder_to_the_full_budget(tmp_pa
     stopped = train.main(tiny_args("maddpg", tmp_path, 300, "--checkpoint-freq", "100"))
     assert not stopped.completed
     # The periodic checkpoint and the one written on Ctrl-C; the budget is recorded in them.
-    checkpoints = stopped.run_dir / train.CHECKPOINT_DIR
+    checkpoints = stopped.run_dir / runs.CHECKPOINT_DIR
     assert sorted(p.name for p in checkpoints.iterdir()) == ["checkpoint_100", "checkpoint_130"]
     assert json.loads((checkpoints / "checkpoint_130" / "progress.json").read_text())["total_timesteps"] == 300
     before = read_csv(stopped.run_dir / "episodes.csv")
@@ -317,11 +317,11 @@ def test_a_crashed_run_resumes_from_its_last_checkpoint_dropping_the_later_logs(
     with pytest.raises(RuntimeError):
         train.main(tiny_args("pemaddpg", tmp_path, 200, "--checkpoint-freq", "100"))
     run_dir = tmp_path / "pemaddpg" / "urban_inspection_v0_1"
-    assert sorted(p.name for p in (run_dir / train.CHECKPOINT_DIR).iterdir()) == ["checkpoint_100"]
+    assert sorted(p.name for p in (run_dir / runs.CHECKPOINT_DIR).iterdir()) == ["checkpoint_100"]
     assert not (run_dir / "urban_inspection_v0.zip").exists()
     monkeypatch.undo()
 
-    resumed = train.main(["--resume", str(run_dir / train.CHECKPOINT_DIR / "checkpoint_100"), "--verbose", "0"])
+    resumed = train.main(["--resume", str(run_dir / runs.CHECKPOINT_DIR / "checkpoint_100"), "--verbose", "0"])
     assert resumed.completed and resumed.run_dir == run_dir and resumed.model.num_timesteps == 200
     episodes = read_csv(run_dir / "episodes.csv")
     # The episodes logged between the checkpoint and the crash are dropped: the resumed run replays those steps.

@@ -1,6 +1,7 @@
-"""How the zoo's scripts run from a command line: the ``--num-threads`` flag, the command line as it is
-recorded (credentials redacted), and stopping on Ctrl-C or SIGTERM with exit status 130. Free of torch at
-import time (``compare.py`` imports it).
+"""How the zoo's scripts run from a command line: the ``--num-threads`` flag, the command line as it is recorded
+(credentials redacted), and stopping on Ctrl-C or SIGTERM with exit status 130. Free of torch at import time
+(``compare.py`` imports it). rl_zoo3 has none of these (it records its arguments, a storage password included,
+in ``args.yml``).
 """
 
 from __future__ import annotations

@@ -1,5 +1,6 @@
-"""Playing seeded episodes with any trained agent (or the scripted planner), their metrics and end causes,
-and the text summaries every script prints.
+"""Playing seeded episodes with any trained agent (or the scripted planner), their metrics and end causes, and
+the text summaries every script prints. rl_zoo3's ``enjoy`` plays unseeded episodes and reports rewards; here
+every algorithm plays the same seeded episodes and reports the paper's metrics.
 """
 
 from __future__ import annotations

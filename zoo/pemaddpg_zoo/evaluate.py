@@ -1,6 +1,7 @@
-"""
-Evaluate a trained run (or the scripted planner) on the fixed evaluation seeds, rl-zoo's ``enjoy`` for the
+"""Evaluate a trained run (or the scripted planner) on the fixed evaluation seeds, rl-zoo's ``enjoy`` for the
 paper's metrics.
+
+rl_zoo3's ``enjoy`` reports rewards of unseeded episodes only.
 
 Usage::
 
@@ -28,14 +29,12 @@ import json
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from pemaddpg_zoo import commandline, episodes, registry, runs
 from pemaddpg_zoo.episodes import aggregate, format_metrics
 from pemaddpg_zoo.hyperparams import StoreDict
 from pemaddpg_zoo.registry import env_name, get_algo, make_env_fn
 from pemaddpg_zoo.report import json_safe
-from pemaddpg_zoo.runs import EVAL_SEEDS, find_run_dir
+from pemaddpg_zoo.runs import EVAL_SEEDS
 from pemaddpg_zoo.study_results import paired_differences
 
 SCRIPTED = "scripted"
@@ -54,7 +53,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     if not 1 <= args.n_episodes <= len(EVAL_SEEDS):
         raise ValueError(f"-n must be in [1, {len(EVAL_SEEDS)}] (the fixed evaluation seeds), got {args.n_episodes}.")
     env_kwargs = dict(args.env_kwargs or {})
-    run_dir, model_file = None, None
+    run_dir, model_file, model_name = None, None, None
     if args.onnx and args.model:
         raise ValueError("Give --onnx or --model, not both.")
     if args.onnx:
@@ -93,13 +92,11 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         output_dir = Path(args.output_dir or Path(args.folder) / SCRIPTED / f"{env_name(args.env)}_eval")
     else:
         spec = get_algo(args.algo)
-        run_dir = Path(args.run_dir) if args.run_dir else find_run_dir(args.folder, args.algo, args.env, args.exp_id)
-        config_path = run_dir / "config.yml"
-        if config_path.is_file():
-            # The task the run trained on, unless told otherwise.
-            env_kwargs = {**(yaml.safe_load(config_path.read_text()).get("env_kwargs") or {}), **env_kwargs}
+        trained = runs.load_trained_run(args, args.device)
+        run_dir, agent, model_name = trained.run_dir, trained.model, trained.model_name
+        # The task the run trained on, unless told otherwise.
+        env_kwargs = {**(trained.config.get("env_kwargs") or {}), **env_kwargs}
         env_fn = make_env_fn(args.env, env_kwargs)
-        agent = runs.load_model(run_dir, args.algo, args.env, best=args.load_best, device=args.device)
         output_dir = Path(args.output_dir or run_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
 
@@ -113,11 +110,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         if args.gif:
             save_trajectory_gif(history, stem.with_suffix(".gif"))
 
-    model_name = None
     if model_file is not None:
         model_name = str(model_file)
-    elif run_dir is not None:
-        model_name = "best_model.zip" if args.load_best else f"{env_name(args.env)}.zip"
     seeds = EVAL_SEEDS[: args.n_episodes]
     records = episodes.play_episodes(agent, env_fn, seeds, spec=spec, on_episode_end=render)
     agg = aggregate(records)
@@ -155,9 +149,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(registry.ALGOS)} or scripted")
     parser.add_argument("--env", type=str, default="urban_inspection_v0", help="env id (as trained)")
-    parser.add_argument("-f", "--folder", type=str, default="logs", help="the log folder of train.py")
-    parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
-    parser.add_argument("--run-dir", type=str, default=None, help="the run folder itself (instead of -f/--exp-id)")
+    runs.add_run_arguments(parser)
     parser.add_argument("--model", type=str, default=None,
                         help="a model .zip itself, e.g. a policy-only zip of zoo/export_policy.py (its algo, env and "
                              "env settings are recorded in it); default output dir: the zip's name without .zip")
@@ -173,7 +165,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--render", type=int, default=0, help="write PNG trajectories of the first K episodes")
     parser.add_argument("--gif", action="store_true", help="with --render: also a GIF of each")
     commandline.add_num_threads_argument(parser)
-    parser.add_argument("--load-best", action="store_true", help="load best_model.zip instead of the final model")
     parser.add_argument("--device", type=str, default="auto", help="torch device")
     return parser.parse_args(argv)
 

@@ -1,6 +1,7 @@
-"""
-Write a run's trained actors as standalone ONNX policies (``sb3_pemaddpg.export_onnx``): the file that goes
+"""Write a run's trained actors as standalone ONNX policies (``sb3_pemaddpg.export_onnx``): the file that goes
 onto a UAV, or one joint file of every agent's actor for simulation and evaluation.
+
+rl_zoo3 has no ONNX export.
 
 Usage::
 
@@ -21,11 +22,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from pemaddpg_zoo import runs
 from pemaddpg_zoo.registry import env_name, get_algo
-from pemaddpg_zoo.runs import find_run_dir
 from sb3_pemaddpg import PEMADDPG, export_onnx
 
 
@@ -44,16 +42,13 @@ def main(argv: list[str] | None = None) -> Path:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", type=str, default="pemaddpg", help="a stacked algorithm: pemaddpg, maddpg*")
     parser.add_argument("--env", type=str, default="urban_inspection_v1", help="env id (as trained)")
-    parser.add_argument("-f", "--folder", type=str, default="logs", help="the log folder of train.py")
-    parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
-    parser.add_argument("--run-dir", type=str, default=None, help="the run folder itself (instead of -f/--exp-id)")
+    runs.add_run_arguments(parser)
     parser.add_argument(
         "--model",
         type=str,
         default=None,
         help="a model .zip itself (e.g. a policy-only zip of zoo/export_policy.py) instead of a run",
     )
-    parser.add_argument("--load-best", action="store_true", help="export best_model.zip instead of the final model")
     parser.add_argument("--agent", type=str, default=None, help="export this agent's actor alone (default: all agents)")
     parser.add_argument("-o", "--output", type=str, required=True, help="the .onnx file to write")
     args = parser.parse_args(argv)
@@ -72,13 +67,11 @@ def main(argv: list[str] | None = None) -> Path:
     if args.model:
         model = runs.load_model_file(args.model, args.algo, device="cpu")
     else:
-        run_dir = Path(args.run_dir) if args.run_dir else find_run_dir(args.folder, args.algo, args.env, args.exp_id)
-        config_path = run_dir / "config.yml"
-        config = yaml.safe_load(config_path.read_text()) if config_path.is_file() else {}
+        trained = runs.load_trained_run(args, "cpu")
+        run_dir, model, config = trained.run_dir, trained.model, trained.config
         env_kwargs = config.get("env_kwargs") or {}
-        model = runs.load_model(run_dir, args.algo, args.env, best=args.load_best, device="cpu")
-        source = {"run_dir": str(run_dir), "model": "best_model.zip" if args.load_best else f"{env_name(args.env)}.zip",
-                  "seed": config.get("seed"), "git_commit": config.get("git_commit")}  # fmt: skip
+        source = {"run_dir": str(run_dir), "model": trained.model_name, "seed": config.get("seed"),
+                  "git_commit": config.get("git_commit")}  # fmt: skip
     extra: dict[str, Any] = {"algo": args.algo, "env": args.env, "env_kwargs": env_kwargs, **source}
     vec_normalize = _vec_normalize_file(run_dir, args.env)
     path = export_onnx(model, args.output, agent=args.agent, vec_normalize=vec_normalize, metadata=extra)

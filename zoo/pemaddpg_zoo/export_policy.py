@@ -1,6 +1,7 @@
-"""
-Write a run's model as a small policy-only zip: the networks, without the optimizers' state or any buffer,
-for committing a trained model and evaluating it without training.
+"""Write a run's model as a small policy-only zip: the networks, without the optimizers' state or any buffer, for
+committing a trained model and evaluating it without training.
+
+rl_zoo3 saves full models only.
 
 Usage::
 
@@ -21,11 +22,9 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from pemaddpg_zoo import registry, runs
-from pemaddpg_zoo.registry import env_name, get_algo
-from pemaddpg_zoo.runs import POLICY_ONLY_ENTRY, find_run_dir
+from pemaddpg_zoo.registry import get_algo
+from pemaddpg_zoo.runs import POLICY_ONLY_ENTRY
 
 
 def export_policy(model: Any, path: str | Path, info: dict[str, Any]) -> Path:
@@ -59,24 +58,19 @@ def main(argv: list[str] | None = None) -> Path:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(registry.ALGOS)}")
     parser.add_argument("--env", type=str, default="urban_inspection_v1", help="env id (as trained)")
-    parser.add_argument("-f", "--folder", type=str, default="logs", help="the log folder of train.py")
-    parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
-    parser.add_argument("--run-dir", type=str, default=None, help="the run folder itself (instead of -f/--exp-id)")
-    parser.add_argument("--load-best", action="store_true", help="export best_model.zip instead of the final model")
+    runs.add_run_arguments(parser)
     parser.add_argument("-o", "--output", type=str, required=True, help="the policy-only zip to write")
     parser.add_argument("--label", type=str, default="", help="recorded in the zip, e.g. 'best of 3 seeds'")
     args = parser.parse_args(argv)
     get_algo(args.algo)
-    run_dir = Path(args.run_dir) if args.run_dir else find_run_dir(args.folder, args.algo, args.env, args.exp_id)
-    config_path = run_dir / "config.yml"
-    config = yaml.safe_load(config_path.read_text()) if config_path.is_file() else {}
-    model = runs.load_model(run_dir, args.algo, args.env, best=args.load_best, device="cpu")
+    trained = runs.load_trained_run(args, "cpu")
+    run_dir, model, config = trained.run_dir, trained.model, trained.config
     info = {
         "algo": args.algo,
         "env": args.env,
         "env_kwargs": config.get("env_kwargs") or {},
         "run_dir": str(run_dir),
-        "model": "best_model.zip" if args.load_best else f"{env_name(args.env)}.zip",
+        "model": trained.model_name,
         "num_timesteps": int(model.num_timesteps),
         "seed": config.get("seed"),
         "git_commit": config.get("git_commit"),

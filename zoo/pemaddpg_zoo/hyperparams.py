@@ -1,5 +1,7 @@
-"""The zoo's hyperparameters: reading ``hyperparams/<algo>.yml`` (rl-zoo format), checking the keys against
-the algorithm's constructor, ``-params`` overrides, ``dict(...)`` strings and schedules, and building the model.
+"""The zoo's hyperparameters: reading ``hyperparams/<algo>.yml`` (rl-zoo format), checking the keys against the
+algorithm's constructor, ``-params`` overrides, ``dict(...)`` strings and schedules, and building the model.
+rl_zoo3's ``StoreDict`` and schedule preprocessing are reused; its ``ExperimentManager`` ``eval``s the YAML's
+strings and checks no key against the algorithm.
 """
 
 from __future__ import annotations

@@ -14,15 +14,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from pemaddpg_zoo import report_tables
 from pemaddpg_zoo.report_figures import plot_learning_curves, plot_scalability, plot_training_curves
-from pemaddpg_zoo.report_tables import (
-    METRIC_NOTE,
-    end_causes_table,
-    metrics_table,
-    paired_table,
-    scalability_table,
-    training_table,
-)
 from pemaddpg_zoo.study_results import CONVERGENCE_TOLERANCE, WINDOW, Study, read_learning_curve
 
 
@@ -98,18 +91,18 @@ def write_report(out_dir: Path, study: Study) -> list[Path]:
         summary[name] = records
         sections.append((title, f"{name}.md", body))
 
-    table, records = metrics_table(study.main)
-    emit(
-        "comparison", "Performance comparison of different algorithms (paper section 5.3)", METRIC_NOTE, table, records
-    )
+    table, records = report_tables.metrics_table(study.main)
+    emit("comparison", "Performance comparison of different algorithms (paper section 5.3)", report_tables.METRIC_NOTE,
+         table, records)
     if study.ablation:
-        table, records = metrics_table(study.ablation, ablation=True)
-        intro = METRIC_NOTE + ' The paper\'s "MADDPG-Entropy" row is left out: the paper never defines it.'
+        table, records = report_tables.metrics_table(study.ablation, ablation=True)
+        intro = report_tables.METRIC_NOTE + (' The paper\'s "MADDPG-Entropy" row is left out: the paper never '
+                                             "defines it.")
         emit("ablation", "Ablation experiment (paper section 5.6)", intro, table, records)
 
     with_episodes = {a: runs for a, runs in study.main.items() if any(r.episodes for r in runs)}
     if with_episodes:
-        table, records = end_causes_table(with_episodes)
+        table, records = report_tables.end_causes_table(with_episodes)
         intro = (
             "How the evaluation episodes ended, all seeds together: success, collision (with a building or another "
             "UAV), out of bounds (through the floor, the ceiling or a side wall), timeout. OAR counts both "
@@ -119,7 +112,7 @@ def write_report(out_dir: Path, study: Study) -> list[Path]:
         emit("end_causes", "End causes of the evaluation episodes", intro, table, records)
     reference = next((r for r in study.main.get("scripted", []) if r.episodes), None)
     if reference is not None and len(with_episodes) > 1:
-        table, records = paired_table(with_episodes, reference)
+        table, records = report_tables.paired_table(with_episodes, reference)
         intro = (
             "FT, FD and EP against the scripted planner, paired: only the evaluation seeds where both the run and "
             "the planner completed the mission count (the column Common successes: all seeds together, and how "
@@ -133,7 +126,7 @@ def write_report(out_dir: Path, study: Study) -> list[Path]:
     order = sorted(groups, key=lambda a: a == "pemaddpg")
     trained = {a: groups[a] for a in order if any(r.rewards.size for r in groups[a])}
     if trained:
-        table, records = training_table(trained)
+        table, records = report_tables.training_table(trained)
         intro = (
             f"Team reward per training episode. Avg. reward: mean over each seed's last {WINDOW} training episodes, "
             f"± std over seeds. Avg. error band: mean over episodes of the across-seed std of the {WINDOW}-episode "
@@ -159,9 +152,9 @@ def write_report(out_dir: Path, study: Study) -> list[Path]:
             "validation seed, disjoint from the final evaluation's seeds) against environment steps.")))
 
     if study.scalability:
-        table, records = scalability_table(study.scalability)
+        table, records = report_tables.scalability_table(study.scalability)
         intro = (
-            METRIC_NOTE
+            report_tables.METRIC_NOTE
             + " Wall time: training seconds per 1000 environment steps (several runs shared the CPU at once, "
             "so it is an upper bound on a quiet machine's)."
         )

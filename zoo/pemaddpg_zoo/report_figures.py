@@ -1,5 +1,6 @@
 """The figures of a comparison study: training curves, learning curves (MCR against environment steps) and
-scalability, as PNG files (matplotlib, Agg backend).
+scalability, as PNG files (matplotlib, Agg backend). rl_zoo3's ``plots`` draw one reward curve per run from
+Monitor files; these are means over seeds of the paper's metrics.
 """
 
 from __future__ import annotations

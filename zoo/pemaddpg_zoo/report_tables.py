@@ -1,5 +1,6 @@
 """The paper's tables of a comparison study (sections 5.1, 5.3, 5.4, 5.6) as markdown and records, from
 :class:`~pemaddpg_zoo.study_results.RunResult` groups (conventions: :mod:`pemaddpg_zoo.study_results`).
+rl_zoo3 has no tables of the paper's metrics.
 """
 
 from __future__ import annotations

@@ -1,4 +1,6 @@
-"""Seeds, run folders and models: where a training run's files go and how they are found and loaded.
+"""Seeds, run folders and models: where a training run's files go and how they are found and loaded. rl_zoo3's
+run numbering is reused (``get_latest_run_id``); its run folders have no checkpoints to resume from, no
+per-episode metrics and no policy-only models.
 
 Run folder (``zoo/train.py`` writes it, ``zoo/evaluate.py`` and ``zoo/compare.py`` read it)::
 
@@ -26,6 +28,7 @@ counts agent transitions, ``n_agents`` per environment step, and is divided by `
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import os
@@ -33,6 +36,7 @@ import platform
 import subprocess
 import zipfile
 from collections.abc import Sequence
+from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -48,6 +52,7 @@ from pemaddpg_zoo.registry import env_name, get_algo
 
 #: The run folder's checkpoints (``--checkpoint-freq``), read by ``--resume`` and ``compare.py``.
 CHECKPOINT_DIR = "checkpoints"
+DEFAULT_CHECKPOINT_FREQ = 10_000
 VERSIONED_PACKAGES = ("sb3-pemaddpg", "stable_baselines3", "rl_zoo3", "torch", "numpy", "gymnasium", "pettingzoo",
                       "supersuit")  # fmt: skip
 
@@ -61,6 +66,18 @@ VALIDATION_SEED = 500_000
 #: Training env copy ``i`` gets ``seed + i`` (its episodes continue that seed's stream), and the training
 #: seed must stay below this bound, so training, validation and final evaluation never share a seed.
 MAX_TRAIN_SEED = 100_000
+
+
+def training_seed(seed: int, n_envs: int) -> int:
+    """``--seed`` (``< 0``: a random one) checked: training seeds stay apart from the validation and evaluation ones."""
+    if seed < 0:
+        return int(np.random.randint(0, MAX_TRAIN_SEED - n_envs))
+    if seed + n_envs > MAX_TRAIN_SEED:
+        raise ValueError(
+            f"--seed {seed}: training seeds (seed + env copy) must stay below {MAX_TRAIN_SEED}, apart from the "
+            f"validation ({VALIDATION_SEED}...) and evaluation ({EVAL_SEEDS[0]}...) seeds."
+        )
+    return seed
 
 
 def validation_seeds(n_episodes: int) -> list[int]:
@@ -138,6 +155,46 @@ def load_model(run_dir: str | Path, algo: str, env_id: str, best: bool = False, 
         hint = " (the run did not evaluate during training: drop --load-best)" if best else ""
         raise FileNotFoundError(f"No model at {path}{hint}.")
     return load_model_file(path, algo, device)
+
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """How a script names a trained run of ``--algo`` on ``--env``: rl-zoo's ``-f``/``--exp-id``, or ``--run-dir``;
+    ``--load-best`` (:func:`load_trained_run` reads them)."""
+    parser.add_argument("-f", "--folder", type=str, default="logs", help="the log folder of train.py")
+    parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
+    parser.add_argument("--run-dir", type=str, default=None, help="the run folder itself (instead of -f/--exp-id)")
+    parser.add_argument("--load-best", action="store_true", help="take best_model.zip instead of the final model")
+
+
+@dataclass
+class TrainedRun:
+    """
+    A run's model and settings.
+
+    :param run_dir: the run folder
+    :param config: its ``config.yml`` (``{}`` without one)
+    :param model_name: the model's file name in the run folder
+    :param model: the model (no env attached)
+    """
+
+    run_dir: Path
+    config: dict[str, Any]
+    model_name: str
+    model: BaseAlgorithm
+
+
+def load_trained_run(args: argparse.Namespace, device: str = "auto") -> TrainedRun:
+    """
+    The run that ``args.algo``, ``args.env`` and the flags of :func:`add_run_arguments` name, its model loaded.
+
+    :param args: the parsed command line
+    :param device: the torch device
+    """
+    run_dir = Path(args.run_dir) if args.run_dir else find_run_dir(args.folder, args.algo, args.env, args.exp_id)
+    config_path = run_dir / "config.yml"
+    config = (yaml.safe_load(config_path.read_text()) if config_path.is_file() else None) or {}
+    model = load_model(run_dir, args.algo, args.env, best=args.load_best, device=device)
+    return TrainedRun(run_dir, config, "best_model.zip" if args.load_best else f"{env_name(args.env)}.zip", model)
 
 
 #: The entry of a policy-only zip (``zoo/export_policy.py``) that records where it came from.
@@ -288,3 +345,17 @@ def move_monitor_files(run_dir: Path, steps: int) -> None:
         stem = path.name[: -len(".monitor.csv")]
         if ".before_" not in stem:
             path.rename(run_dir / f"{stem}.before_{steps}.monitor.csv")
+
+
+def checkpoint_freq(requested: int | None, model_cls: type) -> int:
+    """``--checkpoint-freq`` (``requested``, ``None``: the default) in env steps (0: off); on-policy algorithms
+    (no replay buffer) have none."""
+    resumable = hasattr(model_cls, "save_replay_buffer")
+    if requested is None:
+        return DEFAULT_CHECKPOINT_FREQ if resumable else 0
+    if requested > 0 and not resumable:
+        raise ValueError(
+            f"--checkpoint-freq: {model_cls.__name__} has no replay buffer to checkpoint (off-policy algorithms only); "
+            "use --save-freq for model snapshots."
+        )
+    return max(requested, 0)

@@ -1,5 +1,8 @@
 """Sensitivity of PE-MADDPG to its hyperparameters (the paper's section 5.2), as Optuna studies.
 
+rl_zoo3's search samples every hyperparameter at once; a one-at-a-time grid over seeds is not one of its
+modes.
+
 One-at-a-time: each parameter moves over a few values while the others keep their defaults (the YAML's
 entry), several seeds per value. Every (point, seed) is a trial of ONE study with Optuna's ``GridSampler``
 over a categorical ``point`` ("default", "learning_rate=0.0003", ...) times ``seed``, no pruner, so the
@@ -19,26 +22,31 @@ from __future__ import annotations
 
 import argparse
 import ast
-import csv
 import math
 import os
 import shlex
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 import optuna
 from optuna.pruners import NopPruner
 from optuna.samplers import GridSampler, QMCSampler, RandomSampler
-from optuna.trial import FrozenTrial, TrialState
+from optuna.trial import TrialState
 
-from pemaddpg_zoo import commandline, hyperparams_opt, optimize, registry
+from pemaddpg_zoo import (
+    commandline,
+    hyperparams_opt,
+    optimize,
+    optuna_objective,
+    optuna_storage,
+    optuna_study,
+    registry,
+    sensitivity_results,
+)
 from pemaddpg_zoo.commandline import EXIT_INTERRUPTED, stop_on_sigterm
 from pemaddpg_zoo.hyperparams import StoreDict
 
-DEFAULT_POINT = "default"
 #: The paper's sensitivity parameters and default grids around the urban task's settings (each grid holds
 #: the default: it is the shared "default" point). Initial noise 0.2 lies inside every pair of bounds here.
 DEFAULT_GRIDS: dict[str, list[float]] = {
@@ -52,26 +60,11 @@ DEFAULT_GRIDS: dict[str, list[float]] = {
     "tau": [0.002, 0.005, 0.01],
     "gamma": [0.9, 0.95, 0.99],
 }
-#: Parameters plotted and sampled on a log scale.
-LOG_SCALE = {"noise_sigma_step", "noise_sigma_min", "learning_rate", "critic_learning_rate", "batch_size", "tau"}
 #: Parameters sampled as integers in the importance study.
 INTEGER = {"batch_size"}
 
 
 # ------------------------------------------------------------------------------------------------ grid
-def point_name(param: str, value: Any) -> str:
-    """``"learning_rate=0.0003"``; :func:`parse_point` reads it back."""
-    return f"{param}={value!r}"
-
-
-def parse_point(point: str) -> dict[str, Any]:
-    """``"default"`` -> ``{}``; ``"learning_rate=0.0003"`` -> ``{"learning_rate": 0.0003}``."""
-    if point == DEFAULT_POINT:
-        return {}
-    param, sep, value = point.partition("=")
-    if not sep:
-        raise ValueError(f"Malformed sensitivity point {point!r}: expected 'default' or PARAM=VALUE.")
-    return {param: ast.literal_eval(value)}
 
 
 def check_noise(hyperparams: dict[str, Any], where: str) -> None:
@@ -91,7 +84,7 @@ def build_points(base: dict[str, Any], grids: dict[str, Sequence[Any]]) -> list[
     :param grids: parameter -> values
     :return: the point names
     """
-    points = [DEFAULT_POINT]
+    points = [sensitivity_results.DEFAULT_POINT]
     for param, values in grids.items():
         if param not in base:
             raise ValueError(f"Sensitivity parameter {param!r} has no default in the hyperparameters; set it there.")
@@ -101,7 +94,7 @@ def build_points(base: dict[str, Any], grids: dict[str, Sequence[Any]]) -> list[
             if _same(value, base[param]):
                 continue
             check_noise({**base, param: value}, f"{param}={value}")
-            points.append(point_name(param, value))
+            points.append(sensitivity_results.point_name(param, value))
     if len(set(points)) != len(points):
         raise ValueError(f"A sensitivity grid repeats a value: {points}.")
     return points
@@ -129,100 +122,10 @@ def parse_values(items: Sequence[str] | None) -> dict[str, list[Any]]:
     return grids
 
 
-# ------------------------------------------------------------------------------------------- analysis
-@dataclass
-class Cell:
-    """One (point, seed) of the grid after merging duplicates."""
-
-    point: str
-    seed: int
-    value: float
-    trial: int
-    duplicates: int
-
-
-def merge_trials(trials: Sequence[FrozenTrial]) -> dict[tuple[str, int], Cell]:
-    """
-    One result per (point, seed): the first complete trial's (lowest number); the others, drawn by
-    parallel workers or re-queued, are counted as duplicates.
-
-    :param trials: the study's trials
-    :return: (point, seed) -> cell
-    """
-    cells: dict[tuple[str, int], Cell] = {}
-    for t in sorted(trials, key=lambda t: t.number):
-        if t.state != TrialState.COMPLETE or "point" not in t.params:
-            continue
-        key = (t.params["point"], int(t.params["seed"]))
-        if key in cells:
-            cells[key].duplicates += 1
-        else:
-            cells[key] = Cell(key[0], key[1], float(t.value), t.number, 0)  # type: ignore[arg-type]
-    return cells
-
-
-def parameter_table(cells: dict[tuple[str, int], Cell], base: dict[str, Any],
-                    params: Sequence[str]) -> list[dict[str, Any]]:  # fmt: skip
-    """
-    Rows (parameter, value, default?, seeds, mean, std, per-seed values) for every parameter's grid; the
-    default row of each parameter is the shared default point.
-    """
-    by_point: dict[str, list[Cell]] = {}
-    for cell in cells.values():
-        by_point.setdefault(cell.point, []).append(cell)
-    rows = []
-    for param in params:
-        entries = [(base[param], DEFAULT_POINT)]
-        entries += [(parse_point(p)[param], p) for p in by_point if p != DEFAULT_POINT and param in parse_point(p)]
-        for value, point in sorted(entries, key=lambda e: e[0]):
-            found = sorted(by_point.get(point, []), key=lambda c: c.seed)
-            values = [c.value for c in found]
-            rows.append({
-                "parameter": param, "value": value, "default": point == DEFAULT_POINT, "n_seeds": len(values),
-                "mean": float(np.mean(values)) if values else float("nan"),
-                "std": float(np.std(values)) if values else float("nan"),
-                "per_seed": ";".join(f"{c.seed}:{c.value:.4g}" for c in found),
-            })  # fmt: skip
-    return rows
-
-
-def write_table(rows: Sequence[dict[str, Any]], path: str) -> None:
-    with open(path, "w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=list(rows[0]) if rows else ["parameter"])
-        writer.writeheader()
-        writer.writerows(rows)
-
-
-def plot_parameter(rows: Sequence[dict[str, Any]], param: str, metric_label: str, path: str) -> None:
-    """The metric against the parameter's value: mean over seeds, error bars one standard deviation."""
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import NullFormatter
-
-    mine = [r for r in rows if r["parameter"] == param and r["n_seeds"] > 0]
-    fig, ax = plt.subplots(figsize=(5, 3.5))
-    x = [r["value"] for r in mine]
-    ax.errorbar(x, [r["mean"] for r in mine], yerr=[r["std"] for r in mine], marker="o", capsize=4)
-    for r in mine:
-        if r["default"]:
-            ax.plot([r["value"]], [r["mean"]], marker="*", markersize=14, color="tab:red", label="default",
-                    linestyle="none")  # fmt: skip
-    if param in LOG_SCALE:
-        ax.set_xscale("log")
-        ax.xaxis.set_minor_formatter(NullFormatter())  # the grid's own values label the axis
-    ax.set_xticks(x, [f"{v:g}" for v in x])
-    ax.set_xlabel(param)
-    ax.set_ylabel(metric_label)
-    ax.set_title(f"{param} (mean ± std over seeds)")
-    ax.grid(alpha=0.3)
-    if any(r["default"] for r in mine):
-        ax.legend(loc="best")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 # ------------------------------------------------------------------------------------------ importance
-def importance_setup(base: dict[str, Any], grids: dict[str, Sequence[float]], seed: int) -> optimize.TrialSetup:
+def importance_setup(base: dict[str, Any], grids: dict[str, Sequence[float]], seed: int) -> optuna_objective.TrialSetup:
     """
     Trials of the importance study: every parameter sampled at once over its grid's range (log scale where
     :data:`LOG_SCALE` says so), the others at their defaults; trial ``n`` trains with seed ``seed + n``.
@@ -237,87 +140,16 @@ def importance_setup(base: dict[str, Any], grids: dict[str, Sequence[float]], se
         overrides: dict[str, Any] = {}
         for param, (low, high) in ranges.items():
             if param in INTEGER:
-                overrides[param] = trial.suggest_int(param, int(low), int(high), log=param in LOG_SCALE)
+                log = param in sensitivity_results.LOG_SCALE
+                overrides[param] = trial.suggest_int(param, int(low), int(high), log=log)
             else:
-                overrides[param] = trial.suggest_float(param, low, high, log=param in LOG_SCALE)
+                overrides[param] = trial.suggest_float(param, low, high, log=param in sensitivity_results.LOG_SCALE)
         return hyperparams_opt.apply_overrides(base, overrides), seed + trial.number
 
     return setup
 
 
-def write_importances(study: optuna.Study, folder: str, seed: int = 0) -> list[tuple[str, float]]:
-    """fANOVA importances of the importance study: ``importance.csv`` and ``importance.png``."""
-    import matplotlib.pyplot as plt
-
-    evaluator = optuna.importance.FanovaImportanceEvaluator(seed=seed)
-    importances = list(optuna.importance.get_param_importances(study, evaluator=evaluator).items())
-    with open(os.path.join(folder, "importance.csv"), "w", newline="") as file:
-        writer = csv.writer(file)
-        writer.writerow(["parameter", "fanova_importance"])
-        writer.writerows(importances)
-    fig, ax = plt.subplots(figsize=(6, 0.4 * len(importances) + 1.2))
-    names = [name for name, _ in importances][::-1]
-    ax.barh(names, [value for _, value in importances][::-1])
-    ax.set_xlabel("fANOVA importance (sums to 1)")
-    ax.set_title(f"Parameter importances ({len(study.get_trials(states=(TrialState.COMPLETE,)))} trials)")
-    fig.tight_layout()
-    fig.savefig(os.path.join(folder, "importance.png"), dpi=100)
-    plt.close(fig)
-    return importances
-
-
 # ---------------------------------------------------------------------------------------------- report
-def write_report(folder: str, rows: Sequence[dict[str, Any]], params: Sequence[str], settings: dict[str, Any],
-                 cells: dict[tuple[str, int], Cell], counts: dict[str, int], missing: list[tuple[str, int]],
-                 importances: list[tuple[str, float]] | None, importance_trials: int) -> str:  # fmt: skip
-    """The markdown report of the sensitivity study (budget, one table and figure per parameter, importances)."""
-    metric = settings["metric"]
-    label = "mean evaluation reward" if metric == "reward" else "MCR (%)"
-    duplicates = sum(c.duplicates for c in cells.values())
-    env_kwargs = settings.get("env_kwargs")
-    lines = [
-        f"# Sensitivity of {settings['algo']} on {settings['env']}",
-        "",
-        f"Budget: {settings['n_timesteps']} environment steps per run, seeds {settings['seeds']}, "
-        f"{len(settings['points'])} grid points ({len(settings['points']) * len(settings['seeds'])} runs); "
-        f"metric: {label} over {settings['n_eval_episodes']} evaluation episodes at the end of training. "
-        "Other settings: the YAML's defaults" + (f", env kwargs {env_kwargs}" if env_kwargs else "") + ".",
-        "",
-        f"Trials: {', '.join(f'{n} {s}' for s, n in sorted(counts.items()))}; {len(cells)} grid cells done, "
-        f"{duplicates} duplicate trial(s) merged, {len(missing)} cell(s) missing.",
-        "",
-        "Each parameter moves alone; the starred point is the default, shared by every curve. Error bars: one "
-        "standard deviation over seeds.",
-        "",
-    ]  # fmt: skip
-    for param in params:
-        mine = [r for r in rows if r["parameter"] == param]
-        lines += [f"## {param}", "", f"| {param} | seeds | {label} (mean ± std) | per seed |"]
-        lines += ["| --- | --- | --- | --- |"]
-        for r in mine:
-            value = f"**{r['value']}** (default)" if r["default"] else f"{r['value']}"
-            stat = f"{r['mean']:.4g} ± {r['std']:.3g}" if r["n_seeds"] else "not run"
-            lines.append(f"| {value} | {r['n_seeds']} | {stat} | {r['per_seed']} |")
-        lines += ["", f"![{param}]({param}.png)", ""]
-    lines += ["## Parameter importances (fANOVA)", ""]
-    if importances:
-        lines += [
-            f"From a separate study of {importance_trials} trials sampling all parameters at once over the grids' "
-            "ranges (one seed each): one-at-a-time data cannot rank parameters. With this few trials the ranking "
-            "is a rough guide.",
-            "",
-            "| parameter | importance |",
-            "| --- | --- |",
-        ]
-        lines += [f"| {name} | {value:.3f} |" for name, value in importances]
-        lines += ["", "![importance](importance.png)", ""]
-    else:
-        lines += ["Not computed (run with `--importance-trials N`, N >= 2).", ""]
-    lines += ["Reproduce: `" + settings.get("command", "") + "`", ""]
-    path = os.path.join(folder, "report.md")
-    with open(path, "w") as file:
-        file.write("\n".join(lines))
-    return path
 
 
 # ------------------------------------------------------------------------------------------------- CLI
@@ -332,10 +164,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--values", type=str, nargs="+", default=None, metavar="PARAM=V1,V2",
                         help="replace a parameter's grid (must include its default)")
     parser.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes at the end of each run")
-    parser.add_argument("--metric", type=str, default="reward", choices=optimize.METRICS, help="the result of a run")
+    parser.add_argument("--metric", type=str, default="reward", choices=optuna_objective.METRICS,
+                        help="the result of a run")
     parser.add_argument("--output", type=str, default="results/sensitivity", help="report, table and figures")
     parser.add_argument("-f", "--log-folder", type=str, default="logs", help="where the default SQLite study lives")
-    parser.add_argument("--storage", type=str, default=None, help=optimize.STORAGE_HELP)
+    optuna_storage.add_storage_arguments(parser)
     parser.add_argument("--study-name", type=str, default=None, help="default sensitivity_<algo>_<env>")
     parser.add_argument("--n-jobs", type=int, default=1, help="parallel trials (threads) in this process")
     parser.add_argument("--importance-trials", type=int, default=0,
@@ -348,17 +181,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("-conf", "--conf-file", type=str, default=None, help="hyperparameter YAML")
     parser.add_argument("--device", type=str, default="cpu", help="torch device")
     commandline.add_num_threads_argument(parser)
-    parser.add_argument("--heartbeat-interval", type=int, default=60)
-    parser.add_argument("--heartbeat-grace-period", type=int, default=None)
-    parser.add_argument("--failed-trial-max-retry", type=int, default=3)
     parser.add_argument("--verbose", type=int, default=1)
     return parser.parse_args(argv)
-
-
-def _config(args: argparse.Namespace) -> optimize.OptunaConfig:
-    return optimize.OptunaConfig(n_jobs=args.n_jobs, storage=args.storage, heartbeat_interval=args.heartbeat_interval,
-                                 heartbeat_grace_period=args.heartbeat_grace_period,
-                                 failed_trial_max_retry=args.failed_trial_max_retry)  # fmt: skip
 
 
 def requeue_failed(study: optuna.Study, points: Sequence[str], seeds: Sequence[int]) -> int:
@@ -396,14 +220,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     seeds = list(dict.fromkeys(args.seeds))
     if len(seeds) < 1 or args.eval_episodes < 1:
         raise ValueError("Pass at least one seed and one evaluation episode.")
-    if args.metric == "mcr" and args.eval_episodes < optimize.MIN_MCR_EPISODES:
-        optimize.check_metric("mcr", "none", args.eval_episodes)  # a warning: no pruning here
-    config = _config(args)
+    if args.metric == "mcr" and args.eval_episodes < optuna_objective.MIN_MCR_EPISODES:
+        optuna_objective.check_metric("mcr", "none", args.eval_episodes)  # a warning: no pruning here
     name = args.study_name or f"sensitivity_{args.algo}_{registry.env_name(args.env)}"
     settings = {"algo": args.algo, "env": args.env, "n_timesteps": task.n_timesteps, "metric": args.metric,
                 "n_eval_episodes": args.eval_episodes, "points": points, "seeds": seeds,
                 "env_kwargs": task.base.get("env_kwargs") or {}}  # fmt: skip
-    study = optimize.open_study(config, name, settings, args.log_folder,
+    study = optuna_study.open_study(args, name, settings,
                                 GridSampler({"point": points, "seed": seeds}, seed=0), NopPruner())  # fmt: skip
     build = task.builder()
     interrupted = False
@@ -411,12 +234,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         queued = requeue_failed(study, points, seeds)
         if args.verbose and queued:
             print(f"Re-queued {queued} failed grid cell(s).")
-        objective = optimize.Objective(_grid_setup(task.base, points, seeds), build, task.n_timesteps, 1,
+        objective = optuna_objective.Objective(_grid_setup(task.base, points, seeds), build, task.n_timesteps, 1,
                                        args.eval_episodes, args.metric, verbose=args.verbose)  # fmt: skip
         sampler: GridSampler = study.sampler  # type: ignore[assignment]
         if not sampler.is_exhausted(study) or queued:
             n_trials = len(points) * len(seeds) + queued
-            interrupted = optimize.run_study(study, _merging(study, objective, points, seeds), n_trials=n_trials,
+            interrupted = optuna_study.run_study(study, _merging(study, objective, points, seeds), n_trials=n_trials,
                                              n_jobs=args.n_jobs)  # fmt: skip
 
     importances, n_importance = None, 0
@@ -425,31 +248,31 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             raise ValueError("--importance-trials must be 0 or >= 2 (fANOVA needs several complete trials).")
         sampler_ = (QMCSampler(seed=0, scramble=True) if args.importance_sampler == "qmc" else RandomSampler(seed=0))
         imp_settings = {**settings, "points": None, "sampler": args.importance_sampler, "grids": grids}
-        imp_study = optimize.open_study(config, f"{name}_importance", imp_settings, args.log_folder, sampler_,
-                                        NopPruner())  # fmt: skip
+        imp_study = optuna_study.open_study(args, f"{name}_importance", imp_settings, sampler_, NopPruner())
         if not args.report_only and not interrupted:
-            objective = optimize.Objective(importance_setup(task.base, grids, 1000 + min(seeds)), build,
+            objective = optuna_objective.Objective(importance_setup(task.base, grids, 1000 + min(seeds)), build,
                                            task.n_timesteps, 1, args.eval_episodes, args.metric, verbose=args.verbose)
-            interrupted = optimize.run_study(imp_study, objective, max_total_trials=args.importance_trials,
+            interrupted = optuna_study.run_study(imp_study, objective, max_total_trials=args.importance_trials,
                                              n_jobs=args.n_jobs)  # fmt: skip
         complete = imp_study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
         n_importance = len(complete)
         if n_importance >= 2:
             os.makedirs(args.output, exist_ok=True)
-            importances = write_importances(imp_study, args.output)
+            importances = sensitivity_results.write_importances(imp_study, args.output)
 
     os.makedirs(args.output, exist_ok=True)
-    cells = merge_trials(study.get_trials(deepcopy=False))
-    rows = parameter_table(cells, task.base, list(grids))
-    write_table(rows, os.path.join(args.output, "table.csv"))
+    cells = sensitivity_results.merge_trials(study.get_trials(deepcopy=False))
+    rows = sensitivity_results.parameter_table(cells, task.base, list(grids))
+    sensitivity_results.write_table(rows, os.path.join(args.output, "table.csv"))
     metric_label = "mean evaluation reward" if args.metric == "reward" else "MCR (%)"
     for param in grids:
-        plot_parameter(rows, param, metric_label, os.path.join(args.output, f"{param}.png"))
+        sensitivity_results.plot_parameter(rows, param, metric_label, os.path.join(args.output, f"{param}.png"))
     missing = [(p, s) for p in points for s in seeds if (p, s) not in cells]
     given = [a for a in (sys.argv[1:] if argv is None else argv) if a != "--report-only"]
     settings["command"] = commandline.redact_credentials("python zoo/sensitivity.py " + shlex.join(given))
-    report = write_report(args.output, rows, list(grids), settings, cells, optimize.state_counts(study), missing,
-                          importances, n_importance)  # fmt: skip
+    report = sensitivity_results.write_report(args.output, rows, list(grids), settings, cells,
+                                              optuna_study.state_counts(study), missing, importances,
+                                              n_importance)  # fmt: skip
     if args.verbose:
         print(f"Report: {report} ({len(cells)} of {len(points) * len(seeds)} cells done)")
     if interrupted:  # after the report of the cells done: the script exits with 130
@@ -462,15 +285,15 @@ def _suggest_cell(trial: optuna.Trial, points: Sequence[str], seeds: Sequence[in
     return str(trial.suggest_categorical("point", list(points))), int(trial.suggest_categorical("seed", list(seeds)))
 
 
-def _grid_setup(base: dict[str, Any], points: Sequence[str], seeds: Sequence[int]) -> optimize.TrialSetup:
+def _grid_setup(base: dict[str, Any], points: Sequence[str], seeds: Sequence[int]) -> optuna_objective.TrialSetup:
     def setup(trial: optuna.Trial) -> tuple[dict[str, Any], int]:
         point, seed = _suggest_cell(trial, points, seeds)
-        return hyperparams_opt.apply_overrides(base, parse_point(point)), seed
+        return hyperparams_opt.apply_overrides(base, sensitivity_results.parse_point(point)), seed
 
     return setup
 
 
-def _merging(study: optuna.Study, objective: optimize.Objective, points: Sequence[str],
+def _merging(study: optuna.Study, objective: optuna_objective.Objective, points: Sequence[str],
              seeds: Sequence[int]) -> Callable[[optuna.Trial], float]:  # fmt: skip
     """The objective, short-circuited when another worker already finished the same (point, seed)."""
 

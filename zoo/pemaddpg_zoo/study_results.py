@@ -1,6 +1,7 @@
-"""What one comparison run left behind and the statistics of the tables: :func:`load_run` reads what
-``train.py`` and ``evaluate.py`` wrote for one run into a :class:`RunResult`; a :class:`Study` groups them
-the way the tables do. Pure post-processing, free of torch (``compare.py`` imports it).
+"""What one comparison run left behind and the statistics of the tables: :func:`load_run` reads what ``train.py``
+and ``evaluate.py`` wrote for one run into a :class:`RunResult`; a :class:`Study` groups them the way the
+tables do. Pure post-processing, free of torch (``compare.py`` imports it). rl_zoo3's plots read rewards from
+Monitor files; the paper's six metrics over seeds are this project's own.
 
 Conventions used in every table and figure:
 

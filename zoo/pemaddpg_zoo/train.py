@@ -1,5 +1,7 @@
-"""
-Train any zoo algorithm on a PettingZoo parallel env, rl-baselines3-zoo style.
+"""Train any zoo algorithm on a PettingZoo parallel env, rl-baselines3-zoo style.
+
+rl_zoo3's ``ExperimentManager`` builds single-agent envs; this adds the stacked and agents-as-envs envs,
+resumable checkpoints with the replay buffer, warm starts and the metrics files.
 
 Quick start (a few minutes on 2 cores)::
 
@@ -34,37 +36,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, ProgressBarCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from pemaddpg_zoo import commandline, episodes, optimize, registry, runs
+from pemaddpg_zoo import commandline, episodes, optimize, registry, runs, warm_start
 from pemaddpg_zoo.callbacks import CsvWriter, EpisodeLogCallback, MetricsEvalCallback
 from pemaddpg_zoo.commandline import EXIT_INTERRUPTED, stop_on_sigterm
 from pemaddpg_zoo.hyperparams import StoreDict, create_model, resolve_hyperparams
-from pemaddpg_zoo.registry import (
-    AlgoSpec,
-    agents_per_step,
-    env_name,
-    get_algo,
-    get_env_factory,
-    make_env_fn,
-    make_vec_env_for,
-)
 from pemaddpg_zoo.runs import MAX_TRAIN_SEED, VALIDATION_SEED
 
-DEFAULT_CHECKPOINT_FREQ = 10_000
-
-
 # ------------------------------------------------------------------------------------------ run files
-
-
-
-
-
-
 
 
 def _defer_sigint() -> Callable[[], None]:
@@ -73,77 +56,6 @@ def _defer_sigint() -> Callable[[], None]:
         return lambda: None
     previous = {signum: signal.signal(signum, signal.SIG_IGN) for signum in (signal.SIGINT, signal.SIGTERM)}
     return lambda: [signal.signal(signum, handler) for signum, handler in previous.items()] and None
-
-
-
-
-
-
-
-
-def _warm_start(model: BaseAlgorithm, demonstrator: Any, args: argparse.Namespace, spec: AlgoSpec, env_fn: Callable,
-                n_envs: int, seed: int) -> dict[str, Any]:  # fmt: skip
-    """
-    ``model.warm_start`` from the ``--warm-start`` demonstrator, recorded in its own env copies (no Monitor:
-    the training's files hold its own episodes only); returns what ``config.yml`` records.
-    """
-    from sb3_pemaddpg.common.demonstrations import collect_demonstrations
-
-    demo_env = make_vec_env_for(spec, env_fn, n_envs, seed=seed)
-    try:
-        demonstrations = collect_demonstrations(demo_env, demonstrator, args.demo_transitions, seed=seed)
-    finally:
-        demo_env.close()
-    settings = dict(n_transitions=args.demo_transitions, bc_steps=args.bc_steps,
-                    critic_warmup_steps=args.critic_warmup_steps, anchor_alpha=args.anchor_alpha,
-                    anchor_decay_steps=args.anchor_decay_steps, copy_to_replay=not args.no_demo_copy,
-                    query_demonstrator=args.query_demonstrator)  # fmt: skip
-    start = time.perf_counter()
-    model.warm_start(demonstrations, anchor_demonstrator=demonstrator if args.query_demonstrator else None,
-                     **{k: v for k, v in settings.items() if k not in ("n_transitions", "query_demonstrator")})
-    if args.verbose > 0:
-        print(f"Warm start from the {args.warm_start} ({args.demo_transitions} transitions) in "
-              f"{time.perf_counter() - start:.1f} s")  # fmt: skip
-    # The demonstrations' env steps are not in the step counter (-n counts the learner's own steps).
-    return {"demonstrator": args.warm_start, "seed": seed, **settings}
-
-
-def _check_warm_start(args: argparse.Namespace, spec: AlgoSpec) -> None:
-    if not args.warm_start:
-        return
-    if not hasattr(spec.cls, "warm_start"):
-        able = sorted(name for name, entry in registry.ALGOS.items() if hasattr(entry.cls, "warm_start"))
-        raise ValueError(f"--warm-start: {args.algo} ({spec.cls.__name__}) cannot warm-start; use one of {able}.")
-    if args.trained_agent or args.resume:
-        raise ValueError("--warm-start starts a new training: it cannot go with -i or --resume.")
-    if args.demo_transitions < 1:
-        raise ValueError(f"--demo-transitions must be >= 1, got {args.demo_transitions}.")
-
-
-def _reattach_demonstrator(model: BaseAlgorithm, config: dict[str, Any] | None, env_fn: Callable) -> None:
-    """A resumed model warm-started with ``--query-demonstrator`` gets its demonstrator back (it is not saved)."""
-    if not getattr(model, "query_demonstrator", False) or model.anchor_demonstrator is not None:
-        return
-    name = ((config or {}).get("warm_start") or {}).get("demonstrator")
-    if name not in registry.DEMONSTRATORS:
-        raise ValueError(
-            "The model queries a demonstrator in its anchor (--query-demonstrator), and its run's config.yml names "
-            f"none this zoo knows ({name!r}; known: {sorted(registry.DEMONSTRATORS)})."
-        )
-    model.anchor_demonstrator = registry.DEMONSTRATORS[name](env_fn)
-
-
-def _checkpoint_freq(args: argparse.Namespace, model_cls: type) -> int:
-    """``--checkpoint-freq`` in env steps (0: off); on-policy algorithms (no replay buffer) have none."""
-    resumable = hasattr(model_cls, "save_replay_buffer")
-    if args.checkpoint_freq is None:
-        return DEFAULT_CHECKPOINT_FREQ if resumable else 0
-    if args.checkpoint_freq > 0 and not resumable:
-        raise ValueError(
-            f"--checkpoint-freq: {model_cls.__name__} has no replay buffer to checkpoint (off-policy algorithms only); "
-            "use --save-freq for model snapshots."
-        )
-    return max(args.checkpoint_freq, 0)
 
 
 # -------------------------------------------------------------------------------------------- training
@@ -165,17 +77,6 @@ class TrainResult:
     def exit_status(self) -> int:
         """The command's exit status: 0, or :data:`EXIT_INTERRUPTED` after Ctrl-C."""
         return 0 if self.completed else EXIT_INTERRUPTED
-
-
-def _seed(args: argparse.Namespace, n_envs: int) -> int:
-    if args.seed < 0:
-        return int(np.random.randint(0, MAX_TRAIN_SEED - n_envs))
-    if args.seed + n_envs > MAX_TRAIN_SEED:
-        raise ValueError(
-            f"--seed {args.seed}: training seeds (seed + env copy) must stay below {MAX_TRAIN_SEED}, apart from the "
-            f"validation ({VALIDATION_SEED}...) and evaluation ({runs.EVAL_SEEDS[0]}...) seeds."
-        )
-    return args.seed
 
 
 def train(args: argparse.Namespace) -> TrainResult:
@@ -201,10 +102,10 @@ def train(args: argparse.Namespace) -> TrainResult:
                 setattr(args, key, value)
         if args.checkpoint_freq is None:
             args.checkpoint_freq = previous_config.get("checkpoint_freq")
-    spec: AlgoSpec = get_algo(args.algo)
-    get_env_factory(args.env)  # an unknown env id fails before anything is written
-    _check_warm_start(args, spec)
-    checkpoint_freq = _checkpoint_freq(args, spec.cls)
+    spec: registry.AlgoSpec = registry.get_algo(args.algo)
+    registry.get_env_factory(args.env)  # an unknown env id fails before anything is written
+    warm_start.check_warm_start(args, spec)
+    checkpoint_freq = runs.checkpoint_freq(args.checkpoint_freq, spec.cls)
     commandline.set_num_threads(args.num_threads)
 
     base, previous_dir, trained_agent_config = None, None, None
@@ -233,13 +134,13 @@ def train(args: argparse.Namespace) -> TrainResult:
         n_timesteps = args.n_timesteps if args.n_timesteps > 0 else int(hyperparams.get("n_timesteps", 0))
     if n_timesteps <= 0:
         raise ValueError(f"No n_timesteps in {source}; pass -n.")
-    seed = _seed(args, n_envs)
+    seed = runs.training_seed(args.seed, n_envs)
     n_eval_envs = args.n_eval_envs or args.eval_episodes
     if args.eval_freq > 0:
         runs.validation_seeds(args.eval_episodes)  # a count the validation seeds cannot hold fails now
     env_kwargs = hyperparams["env_kwargs"]
     recorded = runs.recorded_hyperparams(hyperparams)
-    env_fn = make_env_fn(args.env, env_kwargs)
+    env_fn = registry.make_env_fn(args.env, env_kwargs)
     registry.check_env(spec, env_fn)  # an unknown env kwarg or an unsupported space: no empty run folder
     # Built now, so that a task without this demonstrator fails before the run folder is made.
     demonstrator = registry.DEMONSTRATORS[args.warm_start](env_fn) if args.warm_start else None
@@ -254,15 +155,15 @@ def train(args: argparse.Namespace) -> TrainResult:
     else:
         run_dir = runs.new_run_dir(args.log_folder, args.algo, args.env)
     vec_env_cls = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}[args.vec_env]
-    env = make_vec_env_for(spec, env_fn, n_envs, seed=seed, vec_env_cls=vec_env_cls, monitor_dir=str(run_dir))
-    per_step = agents_per_step(spec, env)
+    env = registry.make_vec_env_for(spec, env_fn, n_envs, seed=seed, vec_env_cls=vec_env_cls, monitor_dir=str(run_dir))
+    per_step = registry.agents_per_step(spec, env)
     if args.tensorboard_log is None:
         tensorboard_log = None
     else:
         tensorboard_log = str(run_dir) if args.tensorboard_log == "" else os.path.join(args.tensorboard_log,
-                                                                                          env_name(args.env))
+                                                                                          registry.env_name(args.env))
 
-    first_episode, wall_offset, budget, warm_start = 0, 0.0, n_timesteps * per_step, None
+    first_episode, wall_offset, budget, warm_start_record = 0, 0.0, n_timesteps * per_step, None
     load_kwargs = dict(seed=seed, device=args.device, tensorboard_log=tensorboard_log, verbose=args.verbose)
     if checkpoint is not None:
         from sb3_pemaddpg.common.checkpoints import load_checkpoint
@@ -270,7 +171,7 @@ def train(args: argparse.Namespace) -> TrainResult:
         if args.verbose > 0:
             print(f"Resuming {run_dir} from {checkpoint}")
         model, budget = load_checkpoint(spec.cls, checkpoint, env, **load_kwargs)
-        _reattach_demonstrator(model, previous_config, env_fn)
+        warm_start.reattach_demonstrator(model, previous_config, env_fn)
         first_episode, wall_offset = runs.copy_previous_episodes(run_dir, run_dir, model.num_timesteps // per_step)
         runs.keep_rows_up_to(run_dir / "eval_metrics.csv", run_dir / "eval_metrics.csv",
                                   model.num_timesteps // per_step, episodes.EVAL_METRICS_COLUMNS)  # fmt: skip
@@ -278,7 +179,7 @@ def train(args: argparse.Namespace) -> TrainResult:
         if args.verbose > 0:
             print(f"Loading the trained agent {args.trained_agent}")
         model = spec.cls.load(args.trained_agent, env=env, **load_kwargs)
-        _reattach_demonstrator(model, trained_agent_config, env_fn)
+        warm_start.reattach_demonstrator(model, trained_agent_config, env_fn)
         buffer_path = previous_dir / "replay_buffer.pkl"
         if buffer_path.is_file() and hasattr(model, "load_replay_buffer"):
             if args.verbose > 0:
@@ -288,7 +189,7 @@ def train(args: argparse.Namespace) -> TrainResult:
     else:
         model = create_model(args.algo, env, hyperparams, seed, args.device, tensorboard_log, args.verbose)
         if demonstrator is not None:
-            warm_start = _warm_start(model, demonstrator, args, spec, env_fn, n_envs, seed)
+            warm_start_record = warm_start.warm_start(model, demonstrator, args, spec, env_fn, n_envs, seed)
 
     if previous_config is not None:
         config = previous_config
@@ -310,7 +211,7 @@ def train(args: argparse.Namespace) -> TrainResult:
             "env_kind": spec.env_kind,
             "eval": {"eval_freq": args.eval_freq, "eval_episodes": args.eval_episodes, "n_eval_envs": n_eval_envs,
                      "validation_seed": VALIDATION_SEED},
-            "warm_start": warm_start,
+            "warm_start": warm_start_record,
             "checkpoint_freq": checkpoint_freq,
             "trained_agent": args.trained_agent or None,
             "initial_num_timesteps": model.num_timesteps // per_step,
@@ -325,7 +226,7 @@ def train(args: argparse.Namespace) -> TrainResult:
     callbacks: list[BaseCallback] = [EpisodeLogCallback(run_dir / "episodes.csv", per_step, first_episode, wall_offset)]
     eval_callback = None
     if args.eval_freq > 0:
-        eval_env = make_vec_env_for(spec, env_fn, n_eval_envs, seed=VALIDATION_SEED)
+        eval_env = registry.make_vec_env_for(spec, env_fn, n_eval_envs, seed=VALIDATION_SEED)
         eval_callback = MetricsEvalCallback(
             eval_env, seed=VALIDATION_SEED, agents_per_step=per_step, n_eval_episodes=args.eval_episodes,
             eval_freq=max(args.eval_freq // n_envs, 1), best_model_save_path=str(run_dir), log_path=str(run_dir),
@@ -376,11 +277,11 @@ def train(args: argparse.Namespace) -> TrainResult:
         registry.close_vec_env(eval_callback.eval_env if eval_callback else None)
 
     # An explicit suffix: SB3 adds none to names with a dot (module:factory env ids).
-    model.save(run_dir / f"{env_name(args.env)}.zip")
+    model.save(run_dir / f"{registry.env_name(args.env)}.zip")
     if args.save_replay_buffer and hasattr(model, "save_replay_buffer"):
         model.save_replay_buffer(run_dir / "replay_buffer.pkl")
     if args.verbose > 0:
-        print(f"Saved the model to {run_dir / env_name(args.env)}.zip", flush=True)
+        print(f"Saved the model to {run_dir / registry.env_name(args.env)}.zip", flush=True)
     if not completed:
         if checkpoint_callback is not None and model.num_timesteps > start_timesteps:
             from sb3_pemaddpg.common.checkpoints import save_checkpoint
@@ -445,30 +346,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--checkpoint-freq", type=int, default=None,
                         help=f"resumable checkpoint (model, replay and demonstration buffers, budget; the last two "
                              f"kept, in {runs.CHECKPOINT_DIR}/) every N environment steps; 0: off (default "
-                             f"{DEFAULT_CHECKPOINT_FREQ:,} for off-policy algorithms, off for MAPPO)")
+                             f"{runs.DEFAULT_CHECKPOINT_FREQ:,} for off-policy algorithms, off for MAPPO)")
     parser.add_argument("--resume", type=str, default="",
                         help="continue an unfinished run in its own folder from its latest checkpoint: the run "
                              "folder, one of its checkpoint folders, or its exp id under -f/--algo/--env (its own "
                              "settings and budget; statistically, not bitwise, the same as an uninterrupted run)")
-    parser.add_argument("--warm-start", type=str, default="", choices=["", *registry.DEMONSTRATORS],
-                        help="before learning, record this demonstrator (planner: urban_uav's ScriptedPlanner "
-                             "on the training task), clone the actors from it, warm the critics up, then train "
-                             "with an anchor to it (PE-MADDPG and the MADDPG variants)")
-    parser.add_argument("--demo-transitions", type=int, default=10_000, help="--warm-start: joint transitions recorded")
-    parser.add_argument("--bc-steps", type=int, default=5_000, help="--warm-start: behaviour-cloning steps")
-    parser.add_argument("--critic-warmup-steps", type=int, default=5_000,
-                        help="--warm-start: critic steps on the demonstrations before any actor update")
-    parser.add_argument("--anchor-alpha", type=float, default=2.5, help="--warm-start: the anchor's alpha (TD3+BC)")
-    parser.add_argument("--anchor-decay-steps", type=int, default=None,
-                        help="--warm-start: the anchor's weight falls from 1 to 0 over this many updates (default: "
-                             "stays 1)")
-    parser.add_argument("--query-demonstrator", action="store_true",
-                        help="--warm-start: the anchor regresses the actors onto the demonstrator's actions on the "
-                             "replay batch's observations (expert queries, DAgger-style) instead of recorded "
-                             "demonstrations, so it also holds where the learned actors fly")
-    parser.add_argument("--no-demo-copy", action="store_true",
-                        help="--warm-start: keep the demonstrations in their own buffer only, not also in the replay "
-                             "buffer")
+    warm_start.add_warm_start_arguments(parser)
     parser.add_argument("--save-replay-buffer", action="store_true", help="save the replay buffer too")
     parser.add_argument("-f", "--log-folder", type=str, default="logs", help="the log folder")
     parser.add_argument("--seed", type=int, default=-1, help=f"random seed (-1: random; below {MAX_TRAIN_SEED})")

@@ -1,0 +1,91 @@
+"""``train.py --warm-start``: record a demonstrator's joint transitions in the training task, clone the actors,
+warm the critics up, then train with an anchor to the demonstrator (``model.warm_start``); its flags, the
+checks that refuse what cannot warm-start, and the demonstrator a resumed run gets back. rl_zoo3 has no
+warm start from demonstrations.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from typing import Any
+
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from pemaddpg_zoo import registry
+
+
+def warm_start(model: BaseAlgorithm, demonstrator: Any, args: argparse.Namespace, spec: registry.AlgoSpec,
+               env_fn: Callable, n_envs: int, seed: int) -> dict[str, Any]:  # fmt: skip
+    """
+    ``model.warm_start`` from the ``--warm-start`` demonstrator, recorded in its own env copies (no Monitor:
+    the training's files hold its own episodes only); returns what ``config.yml`` records.
+    """
+    from sb3_pemaddpg.common.demonstrations import collect_demonstrations
+
+    demo_env = registry.make_vec_env_for(spec, env_fn, n_envs, seed=seed)
+    try:
+        demonstrations = collect_demonstrations(demo_env, demonstrator, args.demo_transitions, seed=seed)
+    finally:
+        demo_env.close()
+    settings = dict(n_transitions=args.demo_transitions, bc_steps=args.bc_steps,
+                    critic_warmup_steps=args.critic_warmup_steps, anchor_alpha=args.anchor_alpha,
+                    anchor_decay_steps=args.anchor_decay_steps, copy_to_replay=not args.no_demo_copy,
+                    query_demonstrator=args.query_demonstrator)  # fmt: skip
+    start = time.perf_counter()
+    model.warm_start(demonstrations, anchor_demonstrator=demonstrator if args.query_demonstrator else None,
+                     **{k: v for k, v in settings.items() if k not in ("n_transitions", "query_demonstrator")})
+    if args.verbose > 0:
+        print(f"Warm start from the {args.warm_start} ({args.demo_transitions} transitions) in "
+              f"{time.perf_counter() - start:.1f} s")  # fmt: skip
+    # The demonstrations' env steps are not in the step counter (-n counts the learner's own steps).
+    return {"demonstrator": args.warm_start, "seed": seed, **settings}
+
+
+def check_warm_start(args: argparse.Namespace, spec: registry.AlgoSpec) -> None:
+    if not args.warm_start:
+        return
+    if not hasattr(spec.cls, "warm_start"):
+        able = sorted(name for name, entry in registry.ALGOS.items() if hasattr(entry.cls, "warm_start"))
+        raise ValueError(f"--warm-start: {args.algo} ({spec.cls.__name__}) cannot warm-start; use one of {able}.")
+    if args.trained_agent or args.resume:
+        raise ValueError("--warm-start starts a new training: it cannot go with -i or --resume.")
+    if args.demo_transitions < 1:
+        raise ValueError(f"--demo-transitions must be >= 1, got {args.demo_transitions}.")
+
+
+def reattach_demonstrator(model: BaseAlgorithm, config: dict[str, Any] | None, env_fn: Callable) -> None:
+    """A resumed model warm-started with ``--query-demonstrator`` gets its demonstrator back (it is not saved)."""
+    if not getattr(model, "query_demonstrator", False) or model.anchor_demonstrator is not None:
+        return
+    name = ((config or {}).get("warm_start") or {}).get("demonstrator")
+    if name not in registry.DEMONSTRATORS:
+        raise ValueError(
+            "The model queries a demonstrator in its anchor (--query-demonstrator), and its run's config.yml names "
+            f"none this zoo knows ({name!r}; known: {sorted(registry.DEMONSTRATORS)})."
+        )
+    model.anchor_demonstrator = registry.DEMONSTRATORS[name](env_fn)
+
+
+def add_warm_start_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--warm-start`` and its settings (``train.py``)."""
+    parser.add_argument("--warm-start", type=str, default="", choices=["", *registry.DEMONSTRATORS],
+                        help="before learning, record this demonstrator (planner: urban_uav's ScriptedPlanner "
+                             "on the training task), clone the actors from it, warm the critics up, then train "
+                             "with an anchor to it (PE-MADDPG and the MADDPG variants)")
+    parser.add_argument("--demo-transitions", type=int, default=10_000, help="--warm-start: joint transitions recorded")
+    parser.add_argument("--bc-steps", type=int, default=5_000, help="--warm-start: behaviour-cloning steps")
+    parser.add_argument("--critic-warmup-steps", type=int, default=5_000,
+                        help="--warm-start: critic steps on the demonstrations before any actor update")
+    parser.add_argument("--anchor-alpha", type=float, default=2.5, help="--warm-start: the anchor's alpha (TD3+BC)")
+    parser.add_argument("--anchor-decay-steps", type=int, default=None,
+                        help="--warm-start: the anchor's weight falls from 1 to 0 over this many updates (default: "
+                             "stays 1)")
+    parser.add_argument("--query-demonstrator", action="store_true",
+                        help="--warm-start: the anchor regresses the actors onto the demonstrator's actions on the "
+                             "replay batch's observations (expert queries, DAgger-style) instead of recorded "
+                             "demonstrations, so it also holds where the learned actors fly")
+    parser.add_argument("--no-demo-copy", action="store_true",
+                        help="--warm-start: keep the demonstrations in their own buffer only, not also in the replay "
+                             "buffer")
