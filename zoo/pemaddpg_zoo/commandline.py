@@ -10,6 +10,8 @@ import argparse
 import re
 import signal
 import sys
+import threading
+from collections.abc import Callable
 from typing import Any
 
 #: The exit status of a script stopped by Ctrl-C or SIGTERM (a shell's 128 + SIGINT).
@@ -63,3 +65,11 @@ def redact_credentials(text: str) -> str:
 def command_line() -> str:
     """This process's command line as it is recorded, credentials redacted."""
     return redact_credentials(" ".join(getattr(sys, "orig_argv", sys.argv)))
+
+
+def defer_interrupts() -> Callable[[], None]:
+    """Ignore further Ctrl-C and SIGTERM (a second one must not cut the model's save short); returns the undo."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    previous = {signum: signal.signal(signum, signal.SIG_IGN) for signum in (signal.SIGINT, signal.SIGTERM)}
+    return lambda: [signal.signal(signum, handler) for signum, handler in previous.items()] and None

@@ -51,7 +51,7 @@ DONE_FILE = "training_complete.json"
 BUDGET_FILE = "compare_budget.json"
 
 
-#: A run folder's complete checkpoints (``train.CHECKPOINT_DIR`` and ``sb3_pemaddpg.common.checkpoints``' layout,
+#: A run folder's complete checkpoints (``runs.CHECKPOINT_DIR`` and ``sb3_pemaddpg.common.checkpoints``' layout,
 #: written here so that this module stays free of torch).
 CHECKPOINT_GLOB = "checkpoints/checkpoint_*/progress.json"
 

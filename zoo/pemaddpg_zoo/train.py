@@ -27,11 +27,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
-import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -46,16 +43,6 @@ from pemaddpg_zoo.callbacks import CsvWriter, EpisodeLogCallback, MetricsEvalCal
 from pemaddpg_zoo.commandline import EXIT_INTERRUPTED, stop_on_sigterm
 from pemaddpg_zoo.hyperparams import StoreDict, create_model, resolve_hyperparams
 from pemaddpg_zoo.runs import MAX_TRAIN_SEED, VALIDATION_SEED
-
-# ------------------------------------------------------------------------------------------ run files
-
-
-def _defer_sigint() -> Callable[[], None]:
-    """Ignore further Ctrl-C and SIGTERM (a second one must not cut the model's save short); returns the undo."""
-    if threading.current_thread() is not threading.main_thread():
-        return lambda: None
-    previous = {signum: signal.signal(signum, signal.SIG_IGN) for signum in (signal.SIGINT, signal.SIGTERM)}
-    return lambda: [signal.signal(signum, handler) for signum, handler in previous.items()] and None
 
 
 # -------------------------------------------------------------------------------------------- training
@@ -265,7 +252,7 @@ def train(args: argparse.Namespace) -> TrainResult:
                     tb_log_name=args.algo, **learn_kwargs)  # fmt: skip
         completed = True
     except KeyboardInterrupt:
-        allow_sigint = _defer_sigint()
+        allow_sigint = commandline.defer_interrupts()
         print("Interrupted: saving the model (further Ctrl-C ignored until saved); training_complete.json is "
               "not written.", flush=True)  # fmt: skip
     finally:
