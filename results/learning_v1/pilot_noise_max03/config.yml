@@ -1,6 +1,6 @@
 algo: pemaddpg
 env: urban_inspection_v1
-exp_id: 2
+exp_id: 1
 seed: 1
 n_timesteps: 100000
 hyperparams:
@@ -19,13 +19,13 @@ hyperparams:
   gamma: 0.99
   noise_sigma: 0.2
   noise_sigma_min: 0.02
-  noise_sigma_max: 0.5
+  noise_sigma_max: 0.3
   noise_sigma_step: 0.02
   actor_preactivation_penalty: 0.001
   policy_delay: 2
   target_policy_noise: 0.2
   target_noise_clip: 0.5
-hyperparams_source: /work/run_study/hyperparams/pemaddpg.yml [urban_inspection_v1]
+hyperparams_source: /work/run_v1study_2/hyperparams/pemaddpg.yml [urban_inspection_v1]
   or -params
 env_kwargs:
   max_steps: 1000
@@ -50,17 +50,10 @@ versions:
   gymnasium: 1.4.0
   pettingzoo: 1.27.0
   supersuit: 3.11.0
-git_commit: 9757e6590f6c86ca8a22951be1104899aab1cc76
+git_commit: 25af4dd0218d88cbd0007323aab10324025af04a
 git_dirty: false
 command: /root/.pyenv/versions/3.11.7/bin/python zoo/train.py --algo pemaddpg --env
   urban_inspection_v1 -n 100000 --seed 1 --eval-freq 10000 --eval-episodes 20 --checkpoint-freq
-  10000 -f /work/main/logs/study_matd3 --num-threads 1 -params policy_kwargs:dict(net_arch=[256,
+  10000 -f /work/main/logs/pilot_noise --num-threads 1 -params policy_kwargs:dict(net_arch=[256,
   256], n_critics=2) policy_delay:2 target_policy_noise:0.2 target_noise_clip:0.5
-resumes:
-- checkpoint: checkpoint_29998
-  num_timesteps: 29998
-  git_commit: c415e984b121323b0aa7f61c4433c935301ca573
-  git_dirty: false
-  command: /root/.pyenv/versions/3.11.7/bin/python /work/run_v1study/zoo/train.py
-    --resume /work/main/logs/study_v1/runs/base/pemaddpg/seed_1/pemaddpg/urban_inspection_v1_2
-    --num-threads 1
+  noise_sigma_max:0.3
