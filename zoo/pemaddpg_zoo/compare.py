@@ -1,5 +1,8 @@
 """Run the paper's comparisons (sections 5.1, 5.3, 5.4, 5.6) as a resumable grid and report them.
 
+rl_zoo3 runs one experiment per command; the grid of runs over algorithms, seeds and settings is
+:mod:`~pemaddpg_zoo.study_grid`, the report :mod:`~pemaddpg_zoo.report`.
+
 Usage::
 
     # DDPG / MAPPO / MADDPG / PE-MADDPG x 3 seeds, plus the scripted planner

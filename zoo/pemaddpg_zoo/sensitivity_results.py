@@ -1,7 +1,7 @@
 """The sensitivity study's grid points and results (paper section 5.2): point names, a grid's trials merged
 into (point, seed) cells, one table and plot per parameter, fANOVA importances of the all-at-once study,
-and ``report.md``. Optuna's own
-plots show one study's trials, not a one-at-a-time grid's per-parameter curves over seeds.
+and ``report.md``. rl_zoo3 has no sensitivity study, and Optuna's own plots show one study's trials, not a
+one-at-a-time grid's per-parameter curves over seeds.
 """
 
 from __future__ import annotations
