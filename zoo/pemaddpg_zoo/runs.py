@@ -53,6 +53,7 @@ from pemaddpg_zoo.registry import env_name, get_algo
 #: The run folder's checkpoints (``--checkpoint-freq``), read by ``--resume`` and ``compare.py``.
 CHECKPOINT_DIR = "checkpoints"
 DEFAULT_CHECKPOINT_FREQ = 10_000
+#: The packages whose versions ``config.yml`` records.
 VERSIONED_PACKAGES = ("sb3-pemaddpg", "stable_baselines3", "rl_zoo3", "torch", "numpy", "gymnasium", "pettingzoo",
                       "supersuit")  # fmt: skip
 
