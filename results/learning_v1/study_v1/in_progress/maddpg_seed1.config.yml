@@ -1,11 +1,11 @@
-algo: pemaddpg
+algo: maddpg
 env: urban_inspection_v1
 exp_id: 1
-seed: 2
+seed: 1
 n_timesteps: 100000
 hyperparams:
   n_timesteps: 100000
-  policy: AttentionPolicy
+  policy: MlpPolicy
   policy_kwargs: dict(net_arch=[256, 256], n_critics=2)
   n_envs: 1
   env_kwargs:
@@ -18,14 +18,11 @@ hyperparams:
   tau: 0.005
   gamma: 0.99
   noise_sigma: 0.2
-  noise_sigma_min: 0.02
-  noise_sigma_max: 0.5
-  noise_sigma_step: 0.02
   actor_preactivation_penalty: 0.001
   policy_delay: 2
   target_policy_noise: 0.2
   target_noise_clip: 0.5
-hyperparams_source: /work/run_v1study/hyperparams/pemaddpg.yml [urban_inspection_v1]
+hyperparams_source: /work/run_v1study_2/hyperparams/maddpg.yml [urban_inspection_v1]
   or -params
 env_kwargs:
   max_steps: 1000
@@ -50,10 +47,10 @@ versions:
   gymnasium: 1.4.0
   pettingzoo: 1.27.0
   supersuit: 3.11.0
-git_commit: c415e984b121323b0aa7f61c4433c935301ca573
+git_commit: 25af4dd0218d88cbd0007323aab10324025af04a
 git_dirty: false
-command: /root/.pyenv/versions/3.11.7/bin/python /work/run_v1study/zoo/train.py --algo
-  pemaddpg --env urban_inspection_v1 -n 100000 --seed 2 -f /work/main/logs/study_v1/runs/base/pemaddpg/seed_2
+command: /root/.pyenv/versions/3.11.7/bin/python /work/run_v1study_2/zoo/train.py
+  --algo maddpg --env urban_inspection_v1 -n 100000 --seed 1 -f /work/main/logs/study_v1/runs/base/maddpg/seed_1
   --num-threads 1 -params policy_kwargs:dict(net_arch=[256, 256], n_critics=2) policy_delay:2
   target_policy_noise:0.2 target_noise_clip:0.5 --eval-freq 10000 --eval-episodes
   20
