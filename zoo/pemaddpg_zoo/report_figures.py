@@ -5,6 +5,7 @@ Monitor files; these are means over seeds of the paper's metrics.
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -51,7 +52,8 @@ def _save_figure(fig: Any, path: Path, title: str) -> None:
     """
     import matplotlib.pyplot as plt
 
-    fig.suptitle(title)
+    # wrapped to the figure's width (about 11 characters per inch at the default size), so no title is clipped
+    fig.suptitle(textwrap.fill(title, width=int(11 * fig.get_figwidth())))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
