@@ -250,6 +250,7 @@ def test_runs_of_another_budget_are_refused(tmp_path):
         (["-params", "batch_size"], "key:value"),
         (["--seeds", "0", "0"], "duplicates"),
         (["-n", "0"], "must be > 0"),
+        (["--load-best", "--train-eval-freq", "0"], "--load-best needs evaluations during training"),
     ],
 )
 def test_bad_input_fails_before_running(tmp_path, capsys, extra, message):
@@ -458,3 +459,19 @@ def test_warm_start_is_passed_on_and_refused_for_algorithms_that_cannot(tmp_path
     with pytest.raises(SystemExit):
         parse_args(_argv(tmp_path, "--algos", "mappo", "--warm-start", "planner"))
     assert "cannot warm-start" in capsys.readouterr().err
+
+
+def test_load_best_evaluates_the_best_models_of_the_same_runs_and_reports_apart(tmp_path):
+    argv = _argv(tmp_path, "--algos", "maddpg", "--seeds", "0", "1", "--scripted")
+    assert main(argv, runner=FakeRunner()) == 0
+    best = FakeRunner()
+    assert main([*argv, "--load-best"], runner=best) == 0
+    # training is shared: only the two trained runs are evaluated again, on best_model.zip, into eval_best/
+    assert [Path(c[1]).name for c in best.calls] == ["evaluate.py", "evaluate.py"]
+    for cmd in best.calls:
+        assert "--load-best" in cmd and Path(_flag(cmd, "--output-dir")).name == "eval_best"
+    table = (tmp_path / "best_model" / "comparison.md").read_text()
+    assert "best validation model" in table and "| Scripted planner |" in table
+    assert "best validation model" not in (tmp_path / "comparison.md").read_text()
+    (scripted,) = [j for j in build_grid(parse_args([*argv, "--load-best"])).jobs if not j.trained]
+    assert scripted.eval_dir.name == "eval"  # the planner has no best model: its one evaluation serves both

@@ -10,6 +10,8 @@ Usage::
     # ... plus the ablation variants and the scalability study (2, 4, 6, 8 followers)
     python zoo/compare.py --ablation --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget \
         --scalability 2 4 6 8
+    # the same runs' best validation models (best_model.zip), reported in results/short_budget/best_model/
+    python zoo/compare.py --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget --load-best
     # rebuild the tables and figures from what exists (same arguments, nothing is run)
     python zoo/compare.py --ablation --scripted -n 30000 --output-dir results/short_budget \
         --scalability 2 4 6 8 --report-only
@@ -49,6 +51,8 @@ MAIN_ALGOS = ("ddpg", "mappo", BASELINE, "pemaddpg")
 LEARNED_ALGOS = ("ddpg", "mappo", "maddpg", "pemaddpg", "maddpg_per", "maddpg_noise", "maddpg_attention")
 #: Algorithms ``train.py --warm-start`` can warm-start (those with ``warm_start``: PE-MADDPG and MADDPG).
 WARM_STARTABLE = ("maddpg", "pemaddpg", "maddpg_per", "maddpg_noise", "maddpg_attention")
+#: Folder of the report of ``--load-best`` under ``--output-dir`` (the final models' report is at the top).
+BEST_MODEL_REPORT = "best_model"
 
 
 def collect(grid: study_grid.Grid, args: argparse.Namespace) -> Study:
@@ -78,6 +82,7 @@ def collect(grid: study_grid.Grid, args: argparse.Namespace) -> Study:
         scalability_seeds=tuple(args.scalability_seeds) if args.scalability else (),
         env_kwargs=tuple(args.env_kwargs),
         hyperparams=tuple(args.hyperparams),
+        best_model=args.load_best,
     )
     return Study(
         budget=budget,
@@ -138,6 +143,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--run-timeout", type=_positive(float), default=None, help="seconds before a run is killed")
     parser.add_argument("--num-threads", type=int, default=1,
                         help="torch threads of each run, passed to train.py and evaluate.py (default 1; see there)")
+    parser.add_argument(
+        "--load-best",
+        action="store_true",
+        help="evaluate each trained run's best validation model (best_model.zip) instead of its final model: the\n"
+             "evaluations go to eval_best/ beside eval/, the report to <output-dir>/best_model/ (training is shared,\n"
+             "so a study can report both); needs evaluations during training (--train-eval-freq > 0)",
+    )
     parser.add_argument("--report-only", action="store_true", help="rebuild tables and figures; run nothing")
     args = parser.parse_args(argv)
     for option in ("algos", "scalability_algos"):
@@ -162,6 +174,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                 raise ValueError(f"-params items must be key:value, got {item!r}")
     except ValueError as err:
         parser.error(str(err))
+    if args.load_best and args.train_eval_freq is not None and args.train_eval_freq <= 0:
+        parser.error("--load-best needs evaluations during training: drop --train-eval-freq 0 (or --load-best)")
     return args
 
 
@@ -186,8 +200,9 @@ def main(argv: Sequence[str] | None = None, runner: study_grid.Runner | None = N
             return EXIT_INTERRUPTED
         print(f"grid finished in {time.perf_counter() - start:.0f} s", flush=True)
     study = collect(grid, args)
-    written = write_report(Path(args.output_dir), study)
-    print(f"report: {Path(args.output_dir) / 'report.md'} ({len(written)} files)")
+    report_dir = Path(args.output_dir) / BEST_MODEL_REPORT if args.load_best else Path(args.output_dir)
+    written = write_report(report_dir, study)
+    print(f"report: {report_dir / 'report.md'} ({len(written)} files)")
     for outcome in failed:
         print(f"FAILED {outcome.job.describe()} ({display_name(outcome.job.algo)}): {outcome.message}", file=sys.stderr)
     return int(bool(failed))

@@ -70,6 +70,8 @@ class Job:
     :param env_kwargs: ``key:value`` env settings of this run.
     :param root: the study's ``runs`` folder.
     :param env: the env id.
+    :param load_best: evaluate the run's best validation model (``best_model.zip``) instead of its final
+        model, into ``eval_best/`` beside the final model's ``eval/`` (the scripted planner has one).
     """
 
     algo: str
@@ -78,6 +80,7 @@ class Job:
     env_kwargs: tuple[str, ...]
     root: Path
     env: str = ENV_ID
+    load_best: bool = False
 
     @property
     def log_folder(self) -> Path:
@@ -91,7 +94,7 @@ class Job:
 
     @property
     def eval_dir(self) -> Path:
-        return self.log_folder / "eval"
+        return self.log_folder / ("eval_best" if self.load_best and self.trained else "eval")
 
     @property
     def trained(self) -> bool:
@@ -162,7 +165,7 @@ def build_grid(args: argparse.Namespace) -> Grid:
 
     def job(algo: str, seed: int | None, n_followers: int | None = None) -> Job:
         setting, kwargs = _setting_kwargs(args.env_kwargs, n_followers)
-        return jobs.setdefault((algo, seed, setting), Job(algo, seed, setting, kwargs, root, args.env))
+        return jobs.setdefault((algo, seed, setting), Job(algo, seed, setting, kwargs, root, args.env, args.load_best))
 
     def group(algos: Sequence[str], seeds: Sequence[int], n_followers: int | None = None) -> dict:
         out = {algo: tuple(job(algo, s, n_followers) for s in seeds) for algo in algos}
@@ -206,6 +209,8 @@ def _eval_command(job: Job, args: argparse.Namespace, run_dir: Path | None) -> l
     cmd = [sys.executable, str(ZOO_DIR / "evaluate.py"), "--algo", job.algo, "--env", job.env]
     cmd += ["--run-dir", str(run_dir)] if run_dir is not None else ["-f", str(job.log_folder)]
     cmd += ["-n", str(args.eval_episodes), "--output-dir", str(job.eval_dir), "--num-threads", str(args.num_threads)]
+    if job.load_best and run_dir is not None:
+        cmd.append("--load-best")
     if job.env_kwargs:
         cmd += ["--env-kwargs", *job.env_kwargs]
     return cmd

@@ -118,6 +118,7 @@ class Budget:
     :param scalability_seeds: training seeds of the scalability study.
     :param env_kwargs: env settings shared by all runs (``key:value`` strings).
     :param hyperparams: ``-params`` overrides shared by all runs.
+    :param best_model: the trained runs were evaluated on their best validation model, not their final one.
     """
 
     n_timesteps: int
@@ -126,6 +127,7 @@ class Budget:
     scalability_seeds: tuple[int, ...] = ()
     env_kwargs: tuple[str, ...] = ()
     hyperparams: tuple[str, ...] = ()
+    best_model: bool = False
 
     def label(self) -> str:
         """One markdown line stating the budget."""
@@ -135,6 +137,10 @@ class Budget:
             f"{self.eval_episodes} deterministic evaluation episodes per run** "
             "(the paper trains 500 episodes of up to 1000 steps: these are short-budget numbers, not the paper's)."
         )
+        if self.best_model:
+            text += (" Each trained run is evaluated on its **best validation model** (`best_model.zip`: the highest mean "
+                     "reward of the evaluations during training, on validation seeds disjoint from the evaluation "
+                     "seeds), not on its final model.")
         if self.env_kwargs:
             text += f" Env settings: `{' '.join(self.env_kwargs)}`."
         if self.hyperparams:
