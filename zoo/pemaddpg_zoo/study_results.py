@@ -138,9 +138,11 @@ class Budget:
             "(the paper trains 500 episodes of up to 1000 steps: these are short-budget numbers, not the paper's)."
         )
         if self.best_model:
-            text += (" Each trained run is evaluated on its **best validation model** (`best_model.zip`: the highest mean "
-                     "reward of the evaluations during training, on validation seeds disjoint from the evaluation "
-                     "seeds), not on its final model.")
+            text += (
+                " Each trained run is evaluated on its **best validation model** (`best_model.zip`: the highest "
+                "mean reward of the evaluations during training, on validation seeds disjoint from the evaluation "
+                "seeds), not on its final model."
+            )
         if self.env_kwargs:
             text += f" Env settings: `{' '.join(self.env_kwargs)}`."
         if self.hyperparams:
