@@ -71,7 +71,7 @@ class Job:
     :param root: the study's ``runs`` folder.
     :param env: the env id.
     :param load_best: evaluate the run's best validation model (``best_model.zip``) instead of its final
-        model, into ``eval_best/`` beside the final model's ``eval/`` (the scripted planner has one).
+        model, into ``eval_best/`` beside the final model's ``eval/`` (the untrained planner keeps ``eval/``).
     """
 
     algo: str
