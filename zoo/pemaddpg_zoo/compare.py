@@ -19,8 +19,8 @@ Usage::
 Every run is ``train.py`` then ``evaluate.py`` in its own subprocess with one torch thread, under
 ``<output-dir>/runs/<setting>/<algo>/seed_<seed>/`` (``setting`` is ``base`` or ``n_followers_<k>``).
 A run counts as complete when its ``training_complete.json`` and its ``eval/eval_metrics.json`` (``eval_best/``
-with ``--load-best``) exist; complete runs are skipped, so rerunning the same command resumes an interrupted study. A run that
-trained but was not evaluated is only evaluated; a partial training run with a checkpoint (``train.py
+with ``--load-best``) exist; complete runs are skipped, so rerunning the same command resumes an interrupted
+study. A run that trained but was not evaluated is only evaluated; a partial training run with a checkpoint (``train.py
 --checkpoint-freq``, on by default for the off-policy algorithms, and written on Ctrl-C) goes on from its
 latest checkpoint in its own folder (``train.py --resume``); one without is deleted and trained again.
 A failed run is reported and left out of the tables; the others go on. Tables and figures are
