@@ -94,7 +94,12 @@ class Job:
 
     @property
     def eval_dir(self) -> Path:
-        return self.log_folder / ("eval_best" if self.load_best and self.trained else "eval")
+        return self.log_folder / ("eval_best" if self.evaluates_best else "eval")
+
+    @property
+    def evaluates_best(self) -> bool:
+        """Its evaluation is of ``best_model.zip`` (``load_best`` on a trained run; the planner has none)."""
+        return self.load_best and self.trained
 
     @property
     def trained(self) -> bool:
@@ -209,7 +214,7 @@ def _eval_command(job: Job, args: argparse.Namespace, run_dir: Path | None) -> l
     cmd = [sys.executable, str(ZOO_DIR / "evaluate.py"), "--algo", job.algo, "--env", job.env]
     cmd += ["--run-dir", str(run_dir)] if run_dir is not None else ["-f", str(job.log_folder)]
     cmd += ["-n", str(args.eval_episodes), "--output-dir", str(job.eval_dir), "--num-threads", str(args.num_threads)]
-    if job.load_best and run_dir is not None:
+    if job.evaluates_best:
         cmd.append("--load-best")
     if job.env_kwargs:
         cmd += ["--env-kwargs", *job.env_kwargs]
