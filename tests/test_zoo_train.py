@@ -285,7 +285,7 @@ def _stop_at(monkeypatch, steps: int, error: type[BaseException]) -> None:
 
 def test_a_run_stopped_by_ctrl_c_resumes_in_its_folder_to_the_full_budget(tmp_path, monkeypatch):
     _stop_at(monkeypatch, 130, KeyboardInterrupt)
-    stopped = train.main(tiny_args("maddpg", tmp_path, 300, "--checkpoint-freq", "100"))
+    stopped = train.main(tiny_args("maddpg", tmp_path, 300, "--checkpoint-freq", "100", "--save-freq", "100"))
     assert not stopped.completed
     # The periodic checkpoint and the one written on Ctrl-C; the budget is recorded in them.
     checkpoints = stopped.run_dir / runs.CHECKPOINT_DIR
@@ -306,6 +306,9 @@ def test_a_run_stopped_by_ctrl_c_resumes_in_its_folder_to_the_full_budget(tmp_pa
     # Evaluations and checkpoints at the uninterrupted run's steps, not 100 steps after the resume at 130.
     assert [int(row["timesteps"]) for row in read_csv(resumed.run_dir / "eval_metrics.csv")] == [100, 200, 300]
     assert sorted(p.name for p in checkpoints.iterdir()) == ["checkpoint_200", "checkpoint_300"]
+    # The run's own model snapshots go on (its --save-freq), at the same steps as its evaluations.
+    assert sorted(p.name for p in resumed.run_dir.glob("rl_model_*")) == [
+        f"rl_model_{steps}_steps.zip" for steps in (100, 200, 300)]
     # The first segment's Monitor file is kept beside the new one, both read by SB3's load_results.
     assert (resumed.run_dir / "0.before_130.monitor.csv").is_file() and (resumed.run_dir / "0.monitor.csv").is_file()
     config = yaml.safe_load((resumed.run_dir / "config.yml").read_text())

@@ -89,6 +89,8 @@ def train(args: argparse.Namespace) -> TrainResult:
                 setattr(args, key, value)
         if args.checkpoint_freq is None:
             args.checkpoint_freq = previous_config.get("checkpoint_freq")
+        if args.save_freq < 0:
+            args.save_freq = previous_config.get("save_freq", -1)
     spec: registry.AlgoSpec = registry.get_algo(args.algo)
     registry.get_env_factory(args.env)  # an unknown env id fails before anything is written
     warm_start.check_warm_start(args, spec)
@@ -200,6 +202,7 @@ def train(args: argparse.Namespace) -> TrainResult:
                      "validation_seed": VALIDATION_SEED},
             "warm_start": warm_start_record,
             "checkpoint_freq": checkpoint_freq,
+            "save_freq": args.save_freq,
             "trained_agent": args.trained_agent or None,
             "initial_num_timesteps": model.num_timesteps // per_step,
             "versions": runs.package_versions(),
@@ -233,8 +236,12 @@ def train(args: argparse.Namespace) -> TrainResult:
                                                           verbose=args.verbose)  # fmt: skip
         callbacks.append(checkpoint_callback)
     if args.save_freq > 0:
-        callbacks.append(CheckpointCallback(max(args.save_freq // n_envs, 1), str(run_dir), name_prefix="rl_model",
-                                            save_replay_buffer=args.save_replay_buffer, verbose=1))  # fmt: skip
+        snapshots = CheckpointCallback(max(args.save_freq // n_envs, 1), str(run_dir), name_prefix="rl_model",
+                                       save_replay_buffer=args.save_replay_buffer, verbose=1)  # fmt: skip
+        if checkpoint is not None:
+            # As for the evaluations: snapshots at the uninterrupted run's steps, so each has its validation point.
+            snapshots.n_calls = model.num_timesteps // model.n_envs
+        callbacks.append(snapshots)
     if args.progress:
         callbacks.append(ProgressBarCallback())
 
@@ -329,7 +336,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="env copies of the evaluations (default: one per episode, so episode i is validation "
                              "seed i; fewer copies play several episodes of one seed's stream)")
     parser.add_argument("--save-freq", type=int, default=-1,
-                        help="SB3 model snapshot (rl_model_<steps>_steps.zip) every N environment steps")
+                        help="SB3 model snapshot (rl_model_<steps>_steps.zip) every N environment steps (--resume: "
+                             "the run's own, unless given)")
     parser.add_argument("--checkpoint-freq", type=int, default=None,
                         help=f"resumable checkpoint (model, replay and demonstration buffers, budget; the last two "
                              f"kept, in {runs.CHECKPOINT_DIR}/) every N environment steps; 0: off (default "
