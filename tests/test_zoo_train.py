@@ -313,6 +313,7 @@ def test_a_run_stopped_by_ctrl_c_resumes_in_its_folder_to_the_full_budget(tmp_pa
     assert (resumed.run_dir / "0.before_130.monitor.csv").is_file() and (resumed.run_dir / "0.monitor.csv").is_file()
     config = yaml.safe_load((resumed.run_dir / "config.yml").read_text())
     assert config["resumes"][0]["checkpoint"] == "checkpoint_130" and config["resumes"][0]["num_timesteps"] == 130
+    assert config["save_freq"] == 100
 
 
 def test_a_crashed_run_resumes_from_its_last_checkpoint_dropping_the_later_logs(tmp_path, monkeypatch):
@@ -324,8 +325,12 @@ def test_a_crashed_run_resumes_from_its_last_checkpoint_dropping_the_later_logs(
     assert not (run_dir / "urban_inspection_v0.zip").exists()
     monkeypatch.undo()
 
-    resumed = train.main(["--resume", str(run_dir / runs.CHECKPOINT_DIR / "checkpoint_100"), "--verbose", "0"])
+    resumed = train.main(["--resume", str(run_dir / runs.CHECKPOINT_DIR / "checkpoint_100"), "--verbose", "0",
+                          "--save-freq", "100"])  # fmt: skip
     assert resumed.completed and resumed.run_dir == run_dir and resumed.model.num_timesteps == 200
+    # Snapshots asked for by the resume: from it on, and recorded for a later resume.
+    assert [p.name for p in run_dir.glob("rl_model_*")] == ["rl_model_200_steps.zip"]
+    assert yaml.safe_load((run_dir / "config.yml").read_text())["save_freq"] == 100
     episodes = read_csv(run_dir / "episodes.csv")
     # The episodes logged between the checkpoint and the crash are dropped: the resumed run replays those steps.
     steps = [int(row["timesteps"]) for row in episodes]

@@ -182,6 +182,7 @@ def train(args: argparse.Namespace) -> TrainResult:
 
     if previous_config is not None:
         config = previous_config
+        config["save_freq"] = args.save_freq  # a snapshot frequency given to the resume holds for the next one
         config.setdefault("resumes", []).append({
             "checkpoint": checkpoint.name, "num_timesteps": model.num_timesteps // per_step, **runs.git_commit(),
             "command": commandline.command_line(),
