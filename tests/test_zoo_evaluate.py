@@ -55,6 +55,20 @@ def test_missing_run_is_a_clear_error(tmp_path):
         evaluate.main(["--algo", "maddpg", "-f", str(tmp_path)])
 
 
+def test_load_checkpoint_evaluates_the_snapshot_at_those_steps(tmp_path, capsys):
+    run = train.main(["--algo", "pemaddpg", "-f", str(tmp_path), *TINY, "--save-freq", "50", "-params",
+                      *PARAMS["pemaddpg"]])  # fmt: skip
+    args = evaluate.parse_args(["--algo", "pemaddpg", "-f", str(tmp_path), "--load-checkpoint", "50"])
+    assert runs.load_trained_run(args).model.num_timesteps == 50  # not the final model's 100
+    result = evaluate.main(["--algo", "pemaddpg", "-f", str(tmp_path), "-n", "1", "--load-checkpoint", "50",
+                            "--output-dir", str(tmp_path / "at_50")])  # fmt: skip
+    assert result["model"] == "rl_model_50_steps.zip" and (tmp_path / "at_50" / "eval_metrics.json").is_file()
+    with pytest.raises(FileNotFoundError, match=r"its snapshots: \[50, 100\]"):
+        evaluate.main(["--algo", "pemaddpg", "--run-dir", str(run.run_dir), "--load-checkpoint", "70"])
+    with pytest.raises(ValueError, match="pass one of them"):
+        evaluate.main(["--algo", "pemaddpg", "--run-dir", str(run.run_dir), "--load-checkpoint", "50", "--load-best"])
+
+
 @pytest.mark.parametrize("algo", ["pemaddpg", "mappo"])
 def test_a_policy_only_zip_reproduces_the_full_model(algo, tmp_path, capsys):
     run = train.main(["--algo", algo, "-f", str(tmp_path), *TINY, "-params", *PARAMS[algo]])

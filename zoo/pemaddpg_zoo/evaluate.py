@@ -7,6 +7,7 @@ Usage::
 
     python zoo/evaluate.py --algo pemaddpg --env urban_inspection_v0 -f logs            # latest run, 100 episodes
     python zoo/evaluate.py --algo pemaddpg -f logs --exp-id 2 --load-best --render 3 --gif
+    python zoo/evaluate.py --algo pemaddpg -f logs --load-checkpoint 60000 --output-dir logs/at_60k  # --save-freq
     python zoo/evaluate.py --algo scripted --env urban_inspection_v0 -f logs
     python zoo/evaluate.py --algo pemaddpg --env urban_inspection_v1 -f logs --paired-with planner
     python zoo/evaluate.py --model results/pemaddpg.zip          # a policy-only zip of zoo/export_policy.py

@@ -140,31 +140,54 @@ def find_run_dir(log_folder: str, algo: str, env_id: str, exp_id: int | None = N
     return path
 
 
-def load_model(run_dir: str | Path, algo: str, env_id: str, best: bool = False, device: str = "auto") -> BaseAlgorithm:
+def run_model_name(env_id: str, best: bool = False, checkpoint: int | None = None) -> str:
     """
-    Load the final (or best) model of a run.
+    :param env_id: the env id
+    :param best: the best validation model (``best_model.zip``)
+    :param checkpoint: the model snapshot at this many environment steps (``rl_model_<steps>_steps.zip`` of
+        ``train.py --save-freq``; rl-zoo's ``--load-checkpoint``)
+    :return: the file name, in its run folder, of the final model or the one named
+    """
+    if best and checkpoint is not None:
+        raise ValueError("--load-best and --load-checkpoint name two different models: pass one of them.")
+    if checkpoint is not None:
+        return f"rl_model_{checkpoint}_steps.zip"
+    return "best_model.zip" if best else f"{env_name(env_id)}.zip"
+
+
+def load_model(run_dir: str | Path, algo: str, env_id: str, best: bool = False, device: str = "auto",
+               checkpoint: int | None = None) -> BaseAlgorithm:  # fmt: skip
+    """
+    Load the final model of a run, its best one or one of its snapshots (:func:`run_model_name`).
 
     :param run_dir: the run folder
     :param algo: the algorithm that trained it
     :param env_id: the env id
     :param best: load ``best_model.zip`` instead of ``<env_name>.zip``
     :param device: the torch device
+    :param checkpoint: load the snapshot at this many environment steps instead
     :return: the model (no env attached)
     """
-    path = Path(run_dir) / ("best_model.zip" if best else f"{env_name(env_id)}.zip")
+    path = Path(run_dir) / run_model_name(env_id, best, checkpoint)
     if not path.is_file():
         hint = " (the run did not evaluate during training: drop --load-best)" if best else ""
+        if checkpoint is not None:
+            steps = sorted(int(p.name.split("_")[2]) for p in Path(run_dir).glob("rl_model_*_steps.zip"))
+            hint = f" (its snapshots: {steps or 'none; train with --save-freq'})"
         raise FileNotFoundError(f"No model at {path}{hint}.")
     return load_model_file(path, algo, device)
 
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """How a script names a trained run of ``--algo`` on ``--env``: rl-zoo's ``-f``/``--exp-id``, or ``--run-dir``;
-    ``--load-best`` (:func:`load_trained_run` reads them)."""
+    ``--load-best`` or ``--load-checkpoint`` (:func:`load_trained_run` reads them)."""
     parser.add_argument("-f", "--folder", type=str, default="logs", help="the log folder of train.py")
     parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
     parser.add_argument("--run-dir", type=str, default=None, help="the run folder itself (instead of -f/--exp-id)")
     parser.add_argument("--load-best", action="store_true", help="take best_model.zip instead of the final model")
+    parser.add_argument("--load-checkpoint", type=int, default=None, metavar="STEPS",
+                        help="take the snapshot at STEPS environment steps (rl_model_<STEPS>_steps.zip of "
+                             "train.py --save-freq) instead of the final model")
 
 
 @dataclass
@@ -194,8 +217,9 @@ def load_trained_run(args: argparse.Namespace, device: str = "auto") -> TrainedR
     run_dir = Path(args.run_dir) if args.run_dir else find_run_dir(args.folder, args.algo, args.env, args.exp_id)
     config_path = run_dir / "config.yml"
     config = (yaml.safe_load(config_path.read_text()) if config_path.is_file() else None) or {}
-    model = load_model(run_dir, args.algo, args.env, best=args.load_best, device=device)
-    return TrainedRun(run_dir, config, "best_model.zip" if args.load_best else f"{env_name(args.env)}.zip", model)
+    model = load_model(run_dir, args.algo, args.env, best=args.load_best, device=device,
+                       checkpoint=args.load_checkpoint)  # fmt: skip
+    return TrainedRun(run_dir, config, run_model_name(args.env, args.load_best, args.load_checkpoint), model)
 
 
 #: The entry of a policy-only zip (``zoo/export_policy.py``) that records where it came from.
