@@ -225,9 +225,6 @@ def train(args: argparse.Namespace) -> TrainResult:
         )  # fmt: skip
         if checkpoint is not None:
             eval_callback.restore(model.num_timesteps // per_step)
-            # SB3 evaluates when its call count is a multiple of eval_freq: count the calls before the stop too,
-            # so that a run resumed between two evaluations evaluates where the uninterrupted run would have.
-            eval_callback.n_calls = model.num_timesteps // model.n_envs
         callbacks.append(eval_callback)
     checkpoint_callback = None
     if checkpoint_freq > 0:
@@ -237,12 +234,13 @@ def train(args: argparse.Namespace) -> TrainResult:
                                                           verbose=args.verbose)  # fmt: skip
         callbacks.append(checkpoint_callback)
     if args.save_freq > 0:
-        snapshots = CheckpointCallback(max(args.save_freq // n_envs, 1), str(run_dir), name_prefix="rl_model",
-                                       save_replay_buffer=args.save_replay_buffer, verbose=1)  # fmt: skip
-        if checkpoint is not None:
-            # As for the evaluations: snapshots at the uninterrupted run's steps, so each has its validation point.
-            snapshots.n_calls = model.num_timesteps // model.n_envs
-        callbacks.append(snapshots)
+        callbacks.append(CheckpointCallback(max(args.save_freq // n_envs, 1), str(run_dir), name_prefix="rl_model",
+                                            save_replay_buffer=args.save_replay_buffer, verbose=1))  # fmt: skip
+    if checkpoint is not None:
+        # SB3's evaluations and snapshots fire when their call count is a multiple of their frequency: count the
+        # calls before the stop too, so that a resumed run evaluates and snapshots where the uninterrupted run would.
+        for callback in callbacks:
+            callback.n_calls = model.num_timesteps // model.n_envs
     if args.progress:
         callbacks.append(ProgressBarCallback())
 
