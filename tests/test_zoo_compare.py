@@ -475,3 +475,20 @@ def test_load_best_evaluates_the_best_models_of_the_same_runs_and_reports_apart(
     assert "best validation model" not in (tmp_path / "comparison.md").read_text()
     (scripted,) = [j for j in build_grid(parse_args([*argv, "--load-best"])).jobs if not j.trained]
     assert scripted.eval_dir.name == "eval"  # the planner has no best model: its one evaluation serves both
+
+
+def test_select_checkpoint_trains_with_snapshots_and_evaluates_the_selected_ones_apart(tmp_path):
+    argv = _argv(tmp_path, "--algos", "maddpg", "--seeds", "0", "--scripted", "--train-eval-freq", "250",
+                 "--select-checkpoint", "MCR")  # fmt: skip
+    runner = FakeRunner()
+    assert main(argv, runner=runner) == 0
+    train_cmd, eval_cmd, scripted_cmd = sorted(runner.calls, key=lambda c: (Path(c[1]).name != "train.py", c))
+    assert _flag(train_cmd, "--save-freq") == "250"  # a snapshot at every evaluation during training
+    assert _flag(eval_cmd, "--select-checkpoint") == "MCR" and Path(_flag(eval_cmd, "--output-dir")).name == (
+        "eval_select_MCR")
+    assert "--select-checkpoint" not in scripted_cmd and Path(_flag(scripted_cmd, "--output-dir")).name == "eval"
+    table = (tmp_path / "selected_MCR" / "comparison.md").read_text()
+    assert "snapshot at the best validation MCR" in table and "| Scripted planner |" in table
+    assert not (tmp_path / "comparison.md").exists()
+    with pytest.raises(SystemExit):
+        parse_args([*argv, "--load-best"])

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from stable_baselines3.common.save_util import load_from_zip_file
 
-from pemaddpg_zoo import episodes, evaluate, export_policy, registry, runs, train
+from pemaddpg_zoo import episodes, evaluate, export_policy, registry, runs, snapshots, train
 from pemaddpg_zoo.study_results import paired_differences
 
 TINY = ["-n", "100", "--seed", "0", "--verbose", "0", "--eval-freq", "-1", "--eval-episodes", "1",
@@ -67,6 +67,41 @@ def test_load_checkpoint_evaluates_the_snapshot_at_those_steps(tmp_path, capsys)
         evaluate.main(["--algo", "pemaddpg", "--run-dir", str(run.run_dir), "--load-checkpoint", "70"])
     with pytest.raises(ValueError, match="pass one of them"):
         evaluate.main(["--algo", "pemaddpg", "--run-dir", str(run.run_dir), "--load-checkpoint", "50", "--load-best"])
+
+
+def test_select_checkpoint_evaluates_the_snapshot_at_the_best_validation_mcr(tmp_path, capsys):
+    run = train.main(["--algo", "pemaddpg", "-f", str(tmp_path), *TINY, "--eval-freq", "25", "--save-freq", "25",
+                      "-params", *PARAMS["pemaddpg"]])  # fmt: skip
+    path = run.run_dir / "eval_metrics.csv"
+    with open(path, newline="") as file:
+        rows = list(csv.DictReader(file))
+    assert [int(row["timesteps"]) for row in rows] == [25, 50, 75, 100]
+    # Validation results to select on: 50 and 75 tie on MCR, 50 has the higher mean reward; the evaluation at
+    # 60 has the best MCR but no snapshot to load.
+    for row, mcr, reward in zip(rows, (50, 100, 100, 0), (-1.0, -2.0, -3.0, 5.0)):
+        row.update(MCR=mcr, mean_reward=reward)
+    rows.insert(2, {**rows[1], "timesteps": 60, "MCR": 100, "mean_reward": 9.0})
+    with open(path, "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+    result = evaluate.main(["--algo", "pemaddpg", "-f", str(tmp_path), "-n", "1", "--select-checkpoint", "MCR",
+                            "--output-dir", str(tmp_path / "selected")])  # fmt: skip
+    assert "Selected the snapshot at 50 steps" in capsys.readouterr().out
+    assert result["model"] == "rl_model_50_steps.zip"
+    assert result["selected"] == {"steps": 50, "metric": "MCR", "value": 100.0, "mean_reward": -2.0, "n_candidates": 4}
+    args = evaluate.parse_args(["--algo", "pemaddpg", "--run-dir", str(run.run_dir), "--select-checkpoint", "MCR"])
+    assert runs.load_trained_run(args).model.num_timesteps == 50
+    # The best mean reward among the snapshots (the highest value of 100 steps) is another metric's choice.
+    assert snapshots.select_checkpoint(run.run_dir, "mean_reward").steps == 100
+    with pytest.raises(ValueError, match="drop --load-best and --load-checkpoint"):
+        evaluate.main(["--algo", "pemaddpg", "--run-dir", str(run.run_dir), "--select-checkpoint", "MCR",
+                       "--load-best"])  # fmt: skip
+    for snapshot in run.run_dir.glob("rl_model_*_steps.zip"):
+        snapshot.unlink()
+    with pytest.raises(FileNotFoundError, match=r"at steps \[25, 50, 60, 75, 100\]\) has a model snapshot.*save-freq"):
+        evaluate.main(["--algo", "pemaddpg", "--run-dir", str(run.run_dir), "--select-checkpoint", "MCR"])
 
 
 @pytest.mark.parametrize("algo", ["pemaddpg", "mappo"])

@@ -14,7 +14,7 @@ import torch as th
 import yaml
 from conftest import SAFETY_TIMEOUT_S, default_sigint
 
-from pemaddpg_zoo import callbacks, registry, runs, study_results, train
+from pemaddpg_zoo import callbacks, registry, runs, snapshots, study_results, train
 from pemaddpg_zoo.episodes import EPISODE_COLUMNS, METRIC_KEYS, play_episodes
 from pemaddpg_zoo.hyperparams import resolve_hyperparams
 from sb3_pemaddpg import MADDPG
@@ -43,9 +43,11 @@ def read_csv(path):
 
 @pytest.mark.parametrize("algo", sorted(registry.ALGOS))
 def test_each_algo_writes_the_run_folder(algo, tmp_path, capsys):
-    result = train.main(tiny_args(algo, tmp_path))
+    result = train.main(tiny_args(algo, tmp_path, 200, "--save-freq", "100"))
     run_dir = tmp_path / algo / "urban_inspection_v0_1"
     assert result.completed and result.run_dir == run_dir
+    # Snapshots are named in environment steps, as the evaluations (SB3 counts agent transitions for ddpg, mappo).
+    assert snapshots.snapshot_steps(run_dir) == [100, 200]
     for name in ("urban_inspection_v0.zip", "best_model.zip", "config.yml", "evaluations.npz", "eval_metrics.csv",
                  "episodes.csv", "training_complete.json"):  # fmt: skip
         assert (run_dir / name).is_file(), name

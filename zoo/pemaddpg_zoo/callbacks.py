@@ -1,5 +1,6 @@
 """The callbacks that write a training run's per-episode (``episodes.csv``) and per-evaluation
-(``eval_metrics.csv``) metrics. rl_zoo3's callbacks log rewards only, not the paper's metrics.
+(``eval_metrics.csv``) metrics, and its model snapshots named in environment steps. rl_zoo3's callbacks log
+rewards only, not the paper's metrics.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
 from stable_baselines3.common.vec_env import VecEnv
 
 from pemaddpg_zoo.episodes import EPISODE_COLUMNS, EVAL_METRICS_COLUMNS, METRIC_KEYS, summarize_episodes
@@ -181,3 +182,24 @@ class MetricsEvalCallback(EvalCallback):
         if self._writer is not None:
             self._writer.close()
             self._writer = None
+
+
+class SnapshotCallback(CheckpointCallback):
+    """
+    SB3's ``CheckpointCallback`` (``rl_model_<steps>_steps.zip``, all kept) with ``<steps>`` in environment steps,
+    as every other step count of a run: SB3 names the snapshot by its own counter, which for agents-as-envs
+    VecEnvs counts ``n_agents`` agent transitions per environment step.
+
+    :param save_freq: snapshot every this many calls (environment steps per env copy)
+    :param save_path: the run folder
+    :param agents_per_step: SB3 timesteps per environment step (``n_agents`` for agents-as-envs, else 1)
+    :param kwargs: the other arguments of ``CheckpointCallback``
+    """
+
+    def __init__(self, save_freq: int, save_path: str, agents_per_step: int = 1, **kwargs: Any):
+        super().__init__(save_freq, save_path, **kwargs)
+        self.agents_per_step = agents_per_step
+
+    def _checkpoint_path(self, checkpoint_type: str = "", extension: str = "") -> str:
+        steps = self.num_timesteps // self.agents_per_step
+        return os.path.join(self.save_path, f"{self.name_prefix}_{checkpoint_type}{steps}_steps.{extension}")

@@ -16,6 +16,9 @@ from typing import Any
 
 #: The exit status of a script stopped by Ctrl-C or SIGTERM (a shell's 128 + SIGINT).
 EXIT_INTERRUPTED = 128 + signal.SIGINT
+#: ``train.py --eval-freq``'s default: environment steps between the evaluations during training (``compare.py``
+#: trains with a snapshot at each of them for ``--select-checkpoint``).
+DEFAULT_EVAL_FREQ = 10_000
 
 
 def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:

@@ -12,6 +12,9 @@ Usage::
         --scalability 2 4 6 8
     # the same runs' best validation models (best_model.zip), reported in results/short_budget/best_model/
     python zoo/compare.py --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget --load-best
+    # the same runs' snapshots at their best validation MCR (trained with a snapshot at every evaluation),
+    # reported in results/short_budget/selected_MCR/
+    python zoo/compare.py --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget --select-checkpoint MCR
     # rebuild the tables and figures from what exists (same arguments, nothing is run)
     python zoo/compare.py --ablation --scripted -n 30000 --output-dir results/short_budget \
         --scalability 2 4 6 8 --report-only
@@ -19,9 +22,10 @@ Usage::
 Every run is ``train.py`` then ``evaluate.py`` in its own subprocess with one torch thread, under
 ``<output-dir>/runs/<setting>/<algo>/seed_<seed>/`` (``setting`` is ``base`` or ``n_followers_<k>``).
 A run counts as complete when its ``training_complete.json`` and its ``eval/eval_metrics.json`` (``eval_best/``
-with ``--load-best``) exist; complete runs are skipped, so rerunning the same command resumes an interrupted
-study. A run that trained but was not evaluated is only evaluated; a partial training run with a checkpoint (``train.py
---checkpoint-freq``, on by default for the off-policy algorithms, and written on Ctrl-C) goes on from its
+with ``--load-best``, ``eval_select_<metric>/`` with ``--select-checkpoint``) exist; complete runs are skipped,
+so rerunning the same command resumes an interrupted study. A run that trained but was not evaluated is only
+evaluated; a partial training run with a checkpoint (``train.py --checkpoint-freq``, on by default for the
+off-policy algorithms, and written on Ctrl-C) goes on from its
 latest checkpoint in its own folder (``train.py --resume``); one without is deleted and trained again.
 A failed run is reported and left out of the tables; the others go on. Tables and figures are
 written by :mod:`report`.
@@ -43,6 +47,7 @@ from pathlib import Path
 from pemaddpg_zoo import study_grid
 from pemaddpg_zoo.commandline import EXIT_INTERRUPTED, stop_on_sigterm
 from pemaddpg_zoo.report import write_report
+from pemaddpg_zoo.snapshots import SELECTION_METRICS
 from pemaddpg_zoo.study_results import BASELINE, Budget, RunResult, Study, display_name, load_run
 
 #: The comparison table's algorithms (paper section 5.3).
@@ -53,6 +58,8 @@ LEARNED_ALGOS = ("ddpg", "mappo", "maddpg", "pemaddpg", "maddpg_per", "maddpg_no
 WARM_STARTABLE = ("maddpg", "pemaddpg", "maddpg_per", "maddpg_noise", "maddpg_attention")
 #: Folder of the report of ``--load-best`` under ``--output-dir`` (the final models' report is at the top).
 BEST_MODEL_REPORT = "best_model"
+#: Folder of the report of ``--select-checkpoint METRIC`` under ``--output-dir``, with the metric appended.
+SELECTED_REPORT_PREFIX = "selected_"
 
 
 def collect(grid: study_grid.Grid, args: argparse.Namespace) -> Study:
@@ -83,6 +90,7 @@ def collect(grid: study_grid.Grid, args: argparse.Namespace) -> Study:
         env_kwargs=tuple(args.env_kwargs),
         hyperparams=tuple(args.hyperparams),
         best_model=args.load_best,
+        selected_on=args.select_checkpoint,
     )
     return Study(
         budget=budget,
@@ -150,6 +158,16 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
              "evaluations go to eval_best/ beside eval/, the report to <output-dir>/best_model/ (training is shared,\n"
              "so a study can report both); needs evaluations during training (--train-eval-freq > 0)",
     )
+    parser.add_argument(
+        "--select-checkpoint",
+        default=None,
+        choices=SELECTION_METRICS,
+        metavar="METRIC",
+        help="evaluate each trained run's snapshot at its best validation METRIC (evaluate.py --select-checkpoint;\n"
+             f"one of {', '.join(SELECTION_METRICS)}) instead of its final model: runs train with a snapshot at every\n"
+             "evaluation (train.py --save-freq), the evaluations go to eval_select_<METRIC>/ beside eval/, the\n"
+             "report to <output-dir>/selected_<METRIC>/",
+    )
     parser.add_argument("--report-only", action="store_true", help="rebuild tables and figures; run nothing")
     args = parser.parse_args(argv)
     for option in ("algos", "scalability_algos"):
@@ -174,8 +192,11 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                 raise ValueError(f"-params items must be key:value, got {item!r}")
     except ValueError as err:
         parser.error(str(err))
-    if args.load_best and args.train_eval_freq is not None and args.train_eval_freq <= 0:
-        parser.error("--load-best needs evaluations during training: drop --train-eval-freq 0 (or --load-best)")
+    if args.load_best and args.select_checkpoint:
+        parser.error("--load-best and --select-checkpoint choose the model two ways: pass one of them")
+    for flag, given in (("--load-best", args.load_best), ("--select-checkpoint", args.select_checkpoint)):
+        if given and args.train_eval_freq is not None and args.train_eval_freq <= 0:
+            parser.error(f"{flag} needs evaluations during training: drop --train-eval-freq 0 (or {flag})")
     return args
 
 
@@ -200,7 +221,11 @@ def main(argv: Sequence[str] | None = None, runner: study_grid.Runner | None = N
             return EXIT_INTERRUPTED
         print(f"grid finished in {time.perf_counter() - start:.0f} s", flush=True)
     study = collect(grid, args)
-    report_dir = Path(args.output_dir) / BEST_MODEL_REPORT if args.load_best else Path(args.output_dir)
+    report_dir = Path(args.output_dir)
+    if args.load_best:
+        report_dir /= BEST_MODEL_REPORT
+    elif args.select_checkpoint:
+        report_dir /= SELECTED_REPORT_PREFIX + args.select_checkpoint
     written = write_report(report_dir, study)
     print(f"report: {report_dir / 'report.md'} ({len(written)} files)")
     for outcome in failed:

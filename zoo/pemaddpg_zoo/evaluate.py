@@ -8,6 +8,7 @@ Usage::
     python zoo/evaluate.py --algo pemaddpg --env urban_inspection_v0 -f logs            # latest run, 100 episodes
     python zoo/evaluate.py --algo pemaddpg -f logs --exp-id 2 --load-best --render 3 --gif
     python zoo/evaluate.py --algo pemaddpg -f logs --load-checkpoint 60000 --output-dir logs/at_60k  # --save-freq
+    python zoo/evaluate.py --algo pemaddpg -f logs --select-checkpoint MCR --output-dir logs/best_mcr  # --save-freq
     python zoo/evaluate.py --algo scripted --env urban_inspection_v0 -f logs
     python zoo/evaluate.py --algo pemaddpg --env urban_inspection_v1 -f logs --paired-with planner
     python zoo/evaluate.py --model results/pemaddpg.zip          # a policy-only zip of zoo/export_policy.py
@@ -15,7 +16,8 @@ Usage::
 
 Every algorithm plays the same episodes: episode ``k`` resets a fresh env with ``runs.EVAL_SEEDS[k]``,
 and actions are deterministic. The env settings are the run's (its ``config.yml``), with ``--env-kwargs``
-merged over them. Writes ``eval_metrics.json`` ({"aggregate", "episodes", "algo", "env", "n_episodes", ...};
+merged over them. Writes ``eval_metrics.json`` ({"aggregate", "episodes", "algo", "env", "n_episodes", "model",
+"selected" (``--select-checkpoint``: the snapshot's steps and validation value), ...};
 NaN written as null) and ``eval_episodes.csv`` to the output dir, and PNG/GIF trajectories with ``--render``.
 The summary shows the end causes and BVR beside OAR; ``--paired-with planner`` also flies the scripted
 planner on the same seeds and compares FT, FD and EP on the seeds where both succeeded (``"paired"`` in
@@ -26,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -54,7 +57,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     if not 1 <= args.n_episodes <= len(EVAL_SEEDS):
         raise ValueError(f"-n must be in [1, {len(EVAL_SEEDS)}] (the fixed evaluation seeds), got {args.n_episodes}.")
     env_kwargs = dict(args.env_kwargs or {})
-    run_dir, model_file, model_name = None, None, None
+    run_dir, model_file, model_name, selected = None, None, None, None
     if args.onnx and args.model:
         raise ValueError("Give --onnx or --model, not both.")
     if args.onnx:
@@ -95,6 +98,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         spec = get_algo(args.algo)
         trained = runs.load_trained_run(args, args.device)
         run_dir, agent, model_name = trained.run_dir, trained.model, trained.model_name
+        selected = None if trained.selected is None else dataclasses.asdict(trained.selected)
         # The task the run trained on, unless told otherwise.
         env_kwargs = {**(trained.config.get("env_kwargs") or {}), **env_kwargs}
         env_fn = make_env_fn(args.env, env_kwargs)
@@ -130,6 +134,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         "env_kwargs": env_kwargs,
         "run_dir": None if run_dir is None else str(run_dir),
         "model": model_name,
+        "selected": selected,
         "seeds": [r["seed"] for r in records],
         "paired": paired,
     }

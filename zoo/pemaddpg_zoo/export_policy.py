@@ -17,6 +17,7 @@ Like every model zip it is a pickle: load only files you trust.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import zipfile
 from pathlib import Path
@@ -71,6 +72,7 @@ def main(argv: list[str] | None = None) -> Path:
         "env_kwargs": config.get("env_kwargs") or {},
         "run_dir": str(run_dir),
         "model": trained.model_name,
+        "selected": None if trained.selected is None else dataclasses.asdict(trained.selected),
         "num_timesteps": int(model.num_timesteps),
         "seed": config.get("seed"),
         "git_commit": config.get("git_commit"),

@@ -16,6 +16,7 @@ Run folder (``zoo/train.py`` writes it, ``zoo/evaluate.py`` and ``zoo/compare.py
                                   against environment steps, one deterministic episode per validation seed)
         episodes.csv              EPISODE_COLUMNS, one row per finished training episode of the team
         checkpoints/              checkpoint_<steps>/ folders (--checkpoint-freq; the last two), for --resume
+        rl_model_<steps>_steps.zip  snapshots (--save-freq, all kept), for --load-checkpoint, --select-checkpoint
         *.before_<steps>.monitor.csv  the Monitor files of a run resumed at <steps> (SB3's load_results reads all)
         training_complete.json    only when training finished normally (not on Ctrl-C)
         <algo>_1/                 TensorBoard events with ``-tb`` and no folder
@@ -46,6 +47,7 @@ import yaml
 from rl_zoo3.utils import get_latest_run_id
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from pemaddpg_zoo import snapshots
 from pemaddpg_zoo.episodes import EPISODE_COLUMNS
 from pemaddpg_zoo.hyperparams import REPO_ROOT, literal_repr
 from pemaddpg_zoo.registry import env_name, get_algo
@@ -172,15 +174,14 @@ def load_model(run_dir: str | Path, algo: str, env_id: str, best: bool = False, 
     if not path.is_file():
         hint = " (the run did not evaluate during training: drop --load-best)" if best else ""
         if checkpoint is not None:
-            steps = sorted(int(p.name.split("_")[2]) for p in Path(run_dir).glob("rl_model_*_steps.zip"))
-            hint = f" (its snapshots: {steps or 'none; train with --save-freq'})"
+            hint = f" (its snapshots: {snapshots.snapshot_steps(run_dir) or 'none; train with --save-freq'})"
         raise FileNotFoundError(f"No model at {path}{hint}.")
     return load_model_file(path, algo, device)
 
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """How a script names a trained run of ``--algo`` on ``--env``: rl-zoo's ``-f``/``--exp-id``, or ``--run-dir``;
-    ``--load-best`` or ``--load-checkpoint`` (:func:`load_trained_run` reads them)."""
+    ``--load-best``, ``--load-checkpoint`` or ``--select-checkpoint`` (:func:`load_trained_run` reads them)."""
     parser.add_argument("-f", "--folder", type=str, default="logs", help="the log folder of train.py")
     parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
     parser.add_argument("--run-dir", type=str, default=None, help="the run folder itself (instead of -f/--exp-id)")
@@ -188,6 +189,11 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--load-checkpoint", type=int, default=None, metavar="STEPS",
                         help="take the snapshot at STEPS environment steps (rl_model_<STEPS>_steps.zip of "
                              "train.py --save-freq) instead of the final model")
+    metrics = snapshots.SELECTION_METRICS
+    parser.add_argument("--select-checkpoint", type=str, default=None, choices=metrics, metavar="METRIC",
+                        help="take the snapshot at the evaluation during training with the highest validation "
+                             f"METRIC (one of {', '.join(metrics)}; ties: the higher mean reward) instead of the "
+                             "final model; needs snapshots at the evaluations (train.py --save-freq)")
 
 
 @dataclass
@@ -199,12 +205,14 @@ class TrainedRun:
     :param config: its ``config.yml`` (``{}`` without one)
     :param model_name: the model's file name in the run folder
     :param model: the model (no env attached)
+    :param selected: how the snapshot was selected (``--select-checkpoint``), else None
     """
 
     run_dir: Path
     config: dict[str, Any]
     model_name: str
     model: BaseAlgorithm
+    selected: snapshots.SelectedCheckpoint | None = None
 
 
 def load_trained_run(args: argparse.Namespace, device: str = "auto") -> TrainedRun:
@@ -217,9 +225,15 @@ def load_trained_run(args: argparse.Namespace, device: str = "auto") -> TrainedR
     run_dir = Path(args.run_dir) if args.run_dir else find_run_dir(args.folder, args.algo, args.env, args.exp_id)
     config_path = run_dir / "config.yml"
     config = (yaml.safe_load(config_path.read_text()) if config_path.is_file() else None) or {}
-    model = load_model(run_dir, args.algo, args.env, best=args.load_best, device=device,
-                       checkpoint=args.load_checkpoint)  # fmt: skip
-    return TrainedRun(run_dir, config, run_model_name(args.env, args.load_best, args.load_checkpoint), model)
+    checkpoint, selected = args.load_checkpoint, None
+    if args.select_checkpoint is not None:
+        if args.load_best or checkpoint is not None:
+            raise ValueError("--select-checkpoint chooses the model itself: drop --load-best and --load-checkpoint.")
+        selected = snapshots.select_checkpoint(run_dir, args.select_checkpoint)
+        checkpoint = selected.steps
+        print(f"Selected {selected.describe()}.", flush=True)
+    model = load_model(run_dir, args.algo, args.env, best=args.load_best, device=device, checkpoint=checkpoint)
+    return TrainedRun(run_dir, config, run_model_name(args.env, args.load_best, checkpoint), model, selected)
 
 
 #: The entry of a policy-only zip (``zoo/export_policy.py``) that records where it came from.

@@ -1,27 +1,23 @@
 """The runs of a comparison study as a resumable grid: one :class:`Job` per (algorithm, seed, env setting),
 its folders, the ``train.py`` / ``evaluate.py`` commands it needs, and running them ``--n-jobs`` at a time as
-subprocesses that an interrupt stops cleanly. Free of torch. rl_zoo3 has no multi-run grid (its
-``scripts/`` run one experiment each); ``compare.py`` is the command line over this module.
+subprocesses (:mod:`~pemaddpg_zoo.processes`) that an interrupt stops cleanly. Free of torch. rl_zoo3 has no
+multi-run grid (its ``scripts/`` run one experiment each); ``compare.py`` is the command line over this module.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import shlex
 import shutil
-import signal
-import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
-from pemaddpg_zoo.commandline import EXIT_INTERRUPTED
+from pemaddpg_zoo.commandline import DEFAULT_EVAL_FREQ
+from pemaddpg_zoo.processes import Processes
 from pemaddpg_zoo.study_results import BASELINE
 from urban_uav import EnvConfig
 
@@ -72,6 +68,9 @@ class Job:
     :param env: the env id.
     :param load_best: evaluate the run's best validation model (``best_model.zip``) instead of its final
         model, into ``eval_best/`` beside the final model's ``eval/`` (the untrained planner keeps ``eval/``).
+    :param select_checkpoint: evaluate the run's snapshot at its best validation value of this metric
+        (``evaluate.py --select-checkpoint``) instead of its final model, into ``eval_select_<metric>/``; the
+        run is trained with a snapshot at every evaluation (``train.py --save-freq``).
     """
 
     algo: str
@@ -81,6 +80,7 @@ class Job:
     root: Path
     env: str = ENV_ID
     load_best: bool = False
+    select_checkpoint: str | None = None
 
     @property
     def log_folder(self) -> Path:
@@ -94,12 +94,21 @@ class Job:
 
     @property
     def eval_dir(self) -> Path:
-        return self.log_folder / ("eval_best" if self.evaluates_best else "eval")
+        if self.evaluates_best:
+            return self.log_folder / "eval_best"
+        if self.selects_checkpoint:
+            return self.log_folder / f"eval_select_{self.select_checkpoint}"
+        return self.log_folder / "eval"
 
     @property
     def evaluates_best(self) -> bool:
         """Its evaluation is of ``best_model.zip`` (``load_best`` on a trained run; the planner has none)."""
         return self.load_best and self.trained
+
+    @property
+    def selects_checkpoint(self) -> bool:
+        """Its evaluation is of a snapshot selected on validation (the planner has none)."""
+        return self.select_checkpoint is not None and self.trained
 
     @property
     def trained(self) -> bool:
@@ -170,7 +179,8 @@ def build_grid(args: argparse.Namespace) -> Grid:
 
     def job(algo: str, seed: int | None, n_followers: int | None = None) -> Job:
         setting, kwargs = _setting_kwargs(args.env_kwargs, n_followers)
-        return jobs.setdefault((algo, seed, setting), Job(algo, seed, setting, kwargs, root, args.env, args.load_best))
+        return jobs.setdefault((algo, seed, setting), Job(algo, seed, setting, kwargs, root, args.env, args.load_best,
+                                                         args.select_checkpoint))  # fmt: skip
 
     def group(algos: Sequence[str], seeds: Sequence[int], n_followers: int | None = None) -> dict:
         out = {algo: tuple(job(algo, s, n_followers) for s in seeds) for algo in algos}
@@ -202,6 +212,10 @@ def _train_command(job: Job, args: argparse.Namespace) -> list[str]:
         cmd += ["--eval-episodes", str(args.train_eval_episodes)]
     if args.warm_start:
         cmd += ["--warm-start", args.warm_start]
+    if job.selects_checkpoint:
+        # A snapshot at every evaluation, so that the best validation point has a model to evaluate.
+        eval_freq = DEFAULT_EVAL_FREQ if args.train_eval_freq is None else args.train_eval_freq
+        cmd += ["--save-freq", str(eval_freq)]
     return cmd
 
 
@@ -216,60 +230,11 @@ def _eval_command(job: Job, args: argparse.Namespace, run_dir: Path | None) -> l
     cmd += ["-n", str(args.eval_episodes), "--output-dir", str(job.eval_dir), "--num-threads", str(args.num_threads)]
     if job.evaluates_best:
         cmd.append("--load-best")
+    if job.selects_checkpoint:
+        cmd += ["--select-checkpoint", job.select_checkpoint]
     if job.env_kwargs:
         cmd += ["--env-kwargs", *job.env_kwargs]
     return cmd
-
-
-class Processes:
-    """The grid's live subprocesses, so that an interrupt can stop them and no new one starts after it.
-
-    Each run gets its own process group: a terminal's Ctrl-C then reaches this process only, which
-    forwards exactly one SIGTERM to every run (a second signal could cut a model's save short). SIGTERM,
-    not SIGINT: runs of a compare.py started in the background by a shell inherit SIGINT ignored, and
-    train.py stops on SIGTERM exactly as on Ctrl-C.
-    """
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._live: set[subprocess.Popen] = set()
-        self.stopping = False
-
-    def run(self, cmd: Sequence[str], log: Path, timeout: float | None = None) -> int:
-        """Run ``cmd`` from the repository root with one BLAS/OpenMP thread, its output to ``log``.
-
-        :return: the exit status (-9 when it ran past ``timeout``; 130 when interrupted or never started
-            because the grid was interrupted).
-        """
-        env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
-        log.parent.mkdir(parents=True, exist_ok=True)
-        with open(log, "a") as f:
-            with self._lock:
-                if self.stopping:
-                    return EXIT_INTERRUPTED
-                f.write(f"$ {shlex.join(cmd)}\n")  # no credentials: the runs use no database
-                f.flush()
-                process = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=REPO_ROOT, env=env,
-                                           process_group=0)  # fmt: skip
-                self._live.add(process)
-            try:
-                return process.wait(timeout)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
-                f.write(f"\n*** killed after {timeout} s\n")
-                return -9
-            finally:
-                with self._lock:
-                    self._live.discard(process)
-
-    def interrupt(self) -> int:
-        """Start no more runs and send SIGTERM to the live ones; returns how many were live."""
-        with self._lock:
-            self.stopping = True
-            for process in self._live:
-                process.send_signal(signal.SIGTERM)
-            return len(self._live)
 
 
 @dataclass(frozen=True)
@@ -287,7 +252,7 @@ def run_job(job: Job, args: argparse.Namespace, runner: Runner) -> Outcome:
 
     :param job: the run.
     :param args: parsed command line.
-    :param runner: runs one command (:meth:`Processes.run`).
+    :param runner: runs one command (:meth:`~pemaddpg_zoo.processes.Processes.run`).
     """
     if job.is_complete():
         return Outcome(job, "skipped")
@@ -358,7 +323,7 @@ def run_grid(jobs: Sequence[Job], args: argparse.Namespace, runner: Runner | Non
     :return: the outcomes, in completion order.
     :raises KeyboardInterrupt: after Ctrl-C, once the queued runs are cancelled and the live ones stopped.
     """
-    processes = Processes()
+    processes = Processes(REPO_ROOT)
     if runner is None:
 
         def runner(cmd: Sequence[str], log: Path) -> int:

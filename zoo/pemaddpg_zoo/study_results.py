@@ -119,6 +119,8 @@ class Budget:
     :param env_kwargs: env settings shared by all runs (``key:value`` strings).
     :param hyperparams: ``-params`` overrides shared by all runs.
     :param best_model: the trained runs were evaluated on their best validation model, not their final one.
+    :param selected_on: the trained runs were evaluated on their snapshot at the best validation value of this
+        metric (``--select-checkpoint``), not on their final model.
     """
 
     n_timesteps: int
@@ -128,6 +130,7 @@ class Budget:
     env_kwargs: tuple[str, ...] = ()
     hyperparams: tuple[str, ...] = ()
     best_model: bool = False
+    selected_on: str | None = None
 
     def label(self) -> str:
         """One markdown line stating the budget."""
@@ -142,6 +145,12 @@ class Budget:
                 " Each trained run is evaluated on its **best validation model** (`best_model.zip`: the highest "
                 "mean reward of the evaluations during training, on validation seeds disjoint from the evaluation "
                 "seeds), not on its final model."
+            )
+        if self.selected_on:
+            text += (
+                f" Each trained run is evaluated on its **snapshot at the best validation {self.selected_on}** (the "
+                "evaluations during training, on validation seeds disjoint from the evaluation seeds; ties: the "
+                "higher mean reward), not on its final model."
             )
         if self.env_kwargs:
             text += f" Env settings: `{' '.join(self.env_kwargs)}`."

@@ -39,7 +39,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback,
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 from pemaddpg_zoo import commandline, episodes, optimize, registry, runs, warm_start
-from pemaddpg_zoo.callbacks import CsvWriter, EpisodeLogCallback, MetricsEvalCallback
+from pemaddpg_zoo.callbacks import CsvWriter, EpisodeLogCallback, MetricsEvalCallback, SnapshotCallback
 from pemaddpg_zoo.commandline import EXIT_INTERRUPTED, stop_on_sigterm
 from pemaddpg_zoo.hyperparams import StoreDict, create_model, resolve_hyperparams
 from pemaddpg_zoo.runs import MAX_TRAIN_SEED, VALIDATION_SEED
@@ -234,8 +234,9 @@ def train(args: argparse.Namespace) -> TrainResult:
                                                           verbose=args.verbose)  # fmt: skip
         callbacks.append(checkpoint_callback)
     if args.save_freq > 0:
-        callbacks.append(CheckpointCallback(max(args.save_freq // n_envs, 1), str(run_dir), name_prefix="rl_model",
-                                            save_replay_buffer=args.save_replay_buffer, verbose=1))  # fmt: skip
+        callbacks.append(SnapshotCallback(max(args.save_freq // n_envs, 1), str(run_dir), agents_per_step=per_step,
+                                          name_prefix="rl_model", save_replay_buffer=args.save_replay_buffer,
+                                          verbose=1))  # fmt: skip
     if checkpoint is not None:
         # SB3's evaluations and snapshots fire when their call count is a multiple of their frequency: count the
         # calls before the stop too, so that a resumed run evaluates and snapshots where the uninterrupted run would.
@@ -325,7 +326,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="environment steps (further steps with -i); default: the YAML's n_timesteps")
     commandline.add_num_threads_argument(parser)
     parser.add_argument("--log-interval", type=int, default=-1, help="log every N episodes/rollouts (-1: default)")
-    parser.add_argument("--eval-freq", type=int, default=10_000,
+    parser.add_argument("--eval-freq", type=int, default=commandline.DEFAULT_EVAL_FREQ,
                         help="evaluate every N environment steps (<= 0: only a final evaluation); eval_metrics.csv "
                              "is the learning curve (MCR against environment steps)")
     parser.add_argument("--eval-episodes", type=int, default=20,
