@@ -6,11 +6,12 @@ import pytest
 from urban_uav import EnvConfig, ScriptedPlanner, aggregate_metrics, urban_inspection_v0, urban_inspection_v1
 
 
-@pytest.mark.parametrize("task", [urban_inspection_v0, urban_inspection_v1])
-def test_planner_mission_completion_on_seeded_episodes(task):
+@pytest.mark.parametrize("task, settings", [(urban_inspection_v0, {}), (urban_inspection_v1, {}),
+                                            (urban_inspection_v1, {"speed_control": "speed"})])  # fmt: skip
+def test_planner_mission_completion_on_seeded_episodes(task, settings):
     # 100 seeded episodes are measured by `python zoo/bench_env.py --planner 100` (v0: 93 %, v1: 91 %); the
     # test plays 12.
-    env = task.parallel_env()
+    env = task.parallel_env(**settings)
     planner = ScriptedPlanner(env)
     results = []
     for seed in range(12):
@@ -58,3 +59,19 @@ def test_planner_depends_only_on_observations():
     env.reset(seed=9)  # the env moves on; the same observations give the same actions
     after = planner.act(obs)
     assert all(np.array_equal(before[a], after[a]) for a in before)
+
+
+def test_planner_flies_the_same_paths_with_the_speed_command():
+    # Its speed law (an acceleration of (goal - v) / 2 within the bound) is what SpeedHold's gain 0.5 does with
+    # the goal as the command; only the float32 rounding of the actions differs.
+    for seed in (1, 2, 3):
+        paths = []
+        for control in ("acceleration", "speed"):
+            env = urban_inspection_v1.parallel_env(speed_control=control)
+            planner = ScriptedPlanner(env)
+            obs, _ = env.reset(seed=seed)
+            while env.agents:
+                obs, _, _, _, infos = env.step(planner.act(obs))
+            assert infos["leader"]["is_success"]
+            paths.append(env.history.positions_array())
+        assert len(paths[0]) == len(paths[1]) and np.abs(paths[0] - paths[1]).max() < 1.0

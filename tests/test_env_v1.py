@@ -8,7 +8,7 @@ import pytest
 from pettingzoo.test import parallel_api_test
 
 from urban_uav import RewardWeights, ScriptedPlanner, urban_inspection_v0, urban_inspection_v1
-from urban_uav.dynamics import AltitudeHold, UAVLimits, integrate, wrap_angle
+from urban_uav.dynamics import AltitudeHold, SpeedHold, UAVLimits, integrate, wrap_angle
 from urban_uav.rewards import TERM_NAMES, compute_rewards
 
 #: The 27 corner and centre actions of [-1, 1]^3.
@@ -56,6 +56,49 @@ def test_altitude_hold_never_overshoots_and_keeps_the_pitch_limit():
     moving = speed > 0
     assert np.allclose(pos[moving, 2], command[moving], atol=1e-6)  # and it gets there
     assert hold.action(hold.command(np.array([-1.0, 0.0, 0.5]))) == pytest.approx([-1.0, 0.0, 0.5])
+
+
+def test_speed_hold_never_overshoots_and_keeps_the_acceleration_bound():
+    # Dynamics only: every corner action from 10 start speeds in [0, v_max], 200 steps; the speed moves
+    # monotonically towards the commanded one, by at most the acceleration bound per step.
+    hold = SpeedHold(0.0, 18.0, 0.5)
+    limits = UAVLimits()
+    grid = np.array([(*a, v) for a in CORNERS for v in np.linspace(0.0, 18.0, 10)])
+    n = len(grid)
+    action, pos, speed, heading = grid[:, :3], np.zeros((n, 3)), grid[:, 3].copy(), np.zeros(n)
+    pos[:, 2] = 100.0
+    accel, yaw = np.full(n, limits.leader_accel), np.full(n, limits.leader_yaw_rate)
+    command = hold.command(action[:, 0])
+    for _ in range(200):
+        err, before = np.abs(command - speed), speed
+        pos, speed, heading, _, _ = integrate(pos, speed, heading, action, accel, yaw, limits, 0.5, None, hold)
+        assert np.all(np.abs(speed - before) <= limits.leader_accel * 0.5 + 1e-12)
+        assert np.all(np.abs(command - speed) <= err + 1e-12)  # never farther from the command, no overshoot
+    assert np.allclose(speed, command, atol=1e-6)  # and it gets there
+    assert hold.action(hold.command(np.array([-1.0, 0.0, 0.5]))) == pytest.approx([-1.0, 0.0, 0.5])
+
+
+def test_a_small_negative_speed_action_cruises_where_the_same_acceleration_action_stops():
+    # The hover collapse of a deterministic actor: its accel output a little below 0 brakes the leader to a
+    # standstill; as a speed command the same output is a cruise speed.
+    action = np.tile([-0.2, 0.0, 0.0], (3, 1))
+    speeds = {}
+    for control in ("acceleration", "speed"):
+        env = urban_inspection_v1.parallel_env(speed_control=control, n_buildings=0, max_steps=100)
+        env.reset_arrays(0)
+        for _ in range(100):
+            env.step_arrays(action)
+        speeds[control] = env._speed[0]
+    assert speeds["acceleration"] == pytest.approx(0.0, abs=1e-9)
+    assert speeds["speed"] == pytest.approx(0.8 * 9.0)  # -0.2 commands 7.2 m/s of [0, 18]
+    env = urban_inspection_v1.parallel_env(speed_control="speed", speed_command=(4.0, 16.0))
+    assert env.config.speed_hold == SpeedHold(4.0, 16.0, 0.5)
+    assert urban_inspection_v1.parallel_env().config.speed_hold is None  # v1's default: the acceleration action
+    for bad, match in (({"speed_control": "throttle"}, "speed_control must be"),
+                       ({"speed_command": (0.0, 20.0)}, r"inside \[0, limits.v_max=18.0\]"),
+                       ({"speed_gain": 3.0}, "speed_gain must be positive with speed_gain \\* dt <= 1")):  # fmt: skip
+        with pytest.raises(ValueError, match=match):
+            urban_inspection_v1.parallel_env(**bad)
 
 
 def _fly(env, policy, seed):

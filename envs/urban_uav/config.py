@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
-from urban_uav.dynamics import AltitudeHold, UAVLimits
+from urban_uav.dynamics import AltitudeHold, SpeedHold, UAVLimits
 from urban_uav.rewards import FORMATION_COSTS, RewardWeights
 
 __all__ = ["MAX_FOLLOWERS", "EnvConfig"]
@@ -69,6 +69,14 @@ class EnvConfig:
     :param altitude_command: (altitude of action -1, altitude of action +1), inside ``altitude_range``.
     :param altitude_gain: climb rate per metre of altitude error in 1/s; ``altitude_gain * dt <= 1``
         so the altitude never overshoots its command.
+    :param speed_control: what the first action commands: ``"acceleration"`` (``a * accel bound``, tasks v0
+        and v1) or ``"speed"`` a speed in ``speed_command`` tracked within the acceleration bound by
+        :class:`~urban_uav.dynamics.SpeedHold` (a constant action is a constant cruise speed, so a
+        deterministic actor's small bias no longer integrates into a standstill).
+    :param speed_command: (speed of action -1, speed of action +1) inside ``[0, limits.v_max]``; None: the
+        whole range ``(0, limits.v_max)``.
+    :param speed_gain: acceleration per m/s of speed error in 1/s; ``speed_gain * dt <= 1`` so the speed
+        never overshoots its command.
     :param relative_scale: None: relative position vectors and distances in the observation are
         divided by the larger area side (task v0); a length L in m: mapped to ``v / (|v| + L)``
         (task v1; see :class:`~urban_uav.observation.ObservationLayout`).
@@ -115,6 +123,9 @@ class EnvConfig:
     altitude_control: str = "pitch"
     altitude_command: tuple[float, float] = (30.0, 190.0)
     altitude_gain: float = 0.5
+    speed_control: str = "acceleration"
+    speed_command: tuple[float, float] | None = None
+    speed_gain: float = 0.5
     relative_scale: float | None = None
     progress_shaping: str = "clipped"
     shaping_gamma: float = 0.99
@@ -235,6 +246,7 @@ class EnvConfig:
                 f"altitude_gain must be positive with altitude_gain * dt <= 1 (else the altitude "
                 f"overshoots its command), got {gain!r} with dt={self.dt}"
             )
+        self._check_speed_command()
         scale = self.relative_scale
         if scale is not None and not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
             raise ValueError(f"relative_scale must be None or a positive length in m, got {scale!r}")
@@ -256,6 +268,30 @@ class EnvConfig:
                     f"target * max(-phi) = {max_bonus:.1f} (the shaping a crash far from the target "
                     "collects); raise failure_penalty or lower target"
                 )
+
+    def _check_speed_command(self) -> None:
+        if self.speed_control not in ("acceleration", "speed"):
+            raise ValueError(f"speed_control must be 'acceleration' or 'speed', got {self.speed_control!r}")
+        v_max = self.limits.v_max
+        command = (0.0, v_max) if self.speed_command is None else _range("speed_command", self.speed_command)
+        if not (0.0 <= command[0] < command[1] <= v_max):
+            raise ValueError(
+                f"speed_command {self.speed_command} must lie inside [0, limits.v_max={v_max}] with min < max"
+            )
+        object.__setattr__(self, "speed_command", command)
+        gain = self.speed_gain
+        if not (isinstance(gain, (int, float)) and math.isfinite(gain) and 0.0 < gain * self.dt <= 1.0):
+            raise ValueError(
+                f"speed_gain must be positive with speed_gain * dt <= 1 (else the speed overshoots its "
+                f"command), got {gain!r} with dt={self.dt}"
+            )
+
+    @property
+    def speed_hold(self) -> SpeedHold | None:
+        """The speed-command law of ``speed_control="speed"``, else None."""
+        if self.speed_control != "speed":
+            return None
+        return SpeedHold(*self.speed_command, self.speed_gain)
 
     @property
     def altitude_hold(self) -> AltitudeHold | None:

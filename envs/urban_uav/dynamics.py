@@ -12,7 +12,8 @@ import numpy as np
 
 from urban_uav.settings import coerce_settings
 
-__all__ = ["AltitudeHold", "UAVLimits", "formation_slots", "integrate", "velocity", "wrap_angle"]
+__all__ = ["AltitudeHold", "LinearCommand", "SpeedHold", "UAVLimits", "formation_slots", "integrate", "velocity",
+           "wrap_angle"]
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,37 @@ class UAVLimits:
 
 
 @dataclass(frozen=True)
-class AltitudeHold:
+class LinearCommand:
+    """A normalized action ``a`` in [-1, 1] as a commanded value ``low + (a + 1) (high - low) / 2``, tracked by a
+    proportional law of gain ``gain`` (1/s): the base of :class:`AltitudeHold` and :class:`SpeedHold`.
+
+    :param low: value commanded by action -1.
+    :param high: value commanded by action +1.
+    :param gain: rate of change per unit of error, 1/s.
+    """
+
+    low: float
+    high: float
+    gain: float
+
+    def command(self, action: np.ndarray) -> np.ndarray:
+        """Commanded values of normalized actions (clipped to [-1, 1]).
+
+        :param action: the action component(s).
+        """
+        a = np.minimum(np.maximum(action, -1.0), 1.0)
+        return self.low + (a + 1.0) * (0.5 * (self.high - self.low))
+
+    def action(self, value: np.ndarray) -> np.ndarray:
+        """The normalized action that commands ``value`` (clipped to the command range).
+
+        :param value: commanded value(s).
+        """
+        return np.clip(2.0 * (value - self.low) / (self.high - self.low) - 1.0, -1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class AltitudeHold(LinearCommand):
     """The third action as a commanded altitude, tracked by a proportional climb law (task v1).
 
     ``h_cmd = low + (a + 1) (high - low) / 2``; the climb rate ``gain (h_cmd - h)`` becomes a
@@ -77,25 +108,6 @@ class AltitudeHold:
     :param high: altitude commanded by action +1, m.
     :param gain: climb rate per metre of altitude error, 1/s.
     """
-
-    low: float
-    high: float
-    gain: float
-
-    def command(self, action: np.ndarray) -> np.ndarray:
-        """Commanded altitudes of normalized actions (clipped to [-1, 1]).
-
-        :param action: third action component(s).
-        """
-        a = np.minimum(np.maximum(action, -1.0), 1.0)
-        return self.low + (a + 1.0) * (0.5 * (self.high - self.low))
-
-    def action(self, altitude: np.ndarray) -> np.ndarray:
-        """The normalized action that commands ``altitude`` (clipped to the command range).
-
-        :param altitude: commanded altitude(s), m.
-        """
-        return np.clip(2.0 * (altitude - self.low) / (self.high - self.low) - 1.0, -1.0, 1.0)
 
     def pitch(self, action: np.ndarray, z: np.ndarray, speed: np.ndarray, theta_max: float) -> np.ndarray:
         """Flight-path angles that track the commanded altitudes.
@@ -110,6 +122,30 @@ class AltitudeHold:
         # A stopped UAV gets +-theta_max (or 0 on target): it moves no metre either way.
         sin_theta = np.clip(climb / np.maximum(speed, 1e-9), -sin_max, sin_max)
         return np.arcsin(sin_theta)
+
+
+@dataclass(frozen=True)
+class SpeedHold(LinearCommand):
+    """The first action as a commanded speed, tracked within the acceleration bound (``speed_control="speed"``).
+
+    ``v_cmd = low + (a + 1) (high - low) / 2``; the acceleration is ``clip(gain (v_cmd - v), -a_max, a_max)``.
+    One step changes the speed by at most ``gain dt |v_cmd - v|`` towards ``v_cmd``, so with ``gain * dt <= 1``
+    it never overshoots, and a constant action is a constant cruise speed. With the acceleration action a
+    constant action integrates: a deterministic actor's small negative bias brakes the UAV to a standstill.
+
+    :param low: speed commanded by action -1, m/s.
+    :param high: speed commanded by action +1, m/s.
+    :param gain: acceleration per m/s of speed error, 1/s.
+    """
+
+    def acceleration(self, action: np.ndarray, speed: np.ndarray, accel_scale: np.ndarray) -> np.ndarray:
+        """Accelerations that track the commanded speeds.
+
+        :param action: first action component per UAV, shape (N,).
+        :param speed: current speeds, shape (N,).
+        :param accel_scale: per-UAV acceleration bound, shape (N,).
+        """
+        return np.minimum(np.maximum(self.gain * (self.command(action) - speed), -accel_scale), accel_scale)
 
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
@@ -130,10 +166,12 @@ def integrate(
     limits: UAVLimits,
     dt: float,
     altitude_hold: AltitudeHold | None = None,
+    speed_hold: SpeedHold | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Advance every UAV by one step of ``dt`` (explicit Euler, as the paper's model).
 
-    v <- clip(v + a dt, 0, v_max); psi <- wrap(psi + omega dt); theta <- theta_cmd (or, with
+    v <- clip(v + a dt, 0, v_max) (a the commanded acceleration, or with ``speed_hold`` the one that tracks
+    the commanded speed); psi <- wrap(psi + omega dt); theta <- theta_cmd (or, with
     ``altitude_hold``, the angle that tracks the commanded altitude at the new v);
     p <- p + v dt (cos theta cos psi, cos theta sin psi, sin theta), using the new v, psi, theta.
 
@@ -147,11 +185,14 @@ def integrate(
     :param dt: time step in s.
     :param altitude_hold: None: the third action is the pitch command (task v0); else the law that
         turns it into a commanded altitude (task v1).
+    :param speed_hold: None: the first action is the acceleration command (tasks v0, v1); else the law that
+        turns it into a commanded speed (``speed_control="speed"``).
     :return: new (pos, speed, heading, pitch, velocity (N, 3)).
     """
     # Ufunc min/max rather than np.clip: with a few rows the wrapper overhead dominates.
     a = np.minimum(np.maximum(action, -1.0), 1.0)
-    speed = np.minimum(np.maximum(speed + a[:, 0] * accel_scale * dt, 0.0), limits.v_max)
+    accel = a[:, 0] * accel_scale if speed_hold is None else speed_hold.acceleration(a[:, 0], speed, accel_scale)
+    speed = np.minimum(np.maximum(speed + accel * dt, 0.0), limits.v_max)
     heading = wrap_angle(heading + a[:, 1] * yaw_scale * dt)
     if altitude_hold is None:
         pitch = a[:, 2] * limits.theta_max

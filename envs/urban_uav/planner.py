@@ -24,7 +24,8 @@ class ScriptedPlanner:
     a facade instead of stalling in front of it. Followers: the leader's velocity plus a PD term on
     the formation-slot error, with the same repulsion. Desired velocities become commands through
     proportional laws on heading, speed and climb: a climb angle in task v0, in task v1
-    (``altitude_control="altitude"``) the altitude whose tracking law gives that climb rate.
+    (``altitude_control="altitude"``) the altitude whose tracking law gives that climb rate; an
+    acceleration towards the speed goal, or with ``speed_control="speed"`` the speed goal itself.
 
     :param env: the env (anything with a ``config`` :class:`~urban_uav.config.EnvConfig`), the
         config itself, or a dict of env settings.
@@ -52,6 +53,7 @@ class ScriptedPlanner:
         self.layout = ObservationLayout.for_config(cfg)
         self._scale, self._offset = self.layout.normalization(cfg)
         self._altitude_hold = cfg.altitude_hold
+        self._speed_hold = cfg.speed_hold
         self.agents = ["leader"] + [f"follower_{i}" for i in range(cfg.n_followers)]
         az, el = ray_fan(cfg.n_ray_azimuths, cfg.ray_elevations)
         self._ray_xy = np.stack((np.cos(az), np.sin(az)), axis=1)
@@ -190,7 +192,10 @@ class ScriptedPlanner:
         out[:, 1] = np.clip(1.5 * heading_err / (yaw_max * cfg.dt * 2.0), -1.0, 1.0)
         # Slow down in sharp turns (a smaller turn radius), speed up when aligned.
         speed_goal = want_speed * np.cos(heading_err).clip(0.3, 1.0)
-        out[:, 0] = np.clip((speed_goal - speed) / (acc_max * 2.0), -1.0, 1.0)
+        if self._speed_hold is None:
+            out[:, 0] = np.clip((speed_goal - speed) / (acc_max * 2.0), -1.0, 1.0)
+        else:  # the speed goal itself: the hold law tracks it within the acceleration bound
+            out[:, 0] = self._speed_hold.action(speed_goal)
         hold = self._altitude_hold
         if hold is None:
             theta = np.arctan2(climb, np.maximum(speed, 1.0))

@@ -79,6 +79,7 @@ class UrbanInspectionEnv(ParallelEnv):
         self.state_space = spaces.Box(-1.0, 1.0, (STATE_FEATURES * n + 3,), np.float32)
         self._accel_scale, self._yaw_scale = self.limits.scales(cfg.n_followers)
         self._altitude_hold = cfg.altitude_hold
+        self._speed_hold = cfg.speed_hold
         self._shaping_gamma = cfg.shaping_gamma if cfg.progress_shaping == "potential" else None
         self._slots = formation_slots(cfg.n_followers, cfg.formation_distance)
         self._low, self._high = self.airspace.low, self.airspace.high
@@ -249,7 +250,7 @@ class UrbanInspectionEnv(ParallelEnv):
         p0 = self._pos
         pos, speed, heading, pitch, vel = integrate(
             p0, self._speed, self._heading, action, self._accel_scale, self._yaw_scale, self.limits, cfg.dt,
-            self._altitude_hold,
+            self._altitude_hold, self._speed_hold,
         )
         self._pos, self._speed, self._heading, self._pitch, self._vel = pos, speed, heading, pitch, vel
         self._t += 1

@@ -15,6 +15,9 @@ The same city, UAVs, limits, airspace and formation as version 0, with four sett
 
 ``progress_shaping="potential"`` (with ``shaping_gamma`` = the learner's gamma) swaps the leader's
 clipped progress term for potential-based shaping, which leaves the best policy unchanged.
+``speed_control="speed"`` makes the first action a commanded speed (``[-1, 1]`` onto ``[0, 18]`` m/s, tracked
+within the acceleration bound by :class:`~urban_uav.dynamics.SpeedHold`) instead of an acceleration, so that a
+constant action is a cruise speed rather than a brake to a standstill.
 ``formation_cost="saturating"`` swaps the followers' capped formation cost (flat once a follower is more than
 ``2 d_form`` from the leader) for ``-w x / (1 + x)``, which keeps a slope at any distance.
 
