@@ -28,12 +28,11 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import json
 from pathlib import Path
 from typing import Any
 
-from pemaddpg_zoo import commandline, episodes, registry, runs
+from pemaddpg_zoo import commandline, episodes, registry, runs, snapshots
 from pemaddpg_zoo.episodes import aggregate, format_metrics
 from pemaddpg_zoo.hyperparams import StoreDict
 from pemaddpg_zoo.registry import env_name, get_algo, make_env_fn
@@ -98,7 +97,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         spec = get_algo(args.algo)
         trained = runs.load_trained_run(args, args.device)
         run_dir, agent, model_name = trained.run_dir, trained.model, trained.model_name
-        selected = None if trained.selected is None else dataclasses.asdict(trained.selected)
+        selected = snapshots.selection_record(trained.selected)
         # The task the run trained on, unless told otherwise.
         env_kwargs = {**(trained.config.get("env_kwargs") or {}), **env_kwargs}
         env_fn = make_env_fn(args.env, env_kwargs)

@@ -17,13 +17,12 @@ Like every model zip it is a pickle: load only files you trust.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import zipfile
 from pathlib import Path
 from typing import Any
 
-from pemaddpg_zoo import registry, runs
+from pemaddpg_zoo import registry, runs, snapshots
 from pemaddpg_zoo.registry import get_algo
 from pemaddpg_zoo.runs import POLICY_ONLY_ENTRY
 
@@ -72,7 +71,7 @@ def main(argv: list[str] | None = None) -> Path:
         "env_kwargs": config.get("env_kwargs") or {},
         "run_dir": str(run_dir),
         "model": trained.model_name,
-        "selected": None if trained.selected is None else dataclasses.asdict(trained.selected),
+        "selected": snapshots.selection_record(trained.selected),
         "num_timesteps": int(model.num_timesteps),
         "seed": config.get("seed"),
         "git_commit": config.get("git_commit"),

@@ -7,8 +7,9 @@ not rank snapshots on validation metrics.
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -47,6 +48,11 @@ class SelectedCheckpoint:
     def describe(self) -> str:
         return (f"the snapshot at {self.steps} steps: the best validation {self.metric} ({self.value:g}, mean reward "
                 f"{self.mean_reward:.2f}) of the {self.n_candidates} evaluations with a snapshot")  # fmt: skip
+
+
+def selection_record(selected: SelectedCheckpoint | None) -> dict[str, Any] | None:
+    """How a model was selected, for the JSON records of evaluations and exports (None: not selected)."""
+    return None if selected is None else asdict(selected)
 
 
 def select_checkpoint(run_dir: str | Path, metric: str) -> SelectedCheckpoint:
