@@ -77,9 +77,11 @@ def test_infos_every_step_and_at_the_end():
     for a in env.possible_agents:
         assert infos[a]["is_success"] is False
         m = infos[a]["episode_metrics"]
-        assert set(m) == {"MCR", "OAR", "BVR", "FKR", "FT", "FD", "EP", "end_cause", "end_detail"}
+        assert set(m) == {"MCR", "OAR", "BVR", "FKR", "FT", "FD", "EP", "end_cause", "end_detail",
+                          "end_agents"}
         assert m["end_cause"] == "timeout" and m["end_cause"] in END_CAUSES and m["FT"] == 5
         assert m["end_detail"] == infos[a]["end_detail"] == "" and m["end_detail"] in END_DETAILS["timeout"]
+        assert infos[a]["end_agents"] == () and m["end_agents"] == ""
     with pytest.raises(RuntimeError):
         env.step(actions)
 

@@ -44,6 +44,8 @@ def test_flying_into_a_building_collides():
     m = infos["leader"]["episode_metrics"]
     assert m["end_cause"] == "collision" and m["OAR"] == 0.0 and m["MCR"] == 0.0 and m["BVR"] == 0.0
     assert m["end_detail"] == "building" and infos["leader"]["is_success"] is False
+    # The followers fly beside and behind the leader, past the building's sides: only the leader hit it.
+    assert infos["follower_0"]["end_agents"] == ("leader",) and m["end_agents"] == "leader"
     assert steps == math.ceil(100.0 / 5.0)  # 10 m/s * 0.5 s per step; the segment crossing the wall counts
     for a in env.possible_agents:
         assert infos[a]["reward_terms"]["failure"] == -100.0
@@ -70,6 +72,7 @@ def test_uav_collision_ends_the_episode():
     _, infos, steps = run(env, const(STRAIGHT), sc=scenario())
     m = infos["follower_0"]["episode_metrics"]
     assert steps == 1 and m["end_cause"] == "collision" and m["end_detail"] == "uav"
+    assert infos["leader"]["end_agents"] == ("leader", "follower_0")
 
 
 def test_leaving_the_airspace_is_a_boundary_failure_and_not_obstacle_avoidance():
@@ -78,6 +81,7 @@ def test_leaving_the_airspace_is_a_boundary_failure_and_not_obstacle_avoidance()
     m = infos["leader"]["episode_metrics"]
     assert m["end_cause"] == "out_of_bounds" and m["end_detail"] == "ceiling" == infos["leader"]["end_detail"]
     assert m["OAR"] == 0.0 and m["BVR"] == 1.0 and m["MCR"] == 0.0
+    assert infos["leader"]["end_agents"] == tuple(env.possible_agents)  # all climbed out together
     assert steps == math.ceil(100.0 / (5.0 * math.sin(math.pi / 6)))
     assert infos["follower_1"]["reward_terms"]["failure"] == -100.0
 
@@ -87,6 +91,7 @@ def test_leader_at_the_target_succeeds():
     _, infos, steps = run(env, const(STRAIGHT), sc=scenario(target=(1150.0, 1000.0, 100.0)))
     m = infos["leader"]["episode_metrics"]
     assert m["end_cause"] == "success" and m["MCR"] == 1.0 and infos["follower_0"]["is_success"] is True
+    assert infos["leader"]["end_agents"] == () and m["end_agents"] == ""
     assert steps == math.ceil(100.0 / 5.0)  # within 50 m after 100 m of flight
     assert m["FD"] == pytest.approx(5.0 * steps)
     for a in env.possible_agents:

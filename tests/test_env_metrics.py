@@ -17,19 +17,25 @@ def test_tracker_on_a_hand_made_episode():
         tr.update(in_formation, speed, length, control)
     m = tr.result("success")
     expected = {"MCR": 1.0, "OAR": 1.0, "BVR": 0.0, "FKR": 0.5, "FT": 4.0, "FD": 20.0, "EP": 0.5 * 1.75}
-    assert m == {**expected, "end_cause": "success", "end_detail": ""}
-    collision = tr.result("collision", "uav")
+    assert m == {**expected, "end_cause": "success", "end_detail": "", "end_agents": ""}
+    collision = tr.result("collision", "uav", ("leader", "follower_1"))
     assert collision["OAR"] == 0.0 and collision["MCR"] == 0.0 and collision["BVR"] == 0.0
-    assert tr.result("collision")["end_detail"] == "building"
+    assert collision["end_agents"] == "leader follower_1"
+    assert tr.result("collision", end_agents=("leader",))["end_detail"] == "building"
     for side in ("floor", "ceiling", "wall"):  # an airspace exit is neither avoided nor a collision
-        exit_ = tr.result("out_of_bounds", side)
+        exit_ = tr.result("out_of_bounds", side, ("follower_0",))
         assert exit_["OAR"] == 0.0 and exit_["BVR"] == 1.0 and exit_["end_detail"] == side
     tr.reset()
     assert tr.result("timeout")["FT"] == 0.0 and tr.result("timeout")["FKR"] == 0.0
     with pytest.raises(ValueError, match="end_cause"):
         tr.result("crash")
     with pytest.raises(ValueError, match="end_detail"):
-        tr.result("out_of_bounds", "building")
+        tr.result("out_of_bounds", "building", ("leader",))
+    # Who failed is part of a failure's record, and a success or a timeout has no one to name.
+    with pytest.raises(ValueError, match="end_agents"):
+        tr.result("collision", "building")
+    with pytest.raises(ValueError, match="end_agents"):
+        tr.result("timeout", end_agents=("leader",))
 
 
 def test_fkr_needs_a_moving_leader():

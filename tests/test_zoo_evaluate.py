@@ -163,3 +163,21 @@ def test_scripted_planner_on_task_v1(tmp_path, capsys):
     evaluate.main(["--algo", "scripted", "--env", "urban_inspection_v1", "-f", str(tmp_path), "-n", "1",
                    "--env-kwargs", "max_steps:30"])  # fmt: skip
     check_outputs(capsys.readouterr().out, tmp_path / "scripted" / "urban_inspection_v1_eval", 1)
+
+
+def test_the_end_causes_name_who_failed():
+    records = [
+        {"MCR": 0.0, "OAR": 0.0, "FKR": 0.0, "FT": 9.0, "FD": 1.0, "EP": 1.0, "end_cause": "collision",
+         "end_detail": "building", "end_agents": "follower_1"},
+        {"MCR": 0.0, "OAR": 0.0, "FKR": 0.0, "FT": 9.0, "FD": 1.0, "EP": 1.0, "end_cause": "collision",
+         "end_detail": "uav", "end_agents": "leader follower_1"},
+        {"MCR": 1.0, "OAR": 1.0, "FKR": 0.0, "FT": 9.0, "FD": 1.0, "EP": 1.0, "end_cause": "success",
+         "end_detail": "", "end_agents": ""},
+    ]  # fmt: skip
+    agg = episodes.summarize_episodes(records)
+    assert {k: v for k, v in agg.items() if k.startswith("failed_")} == {"failed_follower_1": 2.0, "failed_leader": 1.0}
+    line = episodes.format_end_causes(agg)
+    assert line.startswith("success 1,") and line.endswith("; failed: follower_1 2, leader 1")
+    # Records written before end_agents existed summarize as before, without the "failed" part.
+    old = [{k: v for k, v in e.items() if k != "end_agents"} for e in records]
+    assert "failed" not in episodes.format_end_causes(episodes.summarize_episodes(old))

@@ -439,3 +439,19 @@ def test_every_algorithm_trains_task_v1_with_one_gamma():
     assert set(gammas.values()) == {0.99}, gammas
     sources = {resolve_hyperparams(algo, "urban_inspection_v1")[1] for algo in registry.ALGOS}
     assert all(source.endswith("[urban_inspection_v1]") for source in sources)
+
+
+def test_a_csv_started_with_other_columns_keeps_its_header(tmp_path):
+    path = tmp_path / "episodes.csv"
+    path.write_text("episode,timesteps,end_cause\n0,10,timeout\n")
+    with pytest.warns(UserWarning, match=r"without the columns \['end_agents'\]"):
+        writer = callbacks.CsvWriter(path, ["episode", "timesteps", "end_cause", "end_agents"])
+    writer.write({"episode": 1, "timesteps": 20, "end_cause": "collision", "end_agents": "leader"})
+    writer.close()
+    with open(path, newline="") as file:
+        rows = list(csv.reader(file))
+    assert rows == [["episode", "timesteps", "end_cause"], ["0", "10", "timeout"], ["1", "20", "collision"]]
+    fresh = callbacks.CsvWriter(tmp_path / "new.csv", ["a", "b"])
+    fresh.write({"a": 1, "b": 2})
+    fresh.close()
+    assert (tmp_path / "new.csv").read_text().splitlines() == ["a,b", "1,2"]

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -57,7 +57,7 @@ class EpisodeMetricsTracker:
         self.leader_path += leader_step_length
         self.control_energy += mean_sq_control
 
-    def result(self, end_cause: str, end_detail: str = "") -> dict[str, float | str]:
+    def result(self, end_cause: str, end_detail: str = "", end_agents: Sequence[str] = ()) -> dict[str, float | str]:
         """The episode's metrics.
 
         MCR: 1 if the leader reached the target. OAR: 1 if the episode had no collision (building,
@@ -68,6 +68,8 @@ class EpisodeMetricsTracker:
 
         :param end_cause: one of :data:`END_CAUSES`.
         :param end_detail: one of ``END_DETAILS[end_cause]`` (the first one when omitted).
+        :param end_agents: the agents whose collision or airspace exit ended the episode (none for a success
+            or a timeout); stored space-separated as ``end_agents``.
         """
         if end_cause not in END_CAUSES:
             raise ValueError(f"end_cause must be one of {END_CAUSES}, got {end_cause!r}")
@@ -75,6 +77,12 @@ class EpisodeMetricsTracker:
         end_detail = end_detail or details[0]
         if end_detail not in details:
             raise ValueError(f"end_detail of a {end_cause!r} end must be one of {details}, got {end_detail!r}")
+        failure = end_cause in ("collision", "out_of_bounds")
+        if failure != bool(end_agents):
+            raise ValueError(
+                f"end_agents names the agents that failed: needed for a {end_cause!r} end exactly when it is a "
+                f"collision or an airspace exit, got {list(end_agents)}"
+            )
         return {
             "MCR": float(end_cause == "success"),
             "OAR": float(end_cause not in ("collision", "out_of_bounds")),
@@ -85,6 +93,7 @@ class EpisodeMetricsTracker:
             "EP": self.dt * self.control_energy,
             "end_cause": end_cause,
             "end_detail": end_detail,
+            "end_agents": " ".join(end_agents),
         }
 
 

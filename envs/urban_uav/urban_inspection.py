@@ -147,6 +147,7 @@ class UrbanInspectionEnv(ParallelEnv):
             for a in agents:
                 infos[a]["is_success"] = info["is_success"]
                 infos[a]["end_detail"] = info["end_detail"]
+                infos[a]["end_agents"] = info["end_agents"]
                 infos[a]["episode_metrics"] = dict(info["episode_metrics"])
         return (
             {a: obs[i] for i, a in enumerate(agents)},
@@ -237,8 +238,9 @@ class UrbanInspectionEnv(ParallelEnv):
 
         :param action: shape (N, 3) in ``possible_agents`` order.
         :return: observations (N, obs_dim) float32, rewards (N,), terminated, truncated, info with
-            ``reward_terms`` ({term: (N,)}) and, at the episode's end, ``is_success``, ``end_detail``
-            and ``episode_metrics``.
+            ``reward_terms`` ({term: (N,)}) and, at the episode's end, ``is_success``, ``end_detail``,
+            ``end_agents`` (the agents whose collision or airspace exit ended it; empty for a success or a
+            timeout) and ``episode_metrics``.
         """
         cfg = self.config
         action = np.asarray(action, dtype=float)
@@ -313,9 +315,15 @@ class UrbanInspectionEnv(ParallelEnv):
                 else "timeout"
             )
             detail = self._end_detail(collided, bool(hit_building.any()), out_of_bounds, walls)
+            # Who failed, by the same precedence as the cause: the colliders, else the UAVs outside the airspace.
+            failed = (hit_building | (approach < cfg.collision_radius**2).any(axis=1)) if collided else (
+                (walls < 0.0).any(axis=1) if out_of_bounds else np.zeros(cfg.n_agents, dtype=bool)
+            )
+            end_agents = tuple(self.possible_agents[i] for i in np.flatnonzero(failed))
             info["is_success"] = success
             info["end_detail"] = detail
-            info["episode_metrics"] = self._metrics.result(cause, detail)
+            info["end_agents"] = end_agents
+            info["episode_metrics"] = self._metrics.result(cause, detail, end_agents)
             self.history.end_cause = cause
             self.agents = []
         obs = self._observe(box_d, rel, dist)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import os
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -21,11 +22,23 @@ from pemaddpg_zoo.runs import VALIDATION_SEED
 
 
 class CsvWriter:
-    """Appends rows to a CSV file, flushed after each row so an interrupted run keeps them."""
+    """Appends rows to a CSV file, flushed after each row so an interrupted run keeps them.
+
+    A file started by an older version with other columns keeps its own header (a resumed run's rows stay
+    aligned with it); the columns it lacks are named in a warning, since they are not written.
+    """
 
     def __init__(self, path: str | Path, columns: Sequence[str]):
         self.path = Path(path)
-        new = not self.path.exists()
+        new = not self.path.exists() or self.path.stat().st_size == 0
+        if not new:
+            with open(self.path, newline="") as existing:
+                header = next(csv.reader(existing), [])
+            missing = [c for c in columns if c not in header]
+            if missing:
+                msg = f"{self.path} was started without the columns {missing}: they are not written to it"
+                warnings.warn(msg, stacklevel=2)
+            columns = header
         self._file = open(self.path, "a", newline="")  # kept open for the whole run
         self._writer = csv.DictWriter(self._file, fieldnames=list(columns), extrasaction="ignore")
         if new:
@@ -83,6 +96,7 @@ class EpisodeLogCallback(BaseCallback):
                 "is_success": int(bool(team[0].get("is_success", False))),
                 "end_cause": metrics.get("end_cause", ""),
                 "end_detail": metrics.get("end_detail", ""),
+                "end_agents": metrics.get("end_agents", ""),
                 "wall_time_s": round(self.wall_time_offset + time.perf_counter() - self._start, 3),
             }
             row.update({key: metrics.get(key, "") for key in METRIC_KEYS})

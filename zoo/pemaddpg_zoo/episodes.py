@@ -20,7 +20,7 @@ from urban_uav.metrics import END_CAUSES, END_DETAILS
 METRIC_KEYS = ("MCR", "OAR", "FKR", "FT", "FD", "EP")
 #: Columns of ``episodes.csv``: per-episode metrics as the env reports them (MCR and OAR 0/1, FKR a fraction).
 EPISODE_COLUMNS = ("episode", "timesteps", "team_reward", "is_success", *METRIC_KEYS, "end_cause", "end_detail",
-                   "wall_time_s")  # fmt: skip
+                   "end_agents", "wall_time_s")  # fmt: skip
 #: Columns of ``eval_metrics.csv``: :func:`summarize_episodes` of the evaluation's episodes (MCR, OAR, BVR,
 #: FKR in %; FT, FD, EP means over the successful episodes, NaN when none succeeded; end counts).
 EVAL_METRICS_COLUMNS = ("timesteps", "mean_reward", "std_reward", *METRIC_KEYS, "BVR", "n_episodes", "n_success",
@@ -39,6 +39,7 @@ def _episode_record(seed: int, agents: Sequence[str], returns: np.ndarray, lengt
         record[key] = float(metrics[key]) if key in metrics else float("nan")
     record["end_cause"] = str(metrics.get("end_cause", ""))
     record["end_detail"] = str(metrics.get("end_detail", ""))
+    record["end_agents"] = str(metrics.get("end_agents", ""))
     record.update({f"return_{agent}": float(value) for agent, value in zip(agents, returns)})
     return record
 
@@ -64,7 +65,7 @@ def play_episodes(
         ``EpisodeHistory`` of it (``None`` when the env keeps none), e.g. to render it
     :return: one record per episode: seed, team_reward (mean of the agents' returns), is_success, length,
         MCR, OAR, FKR, FT, FD, EP (NaN when the env reports no ``episode_metrics``), end_cause, end_detail,
-        and ``return_<agent>`` for every agent
+        end_agents (space-separated), and ``return_<agent>`` for every agent
     """
     if spec is not None and spec.env_kind == "agents":
         # The agents-as-envs VecEnv itself builds each agent's observation, as in training.
@@ -109,14 +110,25 @@ def play_episodes(
 def summarize_episodes(episode_metrics: Sequence[Mapping[str, Any]]) -> dict[str, float]:
     """
     ``urban_uav.aggregate_metrics`` (MCR, OAR, BVR, FKR in %; FT, FD, EP over the successful episodes) plus
-    the episode counts by end (:data:`END_COUNT_KEYS`), so that a summary shows why episodes ended.
+    the episode counts by end (:data:`END_COUNT_KEYS`) and, per agent that failed in any of them, the episodes
+    its collision or airspace exit ended (``failed_<agent>``), so that a summary shows why episodes ended.
 
     :param episode_metrics: the episodes' ``episode_metrics`` (or :func:`play_episodes` records)
     :return: the aggregate
     """
     from urban_uav import aggregate_metrics
 
-    return {**aggregate_metrics(episode_metrics), **end_counts(episode_metrics)}
+    return {**aggregate_metrics(episode_metrics), **end_counts(episode_metrics), **failures_by_agent(episode_metrics)}
+
+
+def failures_by_agent(episode_metrics: Sequence[Mapping[str, Any]]) -> dict[str, float]:
+    """``failed_<agent>``: in how many episodes each agent collided or left the airspace (an episode with a UAV
+    collision counts for both UAVs), from their ``end_agents``; only agents that failed appear, by name."""
+    counts: dict[str, float] = {}
+    for episode in episode_metrics:
+        for agent in str(episode.get("end_agents", "")).split():
+            counts[f"failed_{agent}"] = counts.get(f"failed_{agent}", 0.0) + 1.0
+    return dict(sorted(counts.items()))
 
 
 def aggregate(records: Sequence[dict[str, Any]]) -> dict[str, float]:
@@ -137,7 +149,8 @@ def aggregate(records: Sequence[dict[str, Any]]) -> dict[str, float]:
 
 def format_end_causes(agg: Mapping[str, float]) -> str:
     """The end counts of an aggregate on one line, e.g. ``success 3, timeout 1, collision 2 (building 2, uav
-    0), out_of_bounds 4 (floor 3, ceiling 0, wall 1)``; ``""`` when it has none."""
+    0), out_of_bounds 4 (floor 3, ceiling 0, wall 1); failed: leader 4, follower_1 2`` (who failed, when the
+    episodes name it); ``""`` when it has none."""
     if not all(key in agg for key in END_COUNT_KEYS):
         return ""
     parts = []
@@ -147,7 +160,8 @@ def format_end_causes(agg: Mapping[str, float]) -> str:
         if details:
             text += " (" + ", ".join(f"{detail} {int(agg[f'end_{detail}'])}" for detail in details) + ")"
         parts.append(text)
-    return ", ".join(parts)
+    failed = [f"{key.removeprefix('failed_')} {int(value)}" for key, value in agg.items() if key.startswith("failed_")]
+    return ", ".join(parts) + ("; failed: " + ", ".join(failed) if failed else "")
 
 
 def format_paired(paired: Mapping[str, float], reference: str = "the planner") -> str:
