@@ -22,6 +22,12 @@ from sb3_pemaddpg.pemaddpg.policies import AttentionPolicy, MlpPolicy
 FIXTURE = Path(__file__).parent / "fixtures" / "saved_before_layout"
 
 
+def assert_same_actions(actual, recorded):
+    # The weights load exactly; the forward pass is float32 on this CPU's kernels (AVX2 or AVX-512 GEMM),
+    # which may round the last bit differently from the recording machine's: a wrong load is off by far more.
+    np.testing.assert_allclose(actual, recorded, rtol=1e-5, atol=1e-7)
+
+
 @pytest.fixture(scope="module")
 def expected():
     return dict(np.load(FIXTURE / "expected.npz"))
@@ -30,7 +36,7 @@ def expected():
 def test_pemaddpg_model_and_prioritized_buffer_reload(expected):
     model = PEMADDPG.load(FIXTURE / "pemaddpg.zip", env=TargetActionProbe(n_agents=2, obs_dim=3), device="cpu")
     assert isinstance(model.policy, AttentionPolicy) and model.policy.n_critics == 2
-    np.testing.assert_array_equal(model.predict(expected["obs"], deterministic=True)[0], expected["pemaddpg_actions"])
+    assert_same_actions(model.predict(expected["obs"], deterministic=True)[0], expected["pemaddpg_actions"])
     assert isinstance(model.exploration_noise, AdaptiveGaussianNoise)
     assert model.exploration_noise.sigma == expected["pemaddpg_sigma"]
     model.load_replay_buffer(FIXTURE / "pemaddpg_replay_buffer.pkl")
@@ -47,7 +53,7 @@ def test_pemaddpg_model_and_prioritized_buffer_reload(expected):
 def test_maddpg_model_reloads(expected):
     model = MADDPG.load(FIXTURE / "maddpg.zip", device="cpu")
     assert isinstance(model.policy, MlpPolicy)
-    np.testing.assert_array_equal(model.predict(expected["obs"], deterministic=True)[0], expected["maddpg_actions"])
+    assert_same_actions(model.predict(expected["obs"], deterministic=True)[0], expected["maddpg_actions"])
 
 
 def test_mappo_model_reloads(expected):
@@ -55,7 +61,7 @@ def test_mappo_model_reloads(expected):
     model = MAPPO.load(FIXTURE / "mappo.zip", env=env, device="cpu")
     assert isinstance(model.policy, MAPPOPolicy)
     actions = model.predict(expected["mappo_obs"], deterministic=True)[0]
-    np.testing.assert_array_equal(actions, expected["mappo_actions"])
+    assert_same_actions(actions, expected["mappo_actions"])
 
 
 @pytest.mark.parametrize("old_path", sorted(MOVED_MODULES))
