@@ -33,7 +33,7 @@ from pemaddpg_zoo.study_grid import (
     _job_budget,
     build_grid,
 )
-from pemaddpg_zoo.study_results import convergence_episode, mean_std, moving_average
+from pemaddpg_zoo.study_results import EvaluatedModel, convergence_episode, mean_std, moving_average
 
 # ------------------------------------------------------------------------------------------ statistics
 
@@ -492,3 +492,22 @@ def test_select_checkpoint_trains_with_snapshots_and_evaluates_the_selected_ones
     assert not (tmp_path / "comparison.md").exists()
     with pytest.raises(SystemExit):
         parse_args([*argv, "--load-best"])
+
+
+def test_the_evaluated_model_is_one_choice_with_its_folders_and_flags():
+    final, best = EvaluatedModel(), EvaluatedModel.from_flags(True, None)
+    selected = EvaluatedModel.from_flags(False, "MCR")
+    assert EvaluatedModel.from_flags(False, None) == final
+    assert [m.eval_dir_name for m in (final, best, selected)] == ["eval", "eval_best", "eval_select_MCR"]
+    assert [m.report_subdir for m in (final, best, selected)] == ["", "best_model", "selected_MCR"]
+    flags = [m.evaluate_flags() for m in (final, best, selected)]
+    assert flags == [[], ["--load-best"], ["--select-checkpoint", "MCR"]]
+    assert [m.needs_snapshots for m in (final, best, selected)] == [False, False, True]
+    with pytest.raises(ValueError, match="two ways"):
+        EvaluatedModel.from_flags(True, "MCR")
+    with pytest.raises(ValueError, match="metric goes with kind 'selected'"):
+        EvaluatedModel("best", "MCR")
+    with pytest.raises(ValueError, match="metric goes with kind 'selected'"):
+        EvaluatedModel("selected")
+    with pytest.raises(ValueError, match="kind must be one of"):
+        EvaluatedModel("latest")

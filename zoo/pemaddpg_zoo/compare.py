@@ -48,7 +48,7 @@ from pemaddpg_zoo import study_grid
 from pemaddpg_zoo.commandline import EXIT_INTERRUPTED, stop_on_sigterm
 from pemaddpg_zoo.report import write_report
 from pemaddpg_zoo.snapshots import SELECTION_METRICS
-from pemaddpg_zoo.study_results import BASELINE, Budget, RunResult, Study, display_name, load_run
+from pemaddpg_zoo.study_results import BASELINE, Budget, EvaluatedModel, RunResult, Study, display_name, load_run
 
 #: The comparison table's algorithms (paper section 5.3).
 MAIN_ALGOS = ("ddpg", "mappo", BASELINE, "pemaddpg")
@@ -56,10 +56,6 @@ MAIN_ALGOS = ("ddpg", "mappo", BASELINE, "pemaddpg")
 LEARNED_ALGOS = ("ddpg", "mappo", "maddpg", "pemaddpg", "maddpg_per", "maddpg_noise", "maddpg_attention")
 #: Algorithms ``train.py --warm-start`` can warm-start (those with ``warm_start``: PE-MADDPG and MADDPG).
 WARM_STARTABLE = ("maddpg", "pemaddpg", "maddpg_per", "maddpg_noise", "maddpg_attention")
-#: Folder of the report of ``--load-best`` under ``--output-dir`` (the final models' report is at the top).
-BEST_MODEL_REPORT = "best_model"
-#: Folder of the report of ``--select-checkpoint METRIC`` under ``--output-dir``, with the metric appended.
-SELECTED_REPORT_PREFIX = "selected_"
 
 
 def collect(grid: study_grid.Grid, args: argparse.Namespace) -> Study:
@@ -89,8 +85,7 @@ def collect(grid: study_grid.Grid, args: argparse.Namespace) -> Study:
         scalability_seeds=tuple(args.scalability_seeds) if args.scalability else (),
         env_kwargs=tuple(args.env_kwargs),
         hyperparams=tuple(args.hyperparams),
-        best_model=args.load_best,
-        selected_on=args.select_checkpoint,
+        model=EvaluatedModel.from_flags(args.load_best, args.select_checkpoint),
     )
     return Study(
         budget=budget,
@@ -192,8 +187,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                 raise ValueError(f"-params items must be key:value, got {item!r}")
     except ValueError as err:
         parser.error(str(err))
-    if args.load_best and args.select_checkpoint:
-        parser.error("--load-best and --select-checkpoint choose the model two ways: pass one of them")
+    try:
+        EvaluatedModel.from_flags(args.load_best, args.select_checkpoint)
+    except ValueError as err:
+        parser.error(str(err))
     for flag, given in (("--load-best", args.load_best), ("--select-checkpoint", args.select_checkpoint)):
         if given and args.train_eval_freq is not None and args.train_eval_freq <= 0:
             parser.error(f"{flag} needs evaluations during training: drop --train-eval-freq 0 (or {flag})")
@@ -221,11 +218,7 @@ def main(argv: Sequence[str] | None = None, runner: study_grid.Runner | None = N
             return EXIT_INTERRUPTED
         print(f"grid finished in {time.perf_counter() - start:.0f} s", flush=True)
     study = collect(grid, args)
-    report_dir = Path(args.output_dir)
-    if args.load_best:
-        report_dir /= BEST_MODEL_REPORT
-    elif args.select_checkpoint:
-        report_dir /= SELECTED_REPORT_PREFIX + args.select_checkpoint
+    report_dir = Path(args.output_dir) / study.budget.model.report_subdir
     written = write_report(report_dir, study)
     print(f"report: {report_dir / 'report.md'} ({len(written)} files)")
     for outcome in failed:

@@ -11,6 +11,7 @@ import csv
 import json
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -80,7 +81,7 @@ def write_report(out_dir: Path, study: Study) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     budget = study.budget.label()
     written: list[Path] = []
-    summary: dict = {"budget": study.budget.__dict__, "missing_runs": study.missing}
+    summary: dict = {"budget": asdict(study.budget), "missing_runs": study.missing}
     sections: list[tuple[str, str, str]] = []  # (title, file name, body)
 
     def emit(name: str, title: str, intro: str, table: str, records: list[dict]) -> None:

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from pemaddpg_zoo.commandline import DEFAULT_EVAL_FREQ
 from pemaddpg_zoo.processes import Processes
-from pemaddpg_zoo.study_results import BASELINE
+from pemaddpg_zoo.study_results import BASELINE, EvaluatedModel
 from urban_uav import EnvConfig
 
 ZOO_DIR = Path(__file__).resolve().parents[1]  # zoo/, the entry scripts
@@ -66,11 +66,9 @@ class Job:
     :param env_kwargs: ``key:value`` env settings of this run.
     :param root: the study's ``runs`` folder.
     :param env: the env id.
-    :param load_best: evaluate the run's best validation model (``best_model.zip``) instead of its final
-        model, into ``eval_best/`` beside the final model's ``eval/`` (the untrained planner keeps ``eval/``).
-    :param select_checkpoint: evaluate the run's snapshot at its best validation value of this metric
-        (``evaluate.py --select-checkpoint``) instead of its final model, into ``eval_select_<metric>/``; the
-        run is trained with a snapshot at every evaluation (``train.py --save-freq``).
+    :param model: which model of the trained run to evaluate, into its own folder beside the final model's
+        ``eval/`` (:attr:`~pemaddpg_zoo.study_results.EvaluatedModel.eval_dir_name`; the untrained planner keeps
+        ``eval/``); a selected snapshot makes the run train with a snapshot at every evaluation.
     """
 
     algo: str
@@ -79,8 +77,7 @@ class Job:
     env_kwargs: tuple[str, ...]
     root: Path
     env: str = ENV_ID
-    load_best: bool = False
-    select_checkpoint: str | None = None
+    model: EvaluatedModel = EvaluatedModel()
 
     @property
     def log_folder(self) -> Path:
@@ -94,21 +91,12 @@ class Job:
 
     @property
     def eval_dir(self) -> Path:
-        if self.evaluates_best:
-            return self.log_folder / "eval_best"
-        if self.selects_checkpoint:
-            return self.log_folder / f"eval_select_{self.select_checkpoint}"
-        return self.log_folder / "eval"
+        return self.log_folder / self.evaluated.eval_dir_name
 
     @property
-    def evaluates_best(self) -> bool:
-        """Its evaluation is of ``best_model.zip`` (``load_best`` on a trained run; the planner has none)."""
-        return self.load_best and self.trained
-
-    @property
-    def selects_checkpoint(self) -> bool:
-        """Its evaluation is of a snapshot selected on validation (the planner has none)."""
-        return self.select_checkpoint is not None and self.trained
+    def evaluated(self) -> EvaluatedModel:
+        """The model its evaluation plays: :attr:`model` for a trained run; the planner has only itself."""
+        return self.model if self.trained else EvaluatedModel()
 
     @property
     def trained(self) -> bool:
@@ -175,12 +163,12 @@ def build_grid(args: argparse.Namespace) -> Grid:
     :param args: parsed command line.
     """
     root = Path(args.output_dir).resolve() / "runs"
+    model = EvaluatedModel.from_flags(args.load_best, args.select_checkpoint)
     jobs: dict[tuple, Job] = {}
 
     def job(algo: str, seed: int | None, n_followers: int | None = None) -> Job:
         setting, kwargs = _setting_kwargs(args.env_kwargs, n_followers)
-        return jobs.setdefault((algo, seed, setting), Job(algo, seed, setting, kwargs, root, args.env, args.load_best,
-                                                         args.select_checkpoint))  # fmt: skip
+        return jobs.setdefault((algo, seed, setting), Job(algo, seed, setting, kwargs, root, args.env, model))
 
     def group(algos: Sequence[str], seeds: Sequence[int], n_followers: int | None = None) -> dict:
         out = {algo: tuple(job(algo, s, n_followers) for s in seeds) for algo in algos}
@@ -212,7 +200,7 @@ def _train_command(job: Job, args: argparse.Namespace) -> list[str]:
         cmd += ["--eval-episodes", str(args.train_eval_episodes)]
     if args.warm_start:
         cmd += ["--warm-start", args.warm_start]
-    if job.selects_checkpoint:
+    if job.evaluated.needs_snapshots:
         # A snapshot at every evaluation, so that the best validation point has a model to evaluate.
         eval_freq = DEFAULT_EVAL_FREQ if args.train_eval_freq is None else args.train_eval_freq
         cmd += ["--save-freq", str(eval_freq)]
@@ -228,10 +216,7 @@ def _eval_command(job: Job, args: argparse.Namespace, run_dir: Path | None) -> l
     cmd = [sys.executable, str(ZOO_DIR / "evaluate.py"), "--algo", job.algo, "--env", job.env]
     cmd += ["--run-dir", str(run_dir)] if run_dir is not None else ["-f", str(job.log_folder)]
     cmd += ["-n", str(args.eval_episodes), "--output-dir", str(job.eval_dir), "--num-threads", str(args.num_threads)]
-    if job.evaluates_best:
-        cmd.append("--load-best")
-    if job.selects_checkpoint:
-        cmd += ["--select-checkpoint", job.select_checkpoint]
+    cmd += job.evaluated.evaluate_flags()
     if job.env_kwargs:
         cmd += ["--env-kwargs", *job.env_kwargs]
     return cmd

@@ -108,6 +108,77 @@ def display_name(algo: str, ablation: bool = False) -> str:
     return ALGO_NAMES.get(algo, algo)
 
 
+#: :attr:`EvaluatedModel.kind` values: the final model, ``best_model.zip``, a snapshot selected on a metric.
+MODEL_KINDS = ("final", "best", "selected")
+
+
+@dataclass(frozen=True)
+class EvaluatedModel:
+    """Which model of each trained run a study evaluates (the untrained planner has its one evaluation only).
+
+    :param kind: ``"final"`` (the model at the end of training), ``"best"`` (``best_model.zip``, the best
+        validation mean reward: ``--load-best``) or ``"selected"`` (the snapshot at the best validation value
+        of ``metric``: ``--select-checkpoint``).
+    :param metric: the selection metric, for ``"selected"`` only (e.g. ``"MCR"``).
+    """
+
+    kind: str = "final"
+    metric: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in MODEL_KINDS:
+            raise ValueError(f"kind must be one of {MODEL_KINDS}, got {self.kind!r}")
+        if (self.kind == "selected") != (self.metric is not None):
+            raise ValueError(f"a metric goes with kind 'selected' and only with it, got {self.kind!r}, {self.metric!r}")
+
+    @classmethod
+    def from_flags(cls, load_best: bool, select_checkpoint: str | None) -> EvaluatedModel:
+        """From ``--load-best`` and ``--select-checkpoint METRIC`` (at most one of them)."""
+        if load_best and select_checkpoint:
+            raise ValueError("--load-best and --select-checkpoint choose the model two ways: pass one of them")
+        if load_best:
+            return cls("best")
+        return cls("selected", select_checkpoint) if select_checkpoint else cls()
+
+    @property
+    def eval_dir_name(self) -> str:
+        """The run's evaluation folder: ``eval``, ``eval_best`` or ``eval_select_<metric>``."""
+        return {"final": "eval", "best": "eval_best"}.get(self.kind) or f"eval_select_{self.metric}"
+
+    @property
+    def report_subdir(self) -> str:
+        """Where the study's report goes under its output folder: ``""`` (the top), ``best_model`` or
+        ``selected_<metric>``."""
+        return {"final": "", "best": "best_model"}.get(self.kind, f"selected_{self.metric}")
+
+    @property
+    def needs_snapshots(self) -> bool:
+        """Training must keep a snapshot at every evaluation, so that the selected one exists."""
+        return self.kind == "selected"
+
+    def evaluate_flags(self) -> list[str]:
+        """The ``evaluate.py`` flags that load this model."""
+        if self.kind == "best":
+            return ["--load-best"]
+        return ["--select-checkpoint", str(self.metric)] if self.kind == "selected" else []
+
+    def label(self) -> str:
+        """The budget line's sentence on it (``""`` for the final model)."""
+        if self.kind == "best":
+            return (
+                " Each trained run is evaluated on its **best validation model** (`best_model.zip`: the highest "
+                "mean reward of the evaluations during training, on validation seeds disjoint from the evaluation "
+                "seeds), not on its final model."
+            )
+        if self.kind == "selected":
+            return (
+                f" Each trained run is evaluated on its **snapshot at the best validation {self.metric}** (the "
+                "evaluations during training, on validation seeds disjoint from the evaluation seeds; ties: the "
+                "higher mean reward), not on its final model."
+            )
+        return ""
+
+
 @dataclass(frozen=True)
 class Budget:
     """What every run of a study got, printed on every table so nobody mistakes it for the paper's.
@@ -118,9 +189,7 @@ class Budget:
     :param scalability_seeds: training seeds of the scalability study.
     :param env_kwargs: env settings shared by all runs (``key:value`` strings).
     :param hyperparams: ``-params`` overrides shared by all runs.
-    :param best_model: the trained runs were evaluated on their best validation model, not their final one.
-    :param selected_on: the trained runs were evaluated on their snapshot at the best validation value of this
-        metric (``--select-checkpoint``), not on their final model.
+    :param model: which model of each trained run was evaluated (the final one by default).
     """
 
     n_timesteps: int
@@ -129,8 +198,7 @@ class Budget:
     scalability_seeds: tuple[int, ...] = ()
     env_kwargs: tuple[str, ...] = ()
     hyperparams: tuple[str, ...] = ()
-    best_model: bool = False
-    selected_on: str | None = None
+    model: EvaluatedModel = EvaluatedModel()
 
     def label(self) -> str:
         """One markdown line stating the budget."""
@@ -140,18 +208,7 @@ class Budget:
             f"{self.eval_episodes} deterministic evaluation episodes per run** "
             "(the paper trains 500 episodes of up to 1000 steps: these are short-budget numbers, not the paper's)."
         )
-        if self.best_model:
-            text += (
-                " Each trained run is evaluated on its **best validation model** (`best_model.zip`: the highest "
-                "mean reward of the evaluations during training, on validation seeds disjoint from the evaluation "
-                "seeds), not on its final model."
-            )
-        if self.selected_on:
-            text += (
-                f" Each trained run is evaluated on its **snapshot at the best validation {self.selected_on}** (the "
-                "evaluations during training, on validation seeds disjoint from the evaluation seeds; ties: the "
-                "higher mean reward), not on its final model."
-            )
+        text += self.model.label()
         if self.env_kwargs:
             text += f" Env settings: `{' '.join(self.env_kwargs)}`."
         if self.hyperparams:
