@@ -262,10 +262,12 @@ class UrbanInspectionEnv(ParallelEnv):
         # A segment lies within seg_len of its end point, so farther boxes cannot be hit.
         hit_building = segment_hits_boxes(p0, pos, self._box_min, self._box_max, box_d <= seg_len[:, None])
         rel, dist = self._pairwise()
-        approach = closest_approach_sq(p0, rel)
-        collided = bool(hit_building.any() or (approach < cfg.collision_radius**2).any())
+        # Per UAV: hit a building or came within the collision radius of another; outside the airspace.
+        collider = hit_building | (closest_approach_sq(p0, rel) < cfg.collision_radius**2).any(axis=1)
+        collided = bool(collider.any())
         walls = self.airspace.wall_distances(pos)
-        out_of_bounds = bool((walls < 0.0).any())
+        outside = (walls < 0.0).any(axis=1)
+        out_of_bounds = bool(outside.any())
         failure = collided or out_of_bounds
 
         target = self.scenario.target
@@ -316,9 +318,7 @@ class UrbanInspectionEnv(ParallelEnv):
             )
             detail = self._end_detail(collided, bool(hit_building.any()), out_of_bounds, walls)
             # Who failed, by the same precedence as the cause: the colliders, else the UAVs outside the airspace.
-            failed = (hit_building | (approach < cfg.collision_radius**2).any(axis=1)) if collided else (
-                (walls < 0.0).any(axis=1) if out_of_bounds else np.zeros(cfg.n_agents, dtype=bool)
-            )
+            failed = collider if collided else outside if out_of_bounds else np.zeros(cfg.n_agents, dtype=bool)
             end_agents = tuple(self.possible_agents[i] for i in np.flatnonzero(failed))
             info["is_success"] = success
             info["end_detail"] = detail

@@ -85,7 +85,7 @@ def collect(grid: study_grid.Grid, args: argparse.Namespace) -> Study:
         scalability_seeds=tuple(args.scalability_seeds) if args.scalability else (),
         env_kwargs=tuple(args.env_kwargs),
         hyperparams=tuple(args.hyperparams),
-        model=EvaluatedModel.from_flags(args.load_best, args.select_checkpoint),
+        model=args.evaluated_model,
     )
     return Study(
         budget=budget,
@@ -188,7 +188,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     except ValueError as err:
         parser.error(str(err))
     try:
-        EvaluatedModel.from_flags(args.load_best, args.select_checkpoint)
+        args.evaluated_model = EvaluatedModel.from_flags(args.load_best, args.select_checkpoint)
     except ValueError as err:
         parser.error(str(err))
     for flag, given in (("--load-best", args.load_best), ("--select-checkpoint", args.select_checkpoint)):

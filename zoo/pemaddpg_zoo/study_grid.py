@@ -160,15 +160,15 @@ class Grid:
 def build_grid(args: argparse.Namespace) -> Grid:
     """All jobs of the study, deduplicated (MADDPG and PE-MADDPG serve both tables, for example).
 
-    :param args: parsed command line.
+    :param args: parsed command line (``compare.parse_args``, which sets ``evaluated_model``).
     """
     root = Path(args.output_dir).resolve() / "runs"
-    model = EvaluatedModel.from_flags(args.load_best, args.select_checkpoint)
     jobs: dict[tuple, Job] = {}
 
     def job(algo: str, seed: int | None, n_followers: int | None = None) -> Job:
         setting, kwargs = _setting_kwargs(args.env_kwargs, n_followers)
-        return jobs.setdefault((algo, seed, setting), Job(algo, seed, setting, kwargs, root, args.env, model))
+        return jobs.setdefault((algo, seed, setting), Job(algo, seed, setting, kwargs, root, args.env,
+                                                         args.evaluated_model))  # fmt: skip
 
     def group(algos: Sequence[str], seeds: Sequence[int], n_followers: int | None = None) -> dict:
         out = {algo: tuple(job(algo, s, n_followers) for s in seeds) for algo in algos}
