@@ -1,0 +1,44 @@
+"""Leader speed against the followers' distance to it: do the followers fall behind because the leader flies at
+the speed limit? A policy zip (or the planner with --planner) on the first 20 evaluation seeds
+(results/learning_v1/README.md, "formation_cost").
+
+    python results/learning_v1/scripts/leader_speed.py results/learning_v1/policies/<zip>
+    python results/learning_v1/scripts/leader_speed.py --planner speed
+"""
+
+import sys
+
+import numpy as np
+import torch
+
+from pemaddpg_zoo import registry, runs
+from pemaddpg_zoo.episodes import play_episodes
+from pemaddpg_zoo.registry import make_env_fn
+
+torch.set_num_threads(1)
+if sys.argv[1] == "--planner":
+    env_fn = make_env_fn("urban_inspection_v1", {"speed_control": sys.argv[2]})
+    agent, spec, label = registry.scripted_planner(env_fn), None, f"planner ({sys.argv[2]})"
+else:
+    info = runs.read_policy_only_info(sys.argv[1]) or {}
+    env_fn = make_env_fn(info["env"], info.get("env_kwargs", {}))
+    agent, spec, label = runs.load_model_file(sys.argv[1], info["algo"]), registry.get_algo(info["algo"]), sys.argv[1]
+env = env_fn()
+dt, d_form, v_max = env.unwrapped.config.dt, env.unwrapped.config.formation_distance, env.unwrapped.limits.v_max
+speeds, errors, behind = [], [], []
+
+
+def on_end(index, record, history):
+    pos = history.positions_array()  # (T + 1, N, 3)
+    speeds.append(np.linalg.norm(np.diff(pos[:, 0], axis=0), axis=1) / dt)
+    d = np.linalg.norm(pos[1:, 1:] - pos[1:, :1], axis=2)  # (T, followers)
+    errors.append(np.abs(d - d_form) / d_form)
+    behind.append(d > 2 * d_form)
+
+
+records = play_episodes(agent, env_fn, runs.EVAL_SEEDS[:20], spec, on_episode_end=on_end)
+v, e, b = np.concatenate(speeds), np.concatenate(errors), np.concatenate(behind)
+print(f"{label}: MCR {100 * np.mean([r['MCR'] for r in records]):.0f} % on 20 seeds")
+print(f"  leader speed: mean {v.mean():.1f} m/s, {100 * (v > 0.95 * v_max).mean():.0f} % of steps above 0.95 v_max ({v_max:.0f})")
+print(f"  followers: median formation error {100 * np.median(e):.0f} %, {100 * (e <= 0.1).mean():.0f} % of follower-steps "
+      f"within tolerance, {100 * b.mean():.0f} % beyond 2 d_form (where the capped cost is flat)")
