@@ -73,12 +73,16 @@ def avx512_targets() -> list[str]:
     return [name for name in cpu_info()[1] if name.startswith("AVX512") or name == "X86_V4"]
 
 
+def without_avx512() -> dict:
+    """The environment of a subprocess whose numpy runs without its AVX-512 kernels."""
+    return {**os.environ, "NPY_DISABLE_CPU_FEATURES": " ".join(avx512_targets())}
+
+
 @pytest.fixture(scope="module")
 def recorded_kernels_run() -> dict:
     if not cpu_info()[0].get("AVX2"):
         pytest.skip("the digest was recorded with numpy's AVX2 kernels; this CPU has no AVX2")
-    env = {**os.environ, "NPY_DISABLE_CPU_FEATURES": " ".join(avx512_targets())}
-    done = subprocess.run([sys.executable, __file__], env=env, capture_output=True, text=True, timeout=600)
+    done = subprocess.run([sys.executable, __file__], env=without_avx512(), capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     return json.loads(done.stdout.strip().splitlines()[-1])
 
@@ -95,10 +99,10 @@ def test_v0_planner_episode_returns_are_unchanged(recorded_kernels_run):
 
 def test_the_subprocess_runs_without_the_avx512_kernels():
     # The premise of the two tests above: the variable reaches numpy in the subprocess.
-    env = {**os.environ, "NPY_DISABLE_CPU_FEATURES": " ".join(avx512_targets())}
     code = f"import sys; sys.path.insert(0, {os.path.dirname(__file__)!r}); import test_env_v0_golden as t; "
     code += "features = t.cpu_info()[0]; print(any(features[name] for name in t.avx512_targets()))"
-    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    command = [sys.executable, "-c", code]
+    done = subprocess.run(command, env=without_avx512(), capture_output=True, text=True, timeout=120)
     assert done.stdout.strip() == "False", done.stderr
 
 

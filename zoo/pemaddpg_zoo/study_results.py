@@ -143,7 +143,7 @@ class EvaluatedModel:
     @property
     def eval_dir_name(self) -> str:
         """The run's evaluation folder: ``eval``, ``eval_best`` or ``eval_select_<metric>``."""
-        return {"final": "eval", "best": "eval_best"}.get(self.kind) or f"eval_select_{self.metric}"
+        return {"final": "eval", "best": "eval_best"}.get(self.kind, f"eval_select_{self.metric}")
 
     @property
     def report_subdir(self) -> str:
