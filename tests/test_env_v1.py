@@ -278,15 +278,30 @@ def test_team_term_charges_every_agent_while_the_leader_makes_no_progress():
     assert urban_inspection_v0.parallel_env().weights.team == 0.0  # v0: the term is always 0
 
 
-def _formation_terms(formation_cost: str, distances: np.ndarray) -> np.ndarray:
+def _formation_terms(formation_cost: str, distances: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
     n = distances.size + 1
     _, terms = compute_rewards(
         urban_inspection_v1.REWARD_WEIGHTS, wall_distance=np.full(n, 500.0), obstacle_distance=np.full(n, 500.0),
         target_distance=(1000.0, 1000.0), leader_distances=distances, speed=np.full(n, 10.0), heading=np.zeros(n),
         boundary_margin=50.0, safe_distance=30.0, formation_distance=300.0, v_max=20.0, dt=0.5, success=False,
-        failure=False, formation_cost=formation_cost,
+        failure=False, formation_cost=formation_cost, previous_leader_distances=previous, formation_tolerance=0.1,
     )  # fmt: skip
     return terms[TERM_NAMES.index("formation"), 1:]
+
+
+def test_the_closing_formation_cost_pays_for_closing_in_and_nothing_within_the_tolerance():
+    w = urban_inspection_v1.REWARD_WEIGHTS.formation  # v_max dt = 10 m: the top closing rate per step
+    previous = np.array([320.0, 700.0, 700.0, 700.0, 700.0, 900.0, 500.0, 290.0, 295.0])
+    distances = np.array([325.0, 700.0, 690.0, 695.0, 710.0, 850.0, 330.0, 275.0, 265.0])
+    # within the tolerance; holds a 400 m error; closes at the top rate; at half of it; falls away at the
+    # top rate; closes faster than the top rate (clipped); reaches the tolerance's edge (10 % off); drifts
+    # within the tolerance; drifts out of it
+    expected = -0.5 * w * (1.0 - np.array([1.0, 0.0, 1.0, 0.5, -1.0, 1.0, 1.0, 1.0, -1.0]))
+    np.testing.assert_allclose(_formation_terms("closing", distances, previous), expected)
+    outside = _formation_terms("closing", np.array([340.0]), np.array([340.0]))  # just outside, holding
+    assert outside == pytest.approx([-w / 2])  # the step at the edge: w / 2 (the capped cost's is 0.1 w)
+    with pytest.raises(ValueError, match="previous_leader_distances"):
+        _formation_terms("closing", distances)
 
 
 def test_the_saturating_formation_cost_keeps_a_slope_where_the_capped_one_is_flat():
@@ -316,3 +331,22 @@ def test_formation_cost_is_an_env_setting_and_v1_keeps_the_capped_one():
                                -w * x / (1 + x))  # fmt: skip
     with pytest.raises(ValueError, match="formation_cost must be one of"):
         urban_inspection_v1.parallel_env(formation_cost="soft")
+
+
+def test_the_env_pays_the_closing_cost_on_each_followers_distance_before_and_after_the_step():
+    env = urban_inspection_v1.parallel_env(formation_cost="closing", n_buildings=0, speed_control="speed")
+    env.reset(seed=0)
+    w, v_dt = urban_inspection_v1.REWARD_WEIGHTS.formation, env.limits.v_max * env.config.dt
+    paid = []
+    for step in range(40):  # in the slot, then the leader cruises off while the followers brake
+        before = np.linalg.norm(env._pos[1:] - env._pos[0], axis=1)
+        speed = {"leader": 1.0 if step >= 5 else 0.0, "follower_0": -1.0, "follower_1": 0.0}
+        _, _, _, _, infos = env.step({a: np.array([speed[a], 0.0, 0.0], np.float32) for a in env.agents})
+        after = np.linalg.norm(env._pos[1:] - env._pos[0], axis=1)
+        x, x_before = np.abs(after - 300.0) / 300.0, np.abs(before - 300.0) / 300.0
+        p = np.where(x <= 0.1, 1.0, np.clip((x_before - x) * 300.0 / v_dt, -1.0, 1.0))
+        got = [infos[f]["reward_terms"]["formation"] for f in env.possible_agents[1:]]
+        np.testing.assert_allclose(got, -0.5 * w * (1.0 - p), atol=1e-9)
+        paid.append(got)
+    paid = np.array(paid)
+    assert np.all(paid[:5] == 0.0) and paid[-1, 0] < paid[-1, 1] <= 0.0  # the braking follower pays most

@@ -86,7 +86,9 @@ class EnvConfig:
     :param shaping_gamma: the gamma of the potential-based term; set it to your algorithm's.
     :param formation_cost: the followers' ``formation`` term, with ``x = |d - d_form| / d_form``:
         ``"capped"`` ``-w min(x, 1)`` (task v0 and v1; flat, so without a gradient, beyond ``2 d_form``) or
-        ``"saturating"`` ``-w x / (1 + x)`` (the same bound ``w``, a slope at any distance).
+        ``"saturating"`` ``-w x / (1 + x)`` (the same bound ``w``, a slope at any distance) or ``"closing"``
+        ``-w (1 - p) / 2``, ``p`` 1 within ``formation_tolerance`` and else the follower's closing rate on
+        its error (see :func:`~urban_uav.rewards.compute_rewards`).
     :param limits: :class:`~urban_uav.dynamics.UAVLimits` or a dict of its fields.
     :param reward_weights: :class:`~urban_uav.rewards.RewardWeights` or a dict of its fields.
     :param render_mode: None, ``"rgb_array"`` or ``"human"``.

@@ -14,7 +14,7 @@ __all__ = ["FORMATION_COSTS", "TERM_NAMES", "RewardWeights", "compute_rewards", 
 #: Names of the terms in ``info["reward_terms"]``, in this order; their values sum to the reward.
 TERM_NAMES = ("time", "boundary", "obstacle", "target", "formation", "velocity", "team", "success", "failure")
 #: The shapes of the followers' formation cost (the env's ``formation_cost``; see :func:`compute_rewards`).
-FORMATION_COSTS = ("capped", "saturating")
+FORMATION_COSTS = ("capped", "saturating", "closing")
 
 
 @dataclass(frozen=True)
@@ -26,7 +26,7 @@ class RewardWeights:
     ``target`` (leader only: the progress ``(d_prev - d_now) / (v_max dt)`` in [-1, 1]; not
     potential-based, its sum is a distance cost; the env's ``progress_shaping="potential"`` makes it
     ``gamma phi(s') - phi(s)``, see :func:`compute_rewards`), ``formation`` (followers only:
-    in [-1, 0]; capped or saturating, see :func:`compute_rewards`), ``velocity`` (speed/heading
+    in [-1, 0]; capped, saturating or closing, see :func:`compute_rewards`), ``velocity`` (speed/heading
     agreement, in [-1, 0]) and ``team`` (every agent, 0 in task v0: ``team * (clip(progress / (v_max
     dt), -1, 1) - 1) / 2`` in [-team, 0], a cost every agent pays while the leader does not close in on
     the target at top speed: team/2 per step while it hovers or circles, so flying to the target beats
@@ -118,6 +118,8 @@ def compute_rewards(
     failure: bool,
     shaping_gamma: float | None = None,
     formation_cost: str = "capped",
+    previous_leader_distances: np.ndarray | None = None,
+    formation_tolerance: float = 0.1,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rewards of every agent (row 0 the leader) and their weighted terms.
 
@@ -143,7 +145,16 @@ def compute_rewards(
     :param formation_cost: the followers' ``formation`` term with ``x = |d - d_form| / d_form``: ``"capped"``
         ``-w min(x, 1)`` (task v0 and v1), flat beyond ``x = 1``, where a follower that has fallen behind
         gains nothing by closing in; ``"saturating"`` ``-w x / (1 + x)``, the same bound ``w`` (so the same
-        :meth:`RewardWeights.max_gamma`) and a slope ``w / (1 + x)^2`` at any distance.
+        :meth:`RewardWeights.max_gamma`) and a slope ``w / (1 + x)^2`` at any distance; ``"closing"``
+        ``-w (1 - p) / 2`` with ``p = 1`` within the tolerance (``x <= formation_tolerance``) and else the
+        follower's closing rate on its formation error, ``p = clip((x_prev - x) d_form / (v_max dt), -1, 1)``:
+        the leader's ``team`` cost made the follower's own. A follower pays ``w / 2`` per step for holding any
+        error outside the tolerance, nothing inside it, nothing while closing at top speed and ``w`` while
+        falling away at it: an immediate signal at any distance and a step of ``w / 2`` at the tolerance's
+        edge (the capped cost's there is ``0.1 w``). The same bound ``w``.
+    :param previous_leader_distances: each follower's distance to the leader before the step, shape
+        (N - 1,); needed by ``formation_cost="closing"``.
+    :param formation_tolerance: the relative tolerance on d_form within which ``"closing"`` costs nothing.
     :return: (rewards (N,), weighted terms (len(TERM_NAMES), N), rows in :data:`TERM_NAMES` order).
     """
     n = speed.shape[0]
@@ -164,6 +175,13 @@ def compute_rewards(
         terms[4, 1:] = -w.formation * np.minimum(deviation, 1.0)
     elif formation_cost == "saturating":
         terms[4, 1:] = -w.formation * deviation / (1.0 + deviation)
+    elif formation_cost == "closing":
+        if previous_leader_distances is None:
+            raise ValueError("formation_cost='closing' needs previous_leader_distances")
+        deviation_prev = np.abs(previous_leader_distances - formation_distance) * (1.0 / formation_distance)
+        rate = (deviation_prev - deviation) * (formation_distance / (v_max * dt))
+        closing = np.where(deviation <= formation_tolerance, 1.0, np.minimum(np.maximum(rate, -1.0), 1.0))
+        terms[4, 1:] = -0.5 * w.formation * (1.0 - closing)
     else:
         raise ValueError(f"formation_cost must be one of {FORMATION_COSTS}, got {formation_cost!r}")
     # Leader: against the followers' mean speed and circular-mean heading; follower: against the leader.

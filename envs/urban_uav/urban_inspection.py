@@ -231,6 +231,7 @@ class UrbanInspectionEnv(ParallelEnv):
         )
         self.history.record(self._pos)
         rel, dist = self._pairwise()
+        self._leader_dist = dist[0, 1:]  # each follower's, for formation_cost="closing"
         return self._observe(point_box_distance(self._pos, self._box_min, self._box_max), rel, dist)
 
     def step_arrays(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool, bool, dict]:
@@ -298,8 +299,11 @@ class UrbanInspectionEnv(ParallelEnv):
             failure=failure,
             shaping_gamma=self._shaping_gamma,
             formation_cost=cfg.formation_cost,
+            previous_leader_distances=self._leader_dist,
+            formation_tolerance=cfg.formation_tolerance,
         )
         self._target_dist = d_now
+        self._leader_dist = leader_d
         clipped = np.minimum(np.maximum(action, -1.0), 1.0)
         self._metrics.update(
             bool((np.abs(leader_d - cfg.formation_distance) <= self._formation_tol).all()),

@@ -19,7 +19,10 @@ clipped progress term for potential-based shaping, which leaves the best policy 
 within the acceleration bound by :class:`~urban_uav.dynamics.SpeedHold`) instead of an acceleration, so that a
 constant action is a cruise speed rather than a brake to a standstill.
 ``formation_cost="saturating"`` swaps the followers' capped formation cost (flat once a follower is more than
-``2 d_form`` from the leader) for ``-w x / (1 + x)``, which keeps a slope at any distance.
+``2 d_form`` from the leader) for ``-w x / (1 + x)``, which keeps a slope at any distance;
+``formation_cost="closing"`` for the follower's own version of the team cost: ``w / 2`` per step outside the
+formation tolerance unless it closes in on ``d_form`` (nothing at the top closing rate, ``w`` falling away at it),
+nothing within the tolerance.
 
 ``parallel_env(**kwargs)`` builds the ParallelEnv, ``env(**kwargs)`` its AEC form. A
 ``reward_weights`` dict overrides single fields of :data:`REWARD_WEIGHTS`; a
