@@ -122,6 +122,11 @@ def test_a_policy_only_zip_reproduces_the_full_model(algo, tmp_path, capsys):
     policy, full = runs.load_model_file(path, algo), runs.load_model_file(full_zip, algo)
     obs = np.random.default_rng(0).uniform(-1, 1, (5, *full.observation_space.shape)).astype(np.float32)
     np.testing.assert_array_equal(policy.predict(obs, deterministic=True)[0], full.predict(obs, deterministic=True)[0])
+    played, env_fn, info = runs.load_policy_zip(path)  # the zip names its algo and env: nothing to pass
+    assert info["algo"] == algo and env_fn().unwrapped.config.max_steps == 40
+    np.testing.assert_array_equal(played.predict(obs, deterministic=True)[0], full.predict(obs, deterministic=True)[0])
+    with pytest.raises(ValueError, match="not a policy-only zip"):
+        runs.load_policy_zip(full_zip)
 
     capsys.readouterr()
     exported = evaluate.main(["--model", str(path), "-n", "3"])  # algo, env and env settings from the zip

@@ -36,7 +36,7 @@ import os
 import platform
 import subprocess
 import zipfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -50,7 +50,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from pemaddpg_zoo import snapshots
 from pemaddpg_zoo.episodes import EPISODE_COLUMNS
 from pemaddpg_zoo.hyperparams import REPO_ROOT, literal_repr
-from pemaddpg_zoo.registry import env_name, get_algo
+from pemaddpg_zoo.registry import env_name, get_algo, make_env_fn
 
 #: The run folder's checkpoints (``--checkpoint-freq``), read by ``--resume`` and ``compare.py``.
 CHECKPOINT_DIR = "checkpoints"
@@ -278,6 +278,25 @@ def read_policy_only_info(path: str | Path) -> dict[str, Any] | None:
         if POLICY_ONLY_ENTRY not in archive.namelist():
             return None
         return json.loads(archive.read(POLICY_ONLY_ENTRY))
+
+
+def load_policy_zip(path: str | Path, device: str = "auto") -> tuple[BaseAlgorithm, Callable[[], Any], dict[str, Any]]:
+    """
+    A policy-only zip of ``zoo/export_policy.py`` with everything needed to play it: it records its algo, task
+    and env settings, so nothing has to be named (what ``evaluate.py --model`` and the analysis scripts use).
+
+    :param path: the policy-only ``.zip``
+    :param device: the torch device
+    :return: the model, a factory of the env it was trained on (the zoo's adapter), and the zip's record
+    """
+    info = read_policy_only_info(path)
+    if info is None:
+        raise ValueError(
+            f"{path} is not a policy-only zip of zoo/export_policy.py (it records no algo or env); load a full "
+            "SB3 save with load_model_file(path, algo) and build its env with registry.make_env_fn"
+        )
+    env_fn = make_env_fn(info["env"], info.get("env_kwargs", {}))
+    return load_model_file(path, info["algo"], device=device), env_fn, info
 
 
 def keep_rows_up_to(source: str | Path, target: str | Path, up_to_timesteps: int, columns: Sequence[str]) -> list[dict]:

@@ -10,12 +10,9 @@ import numpy as np
 
 from pemaddpg_zoo import registry, runs
 from pemaddpg_zoo.episodes import play_episodes
-from pemaddpg_zoo.registry import make_env_fn
 
 zip_path = sys.argv[1]
-info = runs.read_policy_only_info(zip_path) or {}
-env_fn = make_env_fn(info["env"], info.get("env_kwargs", {}))
-agent = runs.load_model_file(zip_path, info["algo"])
+agent, env_fn, info = runs.load_policy_zip(zip_path)
 cfg = env_fn().unwrapped.config
 rows = []
 

@@ -40,15 +40,14 @@ def main() -> None:
     parser.add_argument("--delta", type=float, default=0.2, help="the finite-difference step on the action")
     args = parser.parse_args()
     th.set_num_threads(1)
-    info = runs.read_policy_only_info(args.model)
-    if info is not None:
-        algo, env_kwargs = info["algo"], info.get("env_kwargs", {})
+    if runs.read_policy_only_info(args.model) is not None:
+        model, env_fn, _ = runs.load_policy_zip(args.model)
     else:
         if args.algo is None:
             parser.error("a model zip needs --algo (and the run's --env-kwargs)")
-        algo, env_kwargs = args.algo, dict(_parse_kwarg(kv) for kv in args.env_kwargs)
-    model = runs.load_model_file(args.model, algo)
-    env = make_env_fn("urban_inspection_v1", env_kwargs)().unwrapped
+        model = runs.load_model_file(args.model, args.algo)
+        env_fn = make_env_fn("urban_inspection_v1", dict(_parse_kwarg(kv) for kv in args.env_kwargs))
+    env = env_fn().unwrapped
     cfg = env.config
     tol = cfg.formation_tolerance * cfg.formation_distance
     planner = ScriptedPlanner(env)

@@ -20,9 +20,8 @@ if sys.argv[1] == "--planner":
     env_fn = make_env_fn("urban_inspection_v1", {"speed_control": sys.argv[2]})
     agent, spec, label = registry.scripted_planner(env_fn), None, f"planner ({sys.argv[2]})"
 else:
-    info = runs.read_policy_only_info(sys.argv[1]) or {}
-    env_fn = make_env_fn(info["env"], info.get("env_kwargs", {}))
-    agent, spec, label = runs.load_model_file(sys.argv[1], info["algo"]), registry.get_algo(info["algo"]), sys.argv[1]
+    agent, env_fn, info = runs.load_policy_zip(sys.argv[1])
+    spec, label = registry.get_algo(info["algo"]), sys.argv[1]
 env = env_fn()
 dt, d_form, v_max = env.unwrapped.config.dt, env.unwrapped.config.formation_distance, env.unwrapped.limits.v_max
 speeds, errors, behind = [], [], []
