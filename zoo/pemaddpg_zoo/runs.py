@@ -31,12 +31,10 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import os
 import platform
 import subprocess
-import zipfile
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -50,7 +48,15 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from pemaddpg_zoo import snapshots
 from pemaddpg_zoo.episodes import EPISODE_COLUMNS
 from pemaddpg_zoo.hyperparams import REPO_ROOT, literal_repr
-from pemaddpg_zoo.registry import env_name, get_algo, make_env_fn
+
+# Re-exported: the zoo's scripts load model files as runs.load_model_file, runs.load_policy_zip, ...
+from pemaddpg_zoo.model_files import (  # noqa: F401
+    POLICY_ONLY_ENTRY,
+    load_model_file,
+    load_policy_zip,
+    read_policy_only_info,
+)
+from pemaddpg_zoo.registry import env_name
 
 #: The run folder's checkpoints (``--checkpoint-freq``), read by ``--resume`` and ``compare.py``.
 CHECKPOINT_DIR = "checkpoints"
@@ -234,69 +240,6 @@ def load_trained_run(args: argparse.Namespace, device: str = "auto") -> TrainedR
         print(f"Selected {selected.describe()}.", flush=True)
     model = load_model(run_dir, args.algo, args.env, best=args.load_best, device=device, checkpoint=checkpoint)
     return TrainedRun(run_dir, config, run_model_name(args.env, args.load_best, checkpoint), model, selected)
-
-
-#: The entry of a policy-only zip (``zoo/export_policy.py``) that records where it came from.
-POLICY_ONLY_ENTRY = "zoo_policy_only.json"
-
-
-def load_model_file(path: str | Path, algo: str, device: str = "auto") -> BaseAlgorithm:
-    """
-    Load a model ``.zip``: a full SB3 save, or a policy-only zip of ``zoo/export_policy.py`` (SB3's ``load``
-    insists on the optimizers' state, which such a zip leaves out: its networks are loaded as SB3 would,
-    without the optimizers; it can predict, not train on).
-
-    :param path: the ``.zip`` (a pickle: load only files you trust)
-    :param algo: the algorithm that trained it
-    :param device: the torch device
-    :return: the model (no env attached)
-    """
-    from stable_baselines3.common.save_util import load_from_zip_file
-
-    cls = get_algo(algo).cls
-    with zipfile.ZipFile(path) as archive:
-        policy_only = POLICY_ONLY_ENTRY in archive.namelist()
-    if not policy_only:
-        return cls.load(path, device=device)
-    data, params, pytorch_variables = load_from_zip_file(path, device=device)
-    # SB3's load, up to set_parameters, which here loads only the networks the zip has.
-    model = cls(policy=data["policy_class"], env=None, device=device, _init_setup_model=False)
-    model.__dict__.update(data)
-    model._setup_model()
-    model.set_parameters(params, exact_match=False, device=device)
-    for name, value in (pytorch_variables or {}).items():
-        if value is not None:
-            from stable_baselines3.common.utils import recursive_setattr
-
-            recursive_setattr(model, f"{name}.data", value.data)
-    return model
-
-
-def read_policy_only_info(path: str | Path) -> dict[str, Any] | None:
-    """What ``zoo/export_policy.py`` recorded in a policy-only zip (algo, env, env_kwargs, source), else ``None``."""
-    with zipfile.ZipFile(path) as archive:
-        if POLICY_ONLY_ENTRY not in archive.namelist():
-            return None
-        return json.loads(archive.read(POLICY_ONLY_ENTRY))
-
-
-def load_policy_zip(path: str | Path, device: str = "auto") -> tuple[BaseAlgorithm, Callable[[], Any], dict[str, Any]]:
-    """
-    A policy-only zip of ``zoo/export_policy.py`` with everything needed to play it: it records its algo, task
-    and env settings, so nothing has to be named (what ``evaluate.py --model`` and the analysis scripts use).
-
-    :param path: the policy-only ``.zip``
-    :param device: the torch device
-    :return: the model, a factory of the env it was trained on (the zoo's adapter), and the zip's record
-    """
-    info = read_policy_only_info(path)
-    if info is None:
-        raise ValueError(
-            f"{path} is not a policy-only zip of zoo/export_policy.py (it records no algo or env); load a full "
-            "SB3 save with load_model_file(path, algo) and build its env with registry.make_env_fn"
-        )
-    env_fn = make_env_fn(info["env"], info.get("env_kwargs", {}))
-    return load_model_file(path, info["algo"], device=device), env_fn, info
 
 
 def keep_rows_up_to(source: str | Path, target: str | Path, up_to_timesteps: int, columns: Sequence[str]) -> list[dict]:
