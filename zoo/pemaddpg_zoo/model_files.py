@@ -65,7 +65,8 @@ def read_policy_only_info(path: str | Path) -> dict[str, Any] | None:
 def load_policy_zip(path: str | Path, device: str = "auto") -> tuple[BaseAlgorithm, Callable[[], Any], dict[str, Any]]:
     """
     A policy-only zip of ``zoo/export_policy.py`` with everything needed to play it: it records its algo, task
-    and env settings, so nothing has to be named (what ``evaluate.py --model`` and the analysis scripts use).
+    and env settings, so nothing has to be named (the analysis scripts use it; ``evaluate.py --model`` reads the
+    same record and lets its flags override it).
 
     :param path: the policy-only ``.zip``
     :param device: the torch device
