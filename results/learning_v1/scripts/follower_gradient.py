@@ -27,6 +27,7 @@ import numpy as np
 import torch as th
 
 from pemaddpg_zoo import runs
+from pemaddpg_zoo.hyperparams import StoreDict
 from pemaddpg_zoo.registry import make_env_fn
 from urban_uav.planner import ScriptedPlanner
 
@@ -35,7 +36,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("model", help="a policy-only zip, or a model zip with --algo and --env-kwargs")
     parser.add_argument("--algo", default=None, help="for a model zip: pemaddpg or maddpg")
-    parser.add_argument("--env-kwargs", nargs="*", default=[], help="for a model zip: e.g. speed_control:'speed'")
+    parser.add_argument("--env-kwargs", type=str, nargs="+", action=StoreDict, default={},
+                        help="for a model zip, as train.py's: e.g. speed_control:\"'speed'\"")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--delta", type=float, default=0.2, help="the finite-difference step on the action")
     args = parser.parse_args()
@@ -46,7 +48,7 @@ def main() -> None:
         if args.algo is None:
             parser.error("a model zip needs --algo (and the run's --env-kwargs)")
         model = runs.load_model_file(args.model, args.algo)
-        env_fn = make_env_fn("urban_inspection_v1", dict(_parse_kwarg(kv) for kv in args.env_kwargs))
+        env_fn = make_env_fn("urban_inspection_v1", args.env_kwargs)
     env = env_fn().unwrapped
     cfg = env.config
     tol = cfg.formation_tolerance * cfg.formation_distance
@@ -98,11 +100,6 @@ def main() -> None:
               f"on {100 * np.mean(hits):3.0f} % of {len(hits):4d} steps; the planner's on "
               f"{100 * np.mean(check) if check else float('nan'):3.0f} % of {len(check)}; the policy's action "
               f"there: mean {np.mean(taken[key]):+.2f}, {100 * np.mean(np.abs(taken[key]) > 0.95):.0f} % beyond +-0.95")
-
-
-def _parse_kwarg(text: str) -> tuple[str, object]:
-    key, value = text.split(":", 1)
-    return key, eval(value)  # an analysis script's flag, written like train.py's --env-kwargs
 
 
 def _error(env, i: int) -> float:
