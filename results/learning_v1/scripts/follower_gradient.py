@@ -68,7 +68,8 @@ def main() -> None:
             q = model.critic(th.as_tensor(o[None]), a[None])[0]
             grads = [th.autograd.grad(q[i], a, retain_graph=True)[0][i].numpy() for i in range(cfg.n_agents)]
             action = model.policy.unscale_action(scaled.numpy())
-            planned = np.stack([planner.act(obs)[a] for a in env.possible_agents])
+            plan = planner.act(obs)
+            planned = np.stack([plan[a] for a in env.possible_agents])
             for i in range(cfg.n_agents):
                 error_now, far = _error(env, i), None
                 if i > 0:
