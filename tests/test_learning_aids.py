@@ -192,6 +192,26 @@ def test_a_warm_start_from_a_dataset_or_without_the_replay_copy():
         model.warm_start(lambda obs: np.zeros((1, 2, 5)), n_transitions=10)
 
 
+def test_noisy_demonstrations_store_the_executed_actions():
+    probe = TargetActionProbe(n_agents=2, obs_dim=3)
+    vec = make_stacked_vec_env(lambda: probe)
+    recorded = collect_demonstrations(vec, planner_for(probe), 2000, seed=0, noise_std=0.1)
+    stored = recorded.actions[:, 0].reshape(2000, 2)  # (T, n_agents); the probe's actions are [-1, 1] already
+    wanted = np.stack([probe.targets(o)[:, 0] for o in recorded.observations[:, 0]])
+    assert np.std(stored - wanted) == pytest.approx(0.1, rel=0.1)
+    # The env executed the stored (noisy) action: the probe's reward is -(a - t)^2 per agent.
+    np.testing.assert_allclose(recorded.rewards[:, 0], -((stored - wanted) ** 2), atol=1e-5)
+    again = collect_demonstrations(vec, planner_for(probe), 2000, seed=0, noise_std=0.1)
+    np.testing.assert_array_equal(again.actions, recorded.actions)  # seeded: reproducible
+    plain = collect_demonstrations(vec, planner_for(probe), 50, seed=0)
+    planned = [probe.targets(o)[:, 0] for o in plain.observations[:, 0]]
+    np.testing.assert_allclose(plain.actions[:, 0].reshape(50, 2), planned, atol=1e-6)
+    with pytest.raises(ValueError, match="noise_std"):
+        collect_demonstrations(vec, planner_for(probe), 10, noise_std=-0.1)
+    with pytest.raises(ValueError, match="already recorded"):
+        MADDPG(probe, seed=0, **FAST).warm_start(plain, demonstration_noise=0.1)
+
+
 def test_demonstrations_fill_whole_rows_of_a_multi_env_replay_buffer():
     probe = TargetActionProbe(n_agents=2, obs_dim=3)
     recorded = collect_demonstrations(make_stacked_vec_env(lambda: probe), planner_for(probe), 5, seed=0)

@@ -360,7 +360,8 @@ def test_warm_start_from_the_planner_is_recorded_and_fills_the_demonstration_buf
     assert result.model.demonstration_buffer.size() == 120
     assert result.model.replay_buffer.size() == 120 + 60  # copied into the replay buffer too, by default
     config = yaml.safe_load((result.run_dir / "config.yml").read_text())
-    assert config["warm_start"] == {"demonstrator": "planner", "seed": 0, "n_transitions": 120, "bc_steps": 5,
+    assert config["warm_start"] == {"demonstrator": "planner", "seed": 0, "n_transitions": 120,
+                                    "demonstration_noise": 0.0, "bc_steps": 5,
                                     "critic_warmup_steps": 5, "anchor_alpha": 2.5, "anchor_decay_steps": 40,
                                     "copy_to_replay": True, "query_demonstrator": False}  # fmt: skip
     # The training's files hold its own episodes only, not the demonstrator's.

@@ -54,20 +54,32 @@ def collect_demonstrations(
     demonstrator: Demonstrator,
     n_transitions: int,
     seed: int | None = None,
+    noise_std: float = 0.0,
 ) -> MultiAgentReplayBuffer:
     """
     Fly a demonstrator in a stacked VecEnv and keep its joint transitions, as the algorithm's own rollouts
     would store them (normalized actions, per-agent rewards, terminal observations, timeouts not terminal).
 
+    With ``noise_std > 0`` every action the demonstrator picks is perturbed before the env executes it, and
+    the executed action is stored (DART, Laskey et al. 2017): the recorded states then include the
+    demonstrator's recoveries from small errors, which behaviour cloning needs against covariate shift, and
+    the critics see more than one action per state, so their action gradient at the demonstrated action is
+    learned rather than extrapolated.
+
     :param env: a stacked VecEnv (:func:`~sb3_pemaddpg.make_stacked_vec_env`)
     :param demonstrator: the policy to record, in the env's action units
     :param n_transitions: how many joint transitions to keep (rounded up to whole rounds of the env copies)
-    :param seed: seed of the env's first reset (``None``: not reseeded)
+    :param seed: seed of the env's first reset and of the noise (``None``: not reseeded, fresh noise)
+    :param noise_std: std of the Gaussian noise added to the demonstrator's normalized actions (``[-1, 1]``
+        units); the noisy action is clipped to the action space, as SB3 clips its exploration noise
     :return: a buffer holding exactly the recorded transitions
     """
     if n_transitions < 1:
         raise ValueError(f"n_transitions must be >= 1, got {n_transitions}.")
+    if not np.isfinite(noise_std) or noise_std < 0:
+        raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std}.")
     low, high = env.action_space.low, env.action_space.high
+    rng = np.random.default_rng(seed)
     rounds = -(-n_transitions // env.num_envs)
     buffer = MultiAgentReplayBuffer(rounds, env.observation_space, env.action_space, device="cpu", n_envs=env.num_envs)
     if seed is not None:
@@ -75,6 +87,9 @@ def collect_demonstrations(
     obs = env.reset()
     for _ in range(rounds):
         actions = demonstrator_actions(demonstrator, obs, (env.num_envs, *env.action_space.shape))
+        if noise_std > 0:
+            noisy = scale_actions(actions, low, high) + rng.normal(0.0, noise_std, actions.shape)
+            actions = low + (np.clip(noisy, -1.0, 1.0) + 1.0) * 0.5 * (high - low)
         next_obs, rewards, dones, infos = env.step(actions)
         stored_next = next_obs.copy()
         for i, done in enumerate(dones):

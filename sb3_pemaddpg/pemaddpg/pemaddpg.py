@@ -431,6 +431,7 @@ class PEMADDPG(OffPolicyAlgorithm):
         self: SelfPEMADDPG,
         demonstrations: Demonstrator | Mapping[str, np.ndarray] | MultiAgentReplayBuffer,
         n_transitions: int = 10_000,
+        demonstration_noise: float = 0.0,
         bc_steps: int = 5_000,
         bc_learning_rate: float = 1e-3,
         critic_warmup_steps: int = 5_000,
@@ -454,6 +455,9 @@ class PEMADDPG(OffPolicyAlgorithm):
             transitions (see :func:`~sb3_pemaddpg.common.demonstrations.dataset_to_buffer`); or a filled
             :class:`~sb3_pemaddpg.common.buffers.MultiAgentReplayBuffer`
         :param n_transitions: the transitions to record from a demonstrator
+        :param demonstration_noise: std of the Gaussian noise on the demonstrator's normalized actions while
+            recording, the noisy actions executed and stored (DART); ``0``: its own actions. See
+            :func:`~sb3_pemaddpg.common.demonstrations.collect_demonstrations`
         :param bc_steps: behaviour-cloning gradient steps of the actors (mean squared action error)
         :param bc_learning_rate: their learning rate (a separate Adam; the actors' optimizer starts fresh)
         :param critic_warmup_steps: TD steps of the critics on the demonstrations before any actor update
@@ -489,12 +493,20 @@ class PEMADDPG(OffPolicyAlgorithm):
                 "anchor_demonstrator must be callable (obs -> joint actions) or have predict(obs); got "
                 f"{type(anchor_demonstrator)}."
             )
+        recorded = isinstance(demonstrations, (MultiAgentReplayBuffer, Mapping))
+        if demonstration_noise and recorded:
+            raise ValueError(
+                "demonstration_noise perturbs a demonstrator while it is recorded; these demonstrations are "
+                "already recorded: pass demonstration_noise=0, or the demonstrator itself."
+            )
         if isinstance(demonstrations, MultiAgentReplayBuffer):
             buffer = demonstrations
         elif isinstance(demonstrations, Mapping):
             buffer = dataset_to_buffer(demonstrations, self.env)
         else:
-            buffer = collect_demonstrations(self.env, demonstrations, n_transitions, seed=seed)
+            buffer = collect_demonstrations(
+                self.env, demonstrations, n_transitions, seed=seed, noise_std=demonstration_noise
+            )
             self._last_obs = None  # the recording moved the env on: `learn` resets it
         if buffer.observation_space.shape != self.observation_space.shape:
             raise ValueError(

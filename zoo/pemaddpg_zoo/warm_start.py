@@ -26,16 +26,18 @@ def warm_start(model: BaseAlgorithm, demonstrator: Any, args: argparse.Namespace
 
     demo_env = registry.make_vec_env_for(spec, env_fn, n_envs, seed=seed)
     try:
-        demonstrations = collect_demonstrations(demo_env, demonstrator, args.demo_transitions, seed=seed)
+        demonstrations = collect_demonstrations(demo_env, demonstrator, args.demo_transitions, seed=seed,
+                                                noise_std=args.demo_noise)  # fmt: skip
     finally:
         demo_env.close()
-    settings = dict(n_transitions=args.demo_transitions, bc_steps=args.bc_steps,
+    settings = dict(n_transitions=args.demo_transitions, demonstration_noise=args.demo_noise, bc_steps=args.bc_steps,
                     critic_warmup_steps=args.critic_warmup_steps, anchor_alpha=args.anchor_alpha,
                     anchor_decay_steps=args.anchor_decay_steps, copy_to_replay=not args.no_demo_copy,
                     query_demonstrator=args.query_demonstrator)  # fmt: skip
     start = time.perf_counter()
+    recording_only = ("n_transitions", "demonstration_noise", "query_demonstrator")
     model.warm_start(demonstrations, anchor_demonstrator=demonstrator if args.query_demonstrator else None,
-                     **{k: v for k, v in settings.items() if k not in ("n_transitions", "query_demonstrator")})
+                     **{k: v for k, v in settings.items() if k not in recording_only})
     if args.verbose > 0:
         print(f"Warm start from the {args.warm_start} ({args.demo_transitions} transitions) in "
               f"{time.perf_counter() - start:.1f} s")  # fmt: skip
@@ -53,6 +55,8 @@ def check_warm_start(args: argparse.Namespace, spec: registry.AlgoSpec) -> None:
         raise ValueError("--warm-start starts a new training: it cannot go with -i or --resume.")
     if args.demo_transitions < 1:
         raise ValueError(f"--demo-transitions must be >= 1, got {args.demo_transitions}.")
+    if not args.demo_noise >= 0:
+        raise ValueError(f"--demo-noise must be >= 0, got {args.demo_noise}.")
 
 
 def reattach_demonstrator(model: BaseAlgorithm, config: dict[str, Any] | None, env_fn: Callable) -> None:
@@ -75,6 +79,9 @@ def add_warm_start_arguments(parser: argparse.ArgumentParser) -> None:
                              "on the training task), clone the actors from it, warm the critics up, then train "
                              "with an anchor to it (PE-MADDPG and the MADDPG variants)")
     parser.add_argument("--demo-transitions", type=int, default=10_000, help="--warm-start: joint transitions recorded")
+    parser.add_argument("--demo-noise", type=float, default=0.0,
+                        help="--warm-start: std of the Gaussian noise on the demonstrator's normalized actions "
+                             "while recording, the noisy actions executed and stored (DART; default 0: none)")
     parser.add_argument("--bc-steps", type=int, default=5_000, help="--warm-start: behaviour-cloning steps")
     parser.add_argument("--critic-warmup-steps", type=int, default=5_000,
                         help="--warm-start: critic steps on the demonstrations before any actor update")
