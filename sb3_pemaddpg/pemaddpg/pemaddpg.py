@@ -431,7 +431,6 @@ class PEMADDPG(OffPolicyAlgorithm):
         self: SelfPEMADDPG,
         demonstrations: Demonstrator | Mapping[str, np.ndarray] | MultiAgentReplayBuffer,
         n_transitions: int = 10_000,
-        demonstration_noise: float = 0.0,
         bc_steps: int = 5_000,
         bc_learning_rate: float = 1e-3,
         critic_warmup_steps: int = 5_000,
@@ -440,6 +439,7 @@ class PEMADDPG(OffPolicyAlgorithm):
         copy_to_replay: bool = True,
         anchor_demonstrator: Demonstrator | None = None,
         seed: int | None = None,
+        demonstration_noise: float = 0.0,
     ) -> SelfPEMADDPG:
         """
         Start from a demonstrator (beyond the paper; what a robotics user would do): record its joint
@@ -455,9 +455,6 @@ class PEMADDPG(OffPolicyAlgorithm):
             transitions (see :func:`~sb3_pemaddpg.common.demonstrations.dataset_to_buffer`); or a filled
             :class:`~sb3_pemaddpg.common.buffers.MultiAgentReplayBuffer`
         :param n_transitions: the transitions to record from a demonstrator
-        :param demonstration_noise: std of the Gaussian noise on the demonstrator's normalized actions while
-            recording, the noisy actions executed and stored (DART); ``0``: its own actions. See
-            :func:`~sb3_pemaddpg.common.demonstrations.collect_demonstrations`
         :param bc_steps: behaviour-cloning gradient steps of the actors (mean squared action error)
         :param bc_learning_rate: their learning rate (a separate Adam; the actors' optimizer starts fresh)
         :param critic_warmup_steps: TD steps of the critics on the demonstrations before any actor update
@@ -475,6 +472,9 @@ class PEMADDPG(OffPolicyAlgorithm):
             within 5 000 steps). ``None``: recorded demonstrations. It is not saved with the model: after
             ``load``, set ``model.anchor_demonstrator`` again before training
         :param seed: seed of the env's first reset while recording
+        :param demonstration_noise: std of the Gaussian noise on the demonstrator's normalized actions while
+            recording, the noisy actions executed and stored (DART); ``0``: its own actions. See
+            :func:`~sb3_pemaddpg.common.demonstrations.collect_demonstrations`
         :return: the warm-started model
         """
         for name, value in (("bc_steps", bc_steps), ("critic_warmup_steps", critic_warmup_steps)):
