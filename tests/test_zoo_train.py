@@ -355,13 +355,14 @@ def test_resume_refuses_a_finished_run_and_a_folder_without_checkpoints(tmp_path
 def test_warm_start_from_the_planner_is_recorded_and_fills_the_demonstration_buffer(tmp_path):
     warm = ["--warm-start", "planner", "--demo-transitions", "120", "--bc-steps", "5", "--critic-warmup-steps", "5",
             "--anchor-decay-steps", "40", "--eval-freq", "-1"]  # fmt: skip
-    result = train.main(tiny_args("pemaddpg", tmp_path, 60, "--env", "urban_inspection_v1", *warm))
+    noisy_warm = [*warm, "--demo-noise", "0.1"]
+    result = train.main(tiny_args("pemaddpg", tmp_path, 60, "--env", "urban_inspection_v1", *noisy_warm))
     assert result.completed and result.model.num_timesteps == 60  # the demonstrations' steps are not counted
     assert result.model.demonstration_buffer.size() == 120
     assert result.model.replay_buffer.size() == 120 + 60  # copied into the replay buffer too, by default
     config = yaml.safe_load((result.run_dir / "config.yml").read_text())
     assert config["warm_start"] == {"demonstrator": "planner", "seed": 0, "n_transitions": 120,
-                                    "demonstration_noise": 0.0, "bc_steps": 5,
+                                    "demonstration_noise": 0.1, "bc_steps": 5,
                                     "critic_warmup_steps": 5, "anchor_alpha": 2.5, "anchor_decay_steps": 40,
                                     "copy_to_replay": True, "query_demonstrator": False}  # fmt: skip
     # The training's files hold its own episodes only, not the demonstrator's.
@@ -371,6 +372,10 @@ def test_warm_start_from_the_planner_is_recorded_and_fills_the_demonstration_buf
 
     own = train.main(tiny_args("maddpg", tmp_path, 30, "--env", "urban_inspection_v1", *warm, "--no-demo-copy"))
     assert own.model.demonstration_buffer.size() == 120 and own.model.replay_buffer.size() == 30
+    # The same first state (same seed), the planner's action perturbed only in the noisy recording.
+    noisy, plain = result.model.demonstration_buffer, own.model.demonstration_buffer
+    np.testing.assert_array_equal(noisy.observations[0], plain.observations[0])
+    assert 0 < np.abs(noisy.actions[0] - plain.actions[0]).max() < 0.5
 
 
 def test_a_queried_demonstrator_labels_the_anchor_and_is_reattached_on_resume(tmp_path, monkeypatch):
@@ -403,6 +408,7 @@ def test_a_queried_demonstrator_labels_the_anchor_and_is_reattached_on_resume(tm
         ("maddpg", ["--env", "mpe2.simple_spread_v3:parallel_env", "--env-kwargs", "continuous_actions:True"],
          "urban_uav tasks only"),
         ("maddpg", ["-i", "model.zip"], "cannot go with -i"),
+        ("pemaddpg", ["--env", "urban_inspection_v1", "--demo-noise", "-0.1"], "--demo-noise must be >= 0"),
     ],
 )
 def test_warm_start_refuses_what_it_cannot_do(algo, extra, match, tmp_path):
