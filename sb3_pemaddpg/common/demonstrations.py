@@ -23,6 +23,11 @@ def scale_actions(actions: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.
     return np.clip(2.0 * (actions - low) / (high - low) - 1.0, -1.0, 1.0)
 
 
+def unscale_actions(actions: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """Actions in [-1, 1] back in the env's units, as the policy's ``unscale_action``."""
+    return low + (actions + 1.0) * 0.5 * (high - low)
+
+
 def demonstrator_actions(demonstrator: Demonstrator, obs: np.ndarray, expected_shape: tuple[int, ...]) -> np.ndarray:
     """
     A demonstrator's joint actions, checked.
@@ -89,7 +94,7 @@ def collect_demonstrations(
         actions = demonstrator_actions(demonstrator, obs, (env.num_envs, *env.action_space.shape))
         if noise_std > 0:
             noisy = scale_actions(actions, low, high) + rng.normal(0.0, noise_std, actions.shape)
-            actions = low + (np.clip(noisy, -1.0, 1.0) + 1.0) * 0.5 * (high - low)
+            actions = unscale_actions(np.clip(noisy, -1.0, 1.0), low, high)
         next_obs, rewards, dones, infos = env.step(actions)
         stored_next = next_obs.copy()
         for i, done in enumerate(dones):

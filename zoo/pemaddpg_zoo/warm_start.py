@@ -35,9 +35,11 @@ def warm_start(model: BaseAlgorithm, demonstrator: Any, args: argparse.Namespace
                     anchor_decay_steps=args.anchor_decay_steps, copy_to_replay=not args.no_demo_copy,
                     query_demonstrator=args.query_demonstrator)  # fmt: skip
     start = time.perf_counter()
-    recording_only = ("n_transitions", "demonstration_noise", "query_demonstrator")
+    # The recording's settings (used above) and query_demonstrator (passed as the demonstrator) are not
+    # model.warm_start's keywords.
+    not_keywords = ("n_transitions", "demonstration_noise", "query_demonstrator")
     model.warm_start(demonstrations, anchor_demonstrator=demonstrator if args.query_demonstrator else None,
-                     **{k: v for k, v in settings.items() if k not in recording_only})
+                     **{k: v for k, v in settings.items() if k not in not_keywords})
     if args.verbose > 0:
         print(f"Warm start from the {args.warm_start} ({args.demo_transitions} transitions) in "
               f"{time.perf_counter() - start:.1f} s")  # fmt: skip
