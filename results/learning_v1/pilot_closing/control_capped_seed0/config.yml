@@ -72,3 +72,9 @@ resumes:
   git_dirty: false
   command: /root/.pyenv/versions/3.11.7/bin/python zoo/train.py --resume /work/main/logs/study_speed_150k/runs/base/pemaddpg/seed_0/pemaddpg/urban_inspection_v1_1
     --num-threads 1
+- checkpoint: checkpoint_108680
+  num_timesteps: 108680
+  git_commit: 2c3a182c6d7bd27b237539bf28791792883b3c73
+  git_dirty: false
+  command: /root/.pyenv/versions/3.11.7/bin/python zoo/train.py --resume /work/main/logs/study_speed_150k/runs/base/pemaddpg/seed_0/pemaddpg/urban_inspection_v1_1
+    --num-threads 1
