@@ -60,3 +60,10 @@ command: /root/.pyenv/versions/3.11.7/bin/python zoo/train.py --algo pemaddpg --
   urban_inspection_v1 -n 150000 --seed 0 -f /work/main/logs/pilot_closing/seed_0 --num-threads
   1 --env-kwargs speed_control:'speed' formation_cost:'closing' --eval-freq 10000
   --eval-episodes 20 --save-freq 10000
+resumes:
+- checkpoint: checkpoint_103111
+  num_timesteps: 103111
+  git_commit: 2c3a182c6d7bd27b237539bf28791792883b3c73
+  git_dirty: false
+  command: /root/.pyenv/versions/3.11.7/bin/python zoo/train.py --resume /work/main/logs/pilot_closing/seed_0/pemaddpg/urban_inspection_v1_1
+    --num-threads 1
