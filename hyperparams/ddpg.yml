@@ -21,7 +21,7 @@ urban_inspection_v0:
 
 # Task v1: gamma 0.99 as every algorithm of a v1 comparison; buffer 600 000 and warm-up 15 000 agent transitions
 # are MADDPG's v1 200 000 and 5 000 joint steps with the default 3 agents.
-urban_inspection_v1:
+urban_inspection_v1: &urban_inspection_v1
   n_timesteps: 100000
   policy: MlpPolicy
   policy_kwargs: "dict(net_arch=[256, 256])"
@@ -36,6 +36,12 @@ urban_inspection_v1:
   gamma: 0.99
   noise_type: normal
   noise_std: 0.2
+
+# Task v2 (v1 with the speed command and the closing formation cost built in): v1's entry with the
+# from-scratch study's budget of 150 000 steps (results/learning_v1/README.md).
+urban_inspection_v2:
+  <<: *urban_inspection_v1
+  n_timesteps: 150000
 
 default:
   n_timesteps: 100000

@@ -22,7 +22,7 @@ urban_inspection_v0:
 # 20 and 0.1 episodes); and twin critics with delayed actor updates (MATD3: n_critics 2, policy_delay 2,
 # target smoothing 0.2 clipped at 0.5): with one critic neither algorithm completed a mission in 100 000 steps
 # (MCR 1 % and 0 %), with two 61 % and 39 % (results/learning_v1/README.md).
-urban_inspection_v1:
+urban_inspection_v1: &urban_inspection_v1
   n_timesteps: 100000
   policy: MlpPolicy
   policy_kwargs: "dict(net_arch=[256, 256], n_critics=2)"
@@ -41,6 +41,12 @@ urban_inspection_v1:
   policy_delay: 2
   target_policy_noise: 0.2
   target_noise_clip: 0.5
+
+# Task v2 (v1 with the speed command and the closing formation cost built in): v1's entry with the
+# from-scratch study's budget of 150 000 steps (results/learning_v1/README.md).
+urban_inspection_v2:
+  <<: *urban_inspection_v1
+  n_timesteps: 150000
 
 default:
   n_timesteps: 100000

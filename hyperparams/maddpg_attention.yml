@@ -17,7 +17,7 @@ urban_inspection_v0:
 
 # Task v1: as maddpg.yml's v1 entry (gamma 0.99 for every algorithm of a comparison, 200 000-transition buffer,
 # 5 000-step random warm-up, actor pre-activation penalty 1e-3, twin critics with delayed actor updates).
-urban_inspection_v1:
+urban_inspection_v1: &urban_inspection_v1
   n_timesteps: 100000
   policy: AttentionPolicy
   policy_kwargs: "dict(net_arch=[256, 256], n_critics=2)"
@@ -36,6 +36,12 @@ urban_inspection_v1:
   policy_delay: 2
   target_policy_noise: 0.2
   target_noise_clip: 0.5
+
+# Task v2 (v1 with the speed command and the closing formation cost built in): v1's entry with the
+# from-scratch study's budget of 150 000 steps (results/learning_v1/README.md).
+urban_inspection_v2:
+  <<: *urban_inspection_v1
+  n_timesteps: 150000
 
 default:
   n_timesteps: 100000

@@ -20,7 +20,7 @@ urban_inspection_v0:
   normalize_value: true
 
 # Task v1: the same settings (MAPPO already trains with gamma 0.99, as every algorithm of a v1 comparison).
-urban_inspection_v1:
+urban_inspection_v1: &urban_inspection_v1
   n_timesteps: 100000
   policy: MlpPolicy
   policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]))"
@@ -37,6 +37,12 @@ urban_inspection_v1:
   ent_coef: 0.01
   max_grad_norm: 10.0
   normalize_value: true
+
+# Task v2 (v1 with the speed command and the closing formation cost built in): v1's entry with the
+# from-scratch study's budget of 150 000 steps (results/learning_v1/README.md).
+urban_inspection_v2:
+  <<: *urban_inspection_v1
+  n_timesteps: 150000
 
 default:
   n_timesteps: 100000

@@ -3,11 +3,19 @@
 import numpy as np
 import pytest
 
-from urban_uav import EnvConfig, ScriptedPlanner, aggregate_metrics, urban_inspection_v0, urban_inspection_v1
+from urban_uav import (
+    EnvConfig,
+    ScriptedPlanner,
+    aggregate_metrics,
+    urban_inspection_v0,
+    urban_inspection_v1,
+    urban_inspection_v2,
+)
 
 
 @pytest.mark.parametrize("task, settings", [(urban_inspection_v0, {}), (urban_inspection_v1, {}),
-                                            (urban_inspection_v1, {"speed_control": "speed"})])  # fmt: skip
+                                            (urban_inspection_v1, {"speed_control": "speed"}),
+                                            (urban_inspection_v2, {})])  # fmt: skip
 def test_planner_mission_completion_on_seeded_episodes(task, settings):
     # 100 seeded episodes are measured by `python zoo/bench_env.py --planner 100` (v0: 93 %, v1: 91 %); the
     # test plays 12.

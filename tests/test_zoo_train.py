@@ -440,12 +440,14 @@ def test_each_evaluation_plays_one_episode_per_validation_seed(tmp_path):
     assert {"BVR", *study_results.END_COUNT_KEYS} <= set(curve)
 
 
-def test_every_algorithm_trains_task_v1_with_one_gamma():
-    # A comparison on v1 optimizes one objective: the same discount for every algorithm.
-    gammas = {algo: resolve_hyperparams(algo, "urban_inspection_v1")[0]["gamma"] for algo in registry.ALGOS}
+@pytest.mark.parametrize("env_id", ["urban_inspection_v1", "urban_inspection_v2"])
+def test_every_algorithm_trains_tasks_v1_and_v2_with_one_gamma(env_id):
+    # A comparison on v1 (or v2) optimizes one objective: the same discount for every algorithm, from the
+    # task's own entry (not the gamma 0.95 "default").
+    gammas = {algo: resolve_hyperparams(algo, env_id)[0]["gamma"] for algo in registry.ALGOS}
     assert set(gammas.values()) == {0.99}, gammas
-    sources = {resolve_hyperparams(algo, "urban_inspection_v1")[1] for algo in registry.ALGOS}
-    assert all(source.endswith("[urban_inspection_v1]") for source in sources)
+    sources = {resolve_hyperparams(algo, env_id)[1] for algo in registry.ALGOS}
+    assert all(source.endswith(f"[{env_id}]") for source in sources)
 
 
 def test_a_csv_started_with_other_columns_keeps_its_header(tmp_path):

@@ -1,8 +1,9 @@
 """All settings of the urban inspection env in one validated dataclass.
 
-Every field is also a keyword argument of ``urban_inspection_v0.parallel_env`` and
-``urban_inspection_v1.parallel_env``; the defaults are task v0's (v1 changes a few, see
-:data:`urban_uav.urban_inspection_v1.SETTINGS`).
+Every field is also a keyword argument of ``urban_inspection_v0.parallel_env``,
+``urban_inspection_v1.parallel_env`` and ``urban_inspection_v2.parallel_env``; the defaults are task v0's
+(v1 changes a few, see :data:`urban_uav.urban_inspection_v1.SETTINGS`, and v2 two more,
+:data:`urban_uav.urban_inspection_v2.SETTINGS`).
 """
 
 from __future__ import annotations

@@ -59,6 +59,8 @@ class UrbanInspectionV1Env(UrbanInspectionEnv):
     """
 
     metadata = {**UrbanInspectionEnv.metadata, "name": "urban_inspection_v1"}
+    #: The task version's settings (a later version's class overrides them).
+    settings = SETTINGS
 
     def __init__(self, **kwargs) -> None:
         weights = kwargs.pop("reward_weights", None)
@@ -67,7 +69,7 @@ class UrbanInspectionV1Env(UrbanInspectionEnv):
         elif isinstance(weights, dict):
             # coerce names unknown keys; the merge keeps v1's value for every field not given.
             weights = RewardWeights.coerce({**asdict(REWARD_WEIGHTS), **weights})
-        super().__init__(**{**SETTINGS, **kwargs, "reward_weights": weights})
+        super().__init__(**{**self.settings, **kwargs, "reward_weights": weights})
 
 
 def parallel_env(**kwargs) -> UrbanInspectionV1Env:

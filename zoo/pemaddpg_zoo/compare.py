@@ -46,6 +46,7 @@ from pathlib import Path
 
 from pemaddpg_zoo import study_grid
 from pemaddpg_zoo.commandline import EXIT_INTERRUPTED, stop_on_sigterm
+from pemaddpg_zoo.registry import ENVS
 from pemaddpg_zoo.report import write_report
 from pemaddpg_zoo.snapshots import SELECTION_METRICS
 from pemaddpg_zoo.study_results import BASELINE, Budget, EvaluatedModel, RunResult, Study, display_name, load_run
@@ -121,7 +122,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("-n", "--n-timesteps", type=_positive(int), default=30_000, help="env steps per training run")
     parser.add_argument("--n-jobs", type=_positive(int), default=1, help="runs at a time (one torch thread each)")
     parser.add_argument("--output-dir", default="results/compare", help="where runs, tables and figures go")
-    parser.add_argument("--env", default=study_grid.ENV_ID, choices=["urban_inspection_v0", "urban_inspection_v1"],
+    parser.add_argument("--env", default=study_grid.ENV_ID, choices=list(ENVS),
                         help=f"the task of every run (default {study_grid.ENV_ID})")
     parser.add_argument("--warm-start", default="", choices=["", "planner"],
                         help="passed to train.py: warm-start every learned run from the scripted planner (PE-MADDPG "

@@ -63,6 +63,7 @@ ALGOS: dict[str, AlgoSpec] = {
 ENVS: dict[str, str] = {
     "urban_inspection_v0": "urban_uav.urban_inspection_v0:parallel_env",
     "urban_inspection_v1": "urban_uav.urban_inspection_v1:parallel_env",
+    "urban_inspection_v2": "urban_uav.urban_inspection_v2:parallel_env",
 }
 
 
