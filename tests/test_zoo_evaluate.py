@@ -136,6 +136,24 @@ def test_a_policy_only_zip_reproduces_the_full_model(algo, tmp_path, capsys):
         assert exported["aggregate"][metric] == original["aggregate"][metric]
 
 
+def test_a_run_is_flown_on_the_env_it_trained_on(tmp_path, capsys):
+    # A v2 run named by its folder: its snapshots (and the zip exported from it) carry no env in their names.
+    run = train.main(["--algo", "pemaddpg", "--env", "urban_inspection_v2", "-f", str(tmp_path), *TINY,
+                      "--save-freq", "50", "-params", *PARAMS["pemaddpg"]])  # fmt: skip
+    at_50 = ["--run-dir", str(run.run_dir), "--load-checkpoint", "50", "-n", "1"]
+    result = evaluate.main(["--algo", "pemaddpg", *at_50])  # no --env: the run's, not evaluate's default v0
+    assert result["env"] == "urban_inspection_v2"
+    with pytest.raises(ValueError, match="trained on urban_inspection_v2, not --env urban_inspection_v1"):
+        evaluate.main(["--algo", "pemaddpg", "--env", "urban_inspection_v1", *at_50])
+    with pytest.raises(ValueError, match="trained by pemaddpg, not --algo maddpg: pass --algo pemaddpg"):
+        evaluate.main(["--algo", "maddpg", *at_50])
+    path = export_policy.main(["--algo", "pemaddpg", "--run-dir", str(run.run_dir), "-o", str(tmp_path / "p.zip")])
+    assert runs.read_policy_only_info(path)["env"] == "urban_inspection_v2"  # not export's default v1
+    assert evaluate.main(["--model", str(path), "-n", "1"])["env"] == "urban_inspection_v2"
+    with pytest.raises(ValueError, match="p.zip was trained on urban_inspection_v2"):
+        evaluate.main(["--model", str(path), "--env", "urban_inspection_v1", "-n", "1"])
+
+
 def test_paired_with_the_planner_and_end_causes(tmp_path, capsys):
     train.main(["--algo", "pemaddpg", "-f", str(tmp_path), *TINY, "-params", *PARAMS["pemaddpg"]])
     capsys.readouterr()

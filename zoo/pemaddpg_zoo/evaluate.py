@@ -70,7 +70,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
                 "joint file (zoo/export.py without --agent)."
             )
         info = agent.metadata.get("extra") or {}
-        args.algo, args.env = info.get("algo", args.algo), info.get("env", args.env)
+        args.algo = info.get("algo", args.algo)
+        runs.settle_env(args, info.get("env"), args.onnx)
         env_kwargs = {**(info.get("env_kwargs") or {}), **env_kwargs}
         env_fn = make_env_fn(args.env, env_kwargs)
         check_env = env_fn()
@@ -82,7 +83,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     elif args.model:
         info = runs.read_policy_only_info(args.model) or {}
         # A policy-only zip knows its algo, task and settings; the flags name them for a plain SB3 zip.
-        args.algo, args.env = info.get("algo", args.algo), info.get("env", args.env)
+        args.algo = info.get("algo", args.algo)
+        runs.settle_env(args, info.get("env"), args.model)
         env_kwargs = {**info.get("env_kwargs", {}), **env_kwargs}
         env_fn = make_env_fn(args.env, env_kwargs)
         spec = get_algo(args.algo)
@@ -90,7 +92,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         model_file = Path(args.model)
         output_dir = Path(args.output_dir or model_file.with_suffix(""))
     elif args.algo == SCRIPTED:
-        env_fn = make_env_fn(args.env, env_kwargs)
+        env_fn = make_env_fn(runs.settle_env(args, None, "the planner"), env_kwargs)
         agent, spec = registry.scripted_planner(env_fn), None
         output_dir = Path(args.output_dir or Path(args.folder) / SCRIPTED / f"{env_name(args.env)}_eval")
     else:
@@ -153,8 +155,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(registry.ALGOS)} or scripted")
-    parser.add_argument("--env", type=str, default="urban_inspection_v0", help="env id (as trained)")
-    runs.add_run_arguments(parser)
+    runs.add_run_arguments(parser, default_env="urban_inspection_v0")
     parser.add_argument("--model", type=str, default=None,
                         help="a model .zip itself, e.g. a policy-only zip of zoo/export_policy.py (its algo, env and "
                              "env settings are recorded in it); default output dir: the zip's name without .zip")

@@ -41,8 +41,7 @@ def _vec_normalize_file(run_dir: Path | None, env_id: str) -> Path | None:
 def main(argv: list[str] | None = None) -> Path:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", type=str, default="pemaddpg", help="a stacked algorithm: pemaddpg, maddpg*")
-    parser.add_argument("--env", type=str, default="urban_inspection_v1", help="env id (as trained)")
-    runs.add_run_arguments(parser)
+    runs.add_run_arguments(parser, default_env="urban_inspection_v1")
     parser.add_argument(
         "--model",
         type=str,
@@ -56,7 +55,8 @@ def main(argv: list[str] | None = None) -> Path:
     run_dir, env_kwargs, source = None, {}, {}
     if args.model:
         info = runs.read_policy_only_info(args.model) or {}
-        args.algo, args.env = info.get("algo", args.algo), info.get("env", args.env)
+        args.algo = info.get("algo", args.algo)
+        runs.settle_env(args, info.get("env"), args.model)
         env_kwargs = info.get("env_kwargs") or {}
         source = {"model": str(args.model), **{k: info[k] for k in ("run_dir", "label") if k in info}}
     if not issubclass(get_algo(args.algo).cls, PEMADDPG):

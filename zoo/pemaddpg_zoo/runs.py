@@ -185,9 +185,17 @@ def load_model(run_dir: str | Path, algo: str, env_id: str, best: bool = False, 
     return load_model_file(path, algo, device)
 
 
-def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+def add_run_arguments(parser: argparse.ArgumentParser, default_env: str) -> None:
     """How a script names a trained run of ``--algo`` on ``--env``: rl-zoo's ``-f``/``--exp-id``, or ``--run-dir``;
-    ``--load-best``, ``--load-checkpoint`` or ``--select-checkpoint`` (:func:`load_trained_run` reads them)."""
+    ``--load-best``, ``--load-checkpoint`` or ``--select-checkpoint`` (:func:`load_trained_run` reads them).
+
+    :param parser: the script's parser
+    :param default_env: the env id when neither ``--env`` nor the run (or model) names one (:func:`settle_env`)
+    """
+    parser.add_argument("--env", type=str, default=None,
+                        help="env id, as trained (default: the one the run's config.yml or the model zip records; "
+                             f"else {default_env})")
+    parser.set_defaults(default_env=default_env)
     parser.add_argument("-f", "--folder", type=str, default="logs", help="the log folder of train.py")
     parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
     parser.add_argument("--run-dir", type=str, default=None, help="the run folder itself (instead of -f/--exp-id)")
@@ -228,9 +236,16 @@ def load_trained_run(args: argparse.Namespace, device: str = "auto") -> TrainedR
     :param args: the parsed command line
     :param device: the torch device
     """
-    run_dir = Path(args.run_dir) if args.run_dir else find_run_dir(args.folder, args.algo, args.env, args.exp_id)
+    if args.run_dir:
+        run_dir = Path(args.run_dir)
+    else:
+        run_dir = find_run_dir(args.folder, args.algo, args.env or args.default_env, args.exp_id)
     config_path = run_dir / "config.yml"
     config = (yaml.safe_load(config_path.read_text()) if config_path.is_file() else None) or {}
+    settle_env(args, config.get("env"), str(run_dir))
+    if config.get("algo") not in (None, args.algo):
+        trained_by = config["algo"]
+        raise ValueError(f"{run_dir} was trained by {trained_by}, not --algo {args.algo}: pass --algo {trained_by}.")
     checkpoint, selected = args.load_checkpoint, None
     if args.select_checkpoint is not None:
         if args.load_best or checkpoint is not None:
@@ -240,6 +255,26 @@ def load_trained_run(args: argparse.Namespace, device: str = "auto") -> TrainedR
         print(f"Selected {selected.describe()}.", flush=True)
     model = load_model(run_dir, args.algo, args.env, best=args.load_best, device=device, checkpoint=checkpoint)
     return TrainedRun(run_dir, config, run_model_name(args.env, args.load_best, checkpoint), model, selected)
+
+
+def settle_env(args: argparse.Namespace, trained_env: str | None, source: str) -> str:
+    """
+    Set ``args.env`` to the env that ``source`` was trained on when ``--env`` was not given (a v2 run's snapshots
+    would otherwise be flown on the default task without a word), and refuse an ``--env`` that names another.
+
+    :param args: the parsed command line (``env``, ``default_env`` of :func:`add_run_arguments`)
+    :param trained_env: the env id that the run's ``config.yml`` or the model zip records (``None``: unknown)
+    :param source: the run folder or model file, for the error message
+    :return: the env id, also set as ``args.env``
+    """
+    if args.env is None:
+        args.env = trained_env or args.default_env
+    elif trained_env is not None and args.env != trained_env:
+        raise ValueError(
+            f"{source} was trained on {trained_env}, not --env {args.env}: drop --env (the trained one is the default) "
+            f"or pass --env {trained_env}; other task settings go in --env-kwargs."
+        )
+    return args.env
 
 
 def keep_rows_up_to(source: str | Path, target: str | Path, up_to_timesteps: int, columns: Sequence[str]) -> list[dict]:
