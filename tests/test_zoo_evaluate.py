@@ -47,7 +47,7 @@ def test_saved_run(algo, tmp_path, capsys):
 
 def test_scripted_planner_needs_no_run(tmp_path, capsys):
     evaluate.main(["--algo", "scripted", "-f", str(tmp_path), "-n", "2", "--env-kwargs", "max_steps:60"])
-    check_outputs(capsys.readouterr().out, tmp_path / "scripted" / "urban_inspection_v0_eval", 2)
+    check_outputs(capsys.readouterr().out, tmp_path / "scripted" / f"{registry.DEFAULT_ENV}_eval", 2)
 
 
 def test_missing_run_is_a_clear_error(tmp_path):
@@ -107,9 +107,9 @@ def test_select_checkpoint_evaluates_the_snapshot_at_the_best_validation_mcr(tmp
 @pytest.mark.parametrize("algo", ["pemaddpg", "mappo"])
 def test_a_policy_only_zip_reproduces_the_full_model(algo, tmp_path, capsys):
     run = train.main(["--algo", algo, "-f", str(tmp_path), *TINY, "-params", *PARAMS[algo]])
-    path = export_policy.main(["--algo", algo, "--env", "urban_inspection_v0", "-f", str(tmp_path), "-o",
+    path = export_policy.main(["--algo", algo, "-f", str(tmp_path), "-o",
                                str(tmp_path / "policy.zip"), "--label", "best of 3 seeds"])  # fmt: skip
-    full_zip = run.run_dir / "urban_inspection_v0.zip"
+    full_zip = run.run_dir / f"{registry.DEFAULT_ENV}.zip"
     with zipfile.ZipFile(path) as archive:
         names = archive.namelist()
     assert not [name for name in names if "optimizer" in name] and "policy.pth" in names

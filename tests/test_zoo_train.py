@@ -20,6 +20,8 @@ from pemaddpg_zoo.hyperparams import resolve_hyperparams
 from sb3_pemaddpg import MADDPG
 
 REPO = Path(__file__).resolve().parent.parent
+#: The task of train.py without --env (every run below but the named ones).
+DEFAULT_ENV = registry.DEFAULT_ENV
 
 #: Tiny networks and short episodes: a few hundred steps run in seconds.
 ENV_KWARGS = ["--env-kwargs", "max_steps:50"]
@@ -44,11 +46,11 @@ def read_csv(path):
 @pytest.mark.parametrize("algo", sorted(registry.ALGOS))
 def test_each_algo_writes_the_run_folder(algo, tmp_path, capsys):
     result = train.main(tiny_args(algo, tmp_path, 200, "--save-freq", "100"))
-    run_dir = tmp_path / algo / "urban_inspection_v0_1"
+    run_dir = tmp_path / algo / f"{DEFAULT_ENV}_1"
     assert result.completed and result.run_dir == run_dir
     # Snapshots are named in environment steps, as the evaluations (SB3 counts agent transitions for ddpg, mappo).
     assert snapshots.snapshot_steps(run_dir) == [100, 200]
-    for name in ("urban_inspection_v0.zip", "best_model.zip", "config.yml", "evaluations.npz", "eval_metrics.csv",
+    for name in (f"{DEFAULT_ENV}.zip", "best_model.zip", "config.yml", "evaluations.npz", "eval_metrics.csv",
                  "episodes.csv", "training_complete.json"):  # fmt: skip
         assert (run_dir / name).is_file(), name
     assert list(run_dir.glob("*.monitor.csv"))
@@ -77,8 +79,8 @@ def test_each_algo_writes_the_run_folder(algo, tmp_path, capsys):
 def test_resume_continues_the_step_counter_and_the_episodes(tmp_path):
     first = train.main(tiny_args("maddpg", tmp_path, 150, "--save-replay-buffer"))
     assert (first.run_dir / "replay_buffer.pkl").is_file()
-    resumed = train.main(tiny_args("maddpg", tmp_path, 100, "-i", str(first.run_dir / "urban_inspection_v0.zip")))
-    assert resumed.run_dir.name == "urban_inspection_v0_2"
+    resumed = train.main(tiny_args("maddpg", tmp_path, 100, "-i", str(first.run_dir / f"{DEFAULT_ENV}.zip")))
+    assert resumed.run_dir.name == f"{DEFAULT_ENV}_2"
     assert resumed.model.num_timesteps == 250
     assert json.loads((resumed.run_dir / "training_complete.json").read_text())["num_timesteps"] == 250
     # The replay buffer was loaded: it holds the steps of both runs.
@@ -99,12 +101,12 @@ def test_ctrl_c_saves_the_model_without_training_complete(tmp_path, monkeypatch)
     monkeypatch.setattr(callbacks.EpisodeLogCallback, "_on_step", interrupt)
     result = train.main(tiny_args("pemaddpg", tmp_path, 200, "--save-replay-buffer"))
     assert not result.completed
-    for name in ("urban_inspection_v0.zip", "replay_buffer.pkl", "config.yml"):
+    for name in (f"{DEFAULT_ENV}.zip", "replay_buffer.pkl", "config.yml"):
         assert (result.run_dir / name).is_file()
     assert not (result.run_dir / "training_complete.json").exists()
     monkeypatch.undo()
     resumed = train.main(tiny_args("pemaddpg", tmp_path, 40, "--eval-freq", "-1", "-i",
-                                   str(result.run_dir / "urban_inspection_v0.zip")))  # fmt: skip
+                                   str(result.run_dir / f"{DEFAULT_ENV}.zip")))  # fmt: skip
     assert resumed.completed and resumed.model.num_timesteps == 60 + 40
 
 
@@ -134,7 +136,7 @@ def test_a_real_sigint_saves_the_model_and_exits_130(vec_env, target, tmp_path, 
         process = subprocess.Popen([sys.executable, str(REPO / "zoo" / "train.py"), *argv], cwd=tmp_path, stdout=out,
                                    stderr=subprocess.STDOUT, start_new_session=True,
                                    preexec_fn=default_sigint)  # fmt: skip
-    episodes = tmp_path / "maddpg" / "urban_inspection_v0_1" / "episodes.csv"
+    episodes = tmp_path / "maddpg" / f"{DEFAULT_ENV}_1" / "episodes.csv"
 
     def logged() -> int:
         return len(read_csv(episodes)) if episodes.is_file() else 0
@@ -156,7 +158,7 @@ def test_a_real_sigint_saves_the_model_and_exits_130(vec_env, target, tmp_path, 
         assert "Interrupted: saving the model" in output
         assert "Traceback" not in output and "Error" not in output, output
         assert not (episodes.parent / "training_complete.json").exists()
-        assert MADDPG.load(episodes.parent / "urban_inspection_v0.zip").num_timesteps >= 50
+        assert MADDPG.load(episodes.parent / f"{DEFAULT_ENV}.zip").num_timesteps >= 50
         # No env worker outlives the run (the group holds the workers and the multiprocessing helpers).
         wait_until(lambda: not _group(process.pid), None, "the end of every process of the run")
     finally:
@@ -182,7 +184,7 @@ def test_hyperparams_resolution_uses_the_paper_settings():
 def _write_yaml(tmp_path, **entry) -> str:
 
     path = tmp_path / "bad.yml"
-    path.write_text(yaml.safe_dump({"urban_inspection_v0": {"n_timesteps": 100, "policy": "MlpPolicy", **entry}}))
+    path.write_text(yaml.safe_dump({DEFAULT_ENV: {"n_timesteps": 100, "policy": "MlpPolicy", **entry}}))
     return str(path)
 
 
@@ -242,7 +244,7 @@ def test_resume_reads_the_config_as_data_never_as_code(tmp_path):
     config = yaml.safe_load(config_path.read_text())
     # Classes are kept by name in a string that resume reads back as a literal.
     assert config["hyperparams"]["policy_kwargs"] == "dict(net_arch=[8], activation_fn=nn.Tanh)"
-    model_zip = str(first.run_dir / "urban_inspection_v0.zip")
+    model_zip = str(first.run_dir / f"{DEFAULT_ENV}.zip")
     resumed = train.main([*common, "-n", "20", "-i", model_zip])
     assert resumed.model.policy_kwargs["activation_fn"] is th.nn.Tanh
 
@@ -301,7 +303,7 @@ def test_a_run_stopped_by_ctrl_c_resumes_in_its_folder_to_the_full_budget(tmp_pa
     assert resumed.completed and resumed.run_dir == stopped.run_dir
     assert resumed.model.num_timesteps == 300
     assert json.loads((resumed.run_dir / "training_complete.json").read_text())["num_timesteps"] == 300
-    assert not (tmp_path / "maddpg" / "urban_inspection_v0_2").exists()
+    assert not (tmp_path / "maddpg" / f"{DEFAULT_ENV}_2").exists()
     episodes = read_csv(resumed.run_dir / "episodes.csv")
     assert episodes[: len(before)] == before and len(episodes) > len(before)
     assert [int(row["episode"]) for row in episodes] == list(range(len(episodes)))
@@ -319,12 +321,13 @@ def test_a_run_stopped_by_ctrl_c_resumes_in_its_folder_to_the_full_budget(tmp_pa
 
 
 def test_a_crashed_run_resumes_from_its_last_checkpoint_dropping_the_later_logs(tmp_path, monkeypatch):
-    _stop_at(monkeypatch, 150, RuntimeError)  # no Ctrl-C handler: only the periodic checkpoint survives
+    _stop_at(monkeypatch, 170, RuntimeError)  # no Ctrl-C handler: only the periodic checkpoint survives
     with pytest.raises(RuntimeError):
         train.main(tiny_args("pemaddpg", tmp_path, 200, "--checkpoint-freq", "100"))
-    run_dir = tmp_path / "pemaddpg" / "urban_inspection_v0_1"
+    run_dir = tmp_path / "pemaddpg" / f"{DEFAULT_ENV}_1"
+    assert max(int(row["timesteps"]) for row in read_csv(run_dir / "episodes.csv")) > 100  # logged after it
     assert sorted(p.name for p in (run_dir / runs.CHECKPOINT_DIR).iterdir()) == ["checkpoint_100"]
-    assert not (run_dir / "urban_inspection_v0.zip").exists()
+    assert not (run_dir / f"{DEFAULT_ENV}.zip").exists()
     monkeypatch.undo()
 
     resumed = train.main(["--resume", str(run_dir / runs.CHECKPOINT_DIR / "checkpoint_100"), "--verbose", "0",
@@ -334,9 +337,10 @@ def test_a_crashed_run_resumes_from_its_last_checkpoint_dropping_the_later_logs(
     assert [p.name for p in run_dir.glob("rl_model_*")] == ["rl_model_200_steps.zip"]
     assert yaml.safe_load((run_dir / "config.yml").read_text())["save_freq"] == 100
     episodes = read_csv(run_dir / "episodes.csv")
-    # The episodes logged between the checkpoint and the crash are dropped: the resumed run replays those steps.
+    # The episodes logged between the checkpoint and the crash are dropped: the resumed run replays those steps
+    # (and logs them once, in order, numbered on from the checkpoint's episode count).
     steps = [int(row["timesteps"]) for row in episodes]
-    assert steps == sorted(steps) and steps[-1] <= 200 and 150 not in steps
+    assert steps == sorted(set(steps)) and steps[-1] <= 200
     assert [int(row["episode"]) for row in episodes] == list(range(len(episodes)))
     assert np.load(run_dir / "evaluations.npz")["timesteps"].tolist() == [100, 200]
 
@@ -430,7 +434,7 @@ def test_each_evaluation_plays_one_episode_per_validation_seed(tmp_path):
     # No learning (learning_starts above the budget): every evaluation is of the same policy.
     result = train.main(tiny_args("maddpg", tmp_path, 100, "--eval-freq", "50", "--eval-episodes", "3",
                                   "-params", *OFF_POLICY, "learning_starts:1000"))  # fmt: skip
-    env_fn = registry.make_env_fn("urban_inspection_v0", {"max_steps": 50})
+    env_fn = registry.make_env_fn(DEFAULT_ENV, {"max_steps": 50})
     records = play_episodes(result.model, env_fn, runs.validation_seeds(3))
     evaluations = np.load(result.run_dir / "evaluations.npz")
     np.testing.assert_allclose(evaluations["results"][-1], [r["team_reward"] for r in records], rtol=1e-5)

@@ -155,7 +155,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(registry.ALGOS)} or scripted")
-    runs.add_run_arguments(parser, default_env="urban_inspection_v0")
+    runs.add_run_arguments(parser, default_env=registry.DEFAULT_ENV)
     parser.add_argument("--model", type=str, default=None,
                         help="a model .zip itself, e.g. a policy-only zip of zoo/export_policy.py (its algo, env and "
                              "env settings are recorded in it); default output dir: the zip's name without .zip")

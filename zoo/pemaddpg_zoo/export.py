@@ -22,7 +22,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from pemaddpg_zoo import runs
+from pemaddpg_zoo import registry, runs
 from pemaddpg_zoo.registry import env_name, get_algo
 from sb3_pemaddpg import PEMADDPG, export_onnx
 
@@ -41,7 +41,7 @@ def _vec_normalize_file(run_dir: Path | None, env_id: str) -> Path | None:
 def main(argv: list[str] | None = None) -> Path:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", type=str, default="pemaddpg", help="a stacked algorithm: pemaddpg, maddpg*")
-    runs.add_run_arguments(parser, default_env="urban_inspection_v1")
+    runs.add_run_arguments(parser, default_env=registry.DEFAULT_ENV)
     parser.add_argument(
         "--model",
         type=str,

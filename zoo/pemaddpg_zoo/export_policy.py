@@ -57,7 +57,7 @@ def export_policy(model: Any, path: str | Path, info: dict[str, Any]) -> Path:
 def main(argv: list[str] | None = None) -> Path:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(registry.ALGOS)}")
-    runs.add_run_arguments(parser, default_env="urban_inspection_v1")
+    runs.add_run_arguments(parser, default_env=registry.DEFAULT_ENV)
     parser.add_argument("-o", "--output", type=str, required=True, help="the policy-only zip to write")
     parser.add_argument("--label", type=str, default="", help="recorded in the zip, e.g. 'best of 3 seeds'")
     args = parser.parse_args(argv)

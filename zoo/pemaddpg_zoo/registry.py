@@ -65,6 +65,9 @@ ENVS: dict[str, str] = {
     "urban_inspection_v1": "urban_uav.urban_inspection_v1:parallel_env",
     "urban_inspection_v2": "urban_uav.urban_inspection_v2:parallel_env",
 }
+#: The task of ``train.py``, ``evaluate.py`` and the exports without ``--env``: the version PE-MADDPG learns
+#: (``compare.py`` and ``sensitivity.py`` keep v0, the task of their committed studies).
+DEFAULT_ENV = "urban_inspection_v2"
 
 
 def scripted_planner(env_fn: Callable[[], ParallelEnv]) -> Any:

@@ -5,7 +5,7 @@ resumable checkpoints with the replay buffer, warm starts and the metrics files.
 
 Quick start (a few minutes on 2 cores)::
 
-    python zoo/train.py --algo pemaddpg --env urban_inspection_v0 -n 5000
+    python zoo/train.py --algo pemaddpg --env urban_inspection_v2 -n 4000 -params learning_starts:1000
 
 Hyperparameters come from ``hyperparams/<algo>.yml`` (the env id's entry, else ``default``), then
 ``-params key:value`` overrides; ``--env-kwargs`` is merged key by key over the YAML's ``env_kwargs``.
@@ -315,8 +315,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """The command line, rl-zoo's flag names and meanings."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(registry.ALGOS)}")
-    parser.add_argument("--env", type=str, default="urban_inspection_v0",
-                        help=f"one of {sorted(registry.ENVS)} or module:factory of a PettingZoo parallel env")
+    parser.add_argument("--env", type=str, default=registry.DEFAULT_ENV,
+                        help=f"one of {sorted(registry.ENVS)} or module:factory of a PettingZoo parallel env "
+                             f"(default {registry.DEFAULT_ENV})")
     parser.add_argument("-tb", "--tensorboard-log", nargs="?", const="", default=None,
                         help="TensorBoard events: in the run folder (no value) or under FOLDER/<env>/")
     parser.add_argument("-i", "--trained-agent", type=str, default="",
