@@ -1,14 +1,17 @@
 """zoo/evaluate.py: the paper's table for a saved run and for the scripted planner."""
 
 import csv
+import io
 import json
+import re
 import zipfile
 
 import numpy as np
 import pytest
+import torch as th
 from stable_baselines3.common.save_util import load_from_zip_file
 
-from pemaddpg_zoo import episodes, evaluate, export_policy, registry, runs, snapshots, train
+from pemaddpg_zoo import episodes, evaluate, export_policy, model_files, registry, runs, snapshots, train
 from pemaddpg_zoo.study_results import paired_differences
 
 TINY = ["-n", "100", "--seed", "0", "--verbose", "0", "--eval-freq", "-1", "--eval-episodes", "1",
@@ -114,8 +117,8 @@ def test_a_policy_only_zip_reproduces_the_full_model(algo, tmp_path, capsys):
         names = archive.namelist()
     assert not [name for name in names if "optimizer" in name] and "policy.pth" in names
     assert path.stat().st_size < full_zip.stat().st_size
-    # SB3's own load expects the optimizers' state; the zoo's loader does without it.
-    with pytest.raises(KeyError, match="optimizer"):
+    # SB3's own load expects every network and the optimizers' state; the zoo's loader does without them.
+    with pytest.raises((KeyError, RuntimeError), match="optimizer|Missing key"):
         registry.get_algo(algo).cls.load(path)
     assert load_from_zip_file(path)[1].keys() == {"policy"} | {k for k in load_from_zip_file(full_zip)[1]
                                                                if "optimizer" not in k}  # fmt: skip
@@ -127,6 +130,26 @@ def test_a_policy_only_zip_reproduces_the_full_model(algo, tmp_path, capsys):
     np.testing.assert_array_equal(played.predict(obs, deterministic=True)[0], full.predict(obs, deterministic=True)[0])
     with pytest.raises(ValueError, match="not a policy-only zip"):
         runs.load_policy_zip(full_zip)
+    # Without the target networks (training reads them alone); loading copies the online networks into them.
+    weights = load_from_zip_file(path)[1]["policy"]
+    targets = model_files.target_network_names(full.policy.state_dict())
+    assert bool(targets) == (algo == "pemaddpg") and not model_files.target_network_names(weights)  # MAPPO: none
+    for name in targets:
+        target, online = getattr(policy.policy, name).state_dict(), getattr(policy.policy, name[: -len("_target")])
+        assert all(th.equal(value, online.state_dict()[key]) for key, value in target.items())
+    # A zip that lacks any other weight is refused, not loaded with that weight left at its random initialisation.
+    lost_key = sorted(weights)[0]
+    damaged = tmp_path / "damaged.zip"
+    with zipfile.ZipFile(path) as source, zipfile.ZipFile(damaged, "w") as target:
+        for item in source.infolist():
+            if item.filename == "policy.pth":
+                buffer = io.BytesIO()
+                th.save({key: value for key, value in weights.items() if key != lost_key}, buffer)
+                target.writestr(item, buffer.getvalue())
+            else:
+                target.writestr(item, source.read(item.filename))
+    with pytest.raises(ValueError, match=rf"lacks the policy weights \['{re.escape(lost_key)}'\]"):
+        runs.load_model_file(damaged, algo)
 
     capsys.readouterr()
     exported = evaluate.main(["--model", str(path), "-n", "3"])  # algo, env and env settings from the zip

@@ -8,21 +8,27 @@ Usage::
     python zoo/export_policy.py --algo pemaddpg --env urban_inspection_v1 -f logs --exp-id 1 -o results/pemaddpg.zip
     python zoo/evaluate.py --model results/pemaddpg.zip -n 100          # algo, env and env settings from the zip
 
-The zip is SB3's format (``model.save``) less the optimizers' ``.pth`` entries, plus ``zoo_policy_only.json``
-(algo, env, env kwargs, the run it came from). SB3's ``load`` refuses it (it expects the optimizers' state);
-``runs.load_model_file`` (used by ``evaluate.py``) loads it: same actions as the full model, no training.
+The zip is SB3's format (``model.save``) less the optimizers' ``.pth`` entries and the target networks' weights
+(``*_target``, read only by training; loading copies the online networks into them), plus ``zoo_policy_only.json``
+(algo, env, env kwargs, the run it came from). SB3's ``load`` refuses it (it expects every network and the
+optimizers' state); ``runs.load_model_file`` (used by ``evaluate.py``) loads it: same actions as the full model, no
+training.
 Like every model zip it is a pickle: load only files you trust.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import zipfile
 from pathlib import Path
 from typing import Any
 
+import torch as th
+
 from pemaddpg_zoo import registry, runs, snapshots
+from pemaddpg_zoo.model_files import target_network_names
 from pemaddpg_zoo.registry import get_algo
 from pemaddpg_zoo.runs import POLICY_ONLY_ENTRY
 
@@ -43,12 +49,20 @@ def export_policy(model: Any, path: str | Path, info: dict[str, Any]) -> Path:
     model.save(full)  # SB3 writes ``full`` exactly (it has a suffix)
     state_dicts, _ = model._get_torch_save_params()
     dropped = {f"{name}.pth" for name in state_dicts if "optimizer" in name}
+    policy_weights = model.policy.state_dict()
+    targets = target_network_names(policy_weights)
+    online_weights = {key: value for key, value in policy_weights.items() if key.split(".", 1)[0] not in targets}
     try:
         with zipfile.ZipFile(full) as source, zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as target:
             for item in source.infolist():
-                if item.filename not in dropped:
+                if item.filename == "policy.pth":
+                    buffer = io.BytesIO()
+                    th.save(online_weights, buffer)
+                    target.writestr(item, buffer.getvalue())
+                elif item.filename not in dropped:
                     target.writestr(item, source.read(item.filename))
-            target.writestr(POLICY_ONLY_ENTRY, json.dumps({**info, "dropped": sorted(dropped)}, indent=2))
+            record = {**info, "dropped": sorted(dropped), "dropped_networks": sorted(targets)}
+            target.writestr(POLICY_ONLY_ENTRY, json.dumps(record, indent=2))
     finally:
         full.unlink(missing_ok=True)
     return path

@@ -20,13 +20,35 @@ __all__ = ["POLICY_ONLY_ENTRY", "load_model_file", "load_policy_zip", "read_poli
 
 #: The entry of a policy-only zip (``zoo/export_policy.py``) that records where it came from.
 POLICY_ONLY_ENTRY = "zoo_policy_only.json"
+#: Networks named ``<name>_target`` are the slow copies that only training reads: a policy-only zip leaves them
+#: out and loading rebuilds each from its online network ``<name>``.
+TARGET_SUFFIX = "_target"
+
+
+def target_network_names(state_dict_keys: Any) -> set[str]:
+    """The target networks (``actor_target``, ``critic_twin_target``, ...) among a policy's state-dict keys."""
+    return {key.split(".", 1)[0] for key in state_dict_keys if key.split(".", 1)[0].endswith(TARGET_SUFFIX)}
+
+
+def _restore_dropped_targets(policy: Any, loaded_keys: Any, path: str | Path) -> None:
+    """Copy each online network into its target where the zip had no target; any other missing weight is an
+    error (``set_parameters(exact_match=False)`` would leave it at its random initialisation without a word)."""
+    missing = set(policy.state_dict()) - set(loaded_keys)
+    dropped = target_network_names(missing)
+    unexplained = sorted(key for key in missing if key.split(".", 1)[0] not in dropped)
+    if unexplained:
+        raise ValueError(f"{path} lacks the policy weights {unexplained[:5]} (of {len(unexplained)}): not a zip of "
+                         "this algorithm's policy, or a damaged one; export it again with zoo/export_policy.py.")
+    for name in sorted(dropped):
+        getattr(policy, name).load_state_dict(getattr(policy, name[: -len(TARGET_SUFFIX)]).state_dict())
 
 
 def load_model_file(path: str | Path, algo: str, device: str = "auto") -> BaseAlgorithm:
     """
     Load a model ``.zip``: a full SB3 save, or a policy-only zip of ``zoo/export_policy.py`` (SB3's ``load``
     insists on the optimizers' state, which such a zip leaves out: its networks are loaded as SB3 would,
-    without the optimizers; it can predict, not train on).
+    without the optimizers, and its target networks are copies of the online ones; it can predict, and training
+    on it starts the optimizers and targets afresh).
 
     :param path: the ``.zip`` (a pickle: load only files you trust)
     :param algo: the algorithm that trained it
@@ -46,6 +68,7 @@ def load_model_file(path: str | Path, algo: str, device: str = "auto") -> BaseAl
     model.__dict__.update(data)
     model._setup_model()
     model.set_parameters(params, exact_match=False, device=device)
+    _restore_dropped_targets(model.policy, params["policy"], path)
     for name, value in (pytorch_variables or {}).items():
         if value is not None:
             from stable_baselines3.common.utils import recursive_setattr
