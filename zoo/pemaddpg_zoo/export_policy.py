@@ -28,7 +28,7 @@ from typing import Any
 import torch as th
 
 from pemaddpg_zoo import registry, runs, snapshots
-from pemaddpg_zoo.model_files import target_network_names
+from pemaddpg_zoo.model_files import network_name, target_network_names
 from pemaddpg_zoo.registry import get_algo
 from pemaddpg_zoo.runs import POLICY_ONLY_ENTRY
 
@@ -51,7 +51,7 @@ def export_policy(model: Any, path: str | Path, info: dict[str, Any]) -> Path:
     dropped = {f"{name}.pth" for name in state_dicts if "optimizer" in name}
     policy_weights = model.policy.state_dict()
     targets = target_network_names(policy_weights)
-    online_weights = {key: value for key, value in policy_weights.items() if key.split(".", 1)[0] not in targets}
+    online_weights = {key: value for key, value in policy_weights.items() if network_name(key) not in targets}
     try:
         with zipfile.ZipFile(full) as source, zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as target:
             for item in source.infolist():

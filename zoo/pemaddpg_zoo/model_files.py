@@ -25,9 +25,15 @@ POLICY_ONLY_ENTRY = "zoo_policy_only.json"
 TARGET_SUFFIX = "_target"
 
 
+def network_name(state_dict_key: str) -> str:
+    """The policy's network that a state-dict key belongs to (``critic_twin_target.heads.0.bias`` ->
+    ``critic_twin_target``)."""
+    return state_dict_key.split(".", 1)[0]
+
+
 def target_network_names(state_dict_keys: Any) -> set[str]:
     """The target networks (``actor_target``, ``critic_twin_target``, ...) among a policy's state-dict keys."""
-    return {key.split(".", 1)[0] for key in state_dict_keys if key.split(".", 1)[0].endswith(TARGET_SUFFIX)}
+    return {network_name(key) for key in state_dict_keys if network_name(key).endswith(TARGET_SUFFIX)}
 
 
 def _restore_dropped_targets(policy: Any, loaded_keys: Any, path: str | Path) -> None:
@@ -35,7 +41,7 @@ def _restore_dropped_targets(policy: Any, loaded_keys: Any, path: str | Path) ->
     error (``set_parameters(exact_match=False)`` would leave it at its random initialisation without a word)."""
     missing = set(policy.state_dict()) - set(loaded_keys)
     dropped = target_network_names(missing)
-    unexplained = sorted(key for key in missing if key.split(".", 1)[0] not in dropped)
+    unexplained = sorted(key for key in missing if network_name(key) not in dropped)
     if unexplained:
         raise ValueError(f"{path} lacks the policy weights {unexplained[:5]} (of {len(unexplained)}): not a zip of "
                          "this algorithm's policy, or a damaged one; export it again with zoo/export_policy.py.")
