@@ -6,7 +6,7 @@ from pettingzoo.utils.env import ParallelEnv
 
 
 def simple_spread(max_cycles: int = 25) -> ParallelEnv:
-    """mpe2's ``simple_spread_v3`` with continuous actions (in ``[0, 1]``) and 3 agents."""
-    from mpe2 import simple_spread_v3
+    """mpe2's ``simple_spread_v4`` with continuous actions (in ``[0, 1]``) and 3 agents."""
+    from mpe2 import simple_spread_v4
 
-    return simple_spread_v3.parallel_env(continuous_actions=True, N=3, max_cycles=max_cycles)
+    return simple_spread_v4.parallel_env(continuous_actions=True, N=3, max_cycles=max_cycles)

@@ -69,9 +69,9 @@ def urban_attention(tmp_path_factory):
 @pytest.fixture(scope="module")
 def mpe2_mlp(tmp_path_factory):
     """MADDPG (MLP critic) on mpe2's simple_spread, whose continuous actions lie in [0, 1]."""
-    from mpe2 import simple_spread_v3
+    from mpe2 import simple_spread_v4
 
-    model = MADDPG(simple_spread_v3.parallel_env(N=3, continuous_actions=True, max_cycles=25), **TINY)
+    model = MADDPG(simple_spread_v4.parallel_env(N=3, continuous_actions=True, max_cycles=25), **TINY)
     spread_actors(model)
     folder = tmp_path_factory.mktemp("mpe2")
     return model, export_onnx(model, folder / "joint.onnx"), export_onnx(model, folder / "agent_2.onnx", "agent_2")

@@ -88,9 +88,9 @@ def test_timeouts_are_not_treated_as_terminal():
 
 
 def test_third_party_mpe2_env_trains_with_rescaled_actions():
-    from mpe2 import simple_spread_v3
+    from mpe2 import simple_spread_v4
 
-    env = simple_spread_v3.parallel_env(N=3, continuous_actions=True, max_cycles=25)
+    env = simple_spread_v4.parallel_env(N=3, continuous_actions=True, max_cycles=25)
     model = PEMADDPG(env, seed=0, **{**FAST, "learning_starts": 200})
     model.learn(2000)
     assert model.num_timesteps == 2000 and model._n_updates > 1500

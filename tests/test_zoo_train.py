@@ -177,7 +177,7 @@ def test_hyperparams_resolution_uses_the_paper_settings():
                                                env_kwargs={"n_followers": 3})  # fmt: skip
     assert hyperparams["env_kwargs"] == {"max_steps": 1000, "n_followers": 3}
     for algo in registry.ALGOS:  # every YAML entry is valid for its algo
-        for env_id in ("urban_inspection_v0", "mpe2.simple_spread_v3:parallel_env"):
+        for env_id in ("urban_inspection_v0", "mpe2.simple_spread_v4:parallel_env"):
             resolve_hyperparams(algo, env_id)
 
 
@@ -225,7 +225,7 @@ def test_bad_input_fails_early_naming_it(case, match, tmp_path):
     ("extra", "match"),
     [
         (["--env-kwargs", "max_stepz:10"], "max_stepz"),
-        (["--env", "mpe2.simple_spread_v3:parallel_env", "--env-kwargs", "continuous_actions:False"], "Discrete"),
+        (["--env", "mpe2.simple_spread_v4:parallel_env", "--env-kwargs", "continuous_actions:False"], "Discrete"),
     ],
 )
 def test_bad_env_input_fails_before_the_run_folder_is_made(extra, match, tmp_path):
@@ -264,12 +264,12 @@ def test_malformed_command_line_value_names_it(capsys):
 
 
 def test_third_party_env_by_module_factory(tmp_path):
-    result = train.main(["--algo", "maddpg", "--env", "mpe2.simple_spread_v3:parallel_env", "-n", "60",
+    result = train.main(["--algo", "maddpg", "--env", "mpe2.simple_spread_v4:parallel_env", "-n", "60",
                          "-f", str(tmp_path), "--seed", "1", "--verbose", "0", "--eval-freq", "-1",
                          "--eval-episodes", "1", "--env-kwargs", "max_cycles:20", "continuous_actions:True",
                          "-params", *OFF_POLICY])  # fmt: skip
-    assert result.run_dir.name == "mpe2.simple_spread_v3-parallel_env_1"
-    assert (result.run_dir / "mpe2.simple_spread_v3-parallel_env.zip").is_file()
+    assert result.run_dir.name == "mpe2.simple_spread_v4-parallel_env_1"
+    assert (result.run_dir / "mpe2.simple_spread_v4-parallel_env.zip").is_file()
     assert np.isnan(result.metrics["MCR"])  # no urban metrics, but a team reward
     assert np.isfinite(result.metrics["mean_reward"])
 
@@ -409,7 +409,7 @@ def test_a_queried_demonstrator_labels_the_anchor_and_is_reattached_on_resume(tm
     [
         ("mappo", [], r"mappo \(MAPPO\) cannot warm-start"),
         ("ddpg", [], r"ddpg \(DDPG\) cannot warm-start"),
-        ("maddpg", ["--env", "mpe2.simple_spread_v3:parallel_env", "--env-kwargs", "continuous_actions:True"],
+        ("maddpg", ["--env", "mpe2.simple_spread_v4:parallel_env", "--env-kwargs", "continuous_actions:True"],
          "urban_uav tasks only"),
         ("maddpg", ["-i", "model.zip"], "cannot go with -i"),
         ("pemaddpg", ["--env", "urban_inspection_v1", "--demo-noise", "-0.1"], "--demo-noise must be >= 0"),

@@ -91,9 +91,9 @@ class Report(BaseCallback):
 
 def make_env(name: str):
     if name == "mpe2":
-        from mpe2 import simple_spread_v3
+        from mpe2 import simple_spread_v4
 
-        return simple_spread_v3.parallel_env(N=3, continuous_actions=True, max_cycles=25)
+        return simple_spread_v4.parallel_env(N=3, continuous_actions=True, max_cycles=25)
     import importlib
 
     # Imported by name: an older checkout of the package has no task v1.

@@ -119,7 +119,7 @@ def get_env_factory(env_id: str) -> Callable[..., ParallelEnv]:
     if ":" not in target:
         raise ValueError(
             f"Unknown env id {env_id!r}; use one of {sorted(ENVS)} or 'module:factory' for any PettingZoo "
-            "parallel env (e.g. 'mpe2.simple_spread_v3:parallel_env')."
+            "parallel env (e.g. 'mpe2.simple_spread_v4:parallel_env')."
         )
     module_name, factory_name = target.split(":", 1)
     try:
