@@ -37,8 +37,12 @@ def wait_until() -> Callable[..., None]:
     process's log, if ``process`` exits first (``log`` names the file its output goes to).
     """
 
-    def wait(condition: Callable[[], bool], process: subprocess.Popen | None = None, what: str = "the condition",
-             log: str | os.PathLike | None = None) -> None:  # fmt: skip
+    def wait(
+        condition: Callable[[], bool],
+        process: subprocess.Popen | None = None,
+        what: str = "the condition",
+        log: str | os.PathLike | None = None,
+    ) -> None:
         deadline = time.monotonic() + SAFETY_TIMEOUT_S
         while not condition():
             if process is not None and process.poll() is not None:

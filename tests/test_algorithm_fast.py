@@ -106,10 +106,25 @@ def clip(grads: list[th.Tensor], max_norm: float | None) -> list[th.Tensor]:
     return [g * min(1.0, max_norm / (float(norm) + 1e-6)) for g in grads]
 
 
-def ref_update(params: dict, data, *, gamma: float, tau: float, actor_lr: float, critic_lr: float,
-               penalty: float, optimizer: str = "sgd", max_grad_norm: float | None = None, demo=None,
-               anchor_weight: float = 0.0, anchor_alpha: float = 2.5, twin: bool = False,
-               smoothing_noise: th.Tensor | None = None, noise_clip: float = 0.5, actor_step: bool = True):  # fmt: skip
+def ref_update(
+    params: dict,
+    data,
+    *,
+    gamma: float,
+    tau: float,
+    actor_lr: float,
+    critic_lr: float,
+    penalty: float,
+    optimizer: str = "sgd",
+    max_grad_norm: float | None = None,
+    demo=None,
+    anchor_weight: float = 0.0,
+    anchor_alpha: float = 2.5,
+    twin: bool = False,
+    smoothing_noise: th.Tensor | None = None,
+    noise_clip: float = 0.5,
+    actor_step: bool = True,
+):
     """
     One PE-MADDPG update, per agent: critic step on sum_i mean_b w_b (Q_i - y_i)^2 with y_i from the target
     networks; actor step (against the updated critics) on sum_i [-mean_b Q_i(o, a with a_i = mu_i(o_i))
@@ -148,9 +163,14 @@ def ref_update(params: dict, data, *, gamma: float, tau: float, actor_lr: float,
             targets.append(rewards[:, i] + gamma * (1 - dones) * next_q)
         critics = ["critic", "critic_twin"] if twin else ["critic"]
         td_errors = th.stack(
-            [sum((ref_q(params, c, i, obs, actions) - targets[i]).abs() for c in critics) / len(critics)
-             if twin else ref_q(params, "critic", i, obs, actions) - targets[i] for i in range(N_AGENTS)], 1
-        )  # fmt: skip
+            [
+                sum((ref_q(params, c, i, obs, actions) - targets[i]).abs() for c in critics) / len(critics)
+                if twin
+                else ref_q(params, "critic", i, obs, actions) - targets[i]
+                for i in range(N_AGENTS)
+            ],
+            1,
+        )
 
     def critic_loss(p):
         return sum(
@@ -204,14 +224,19 @@ def fill(buffer: MultiAgentReplayBuffer, n: int, seed: int = 0) -> None:
             rng.uniform(-1, 1, (1, N_AGENTS, ACT_DIM)).astype(np.float32),
             np.zeros(1),
             np.array([done]),
-            [{"agent_rewards": rng.normal(size=N_AGENTS).astype(np.float32),
-              "TimeLimit.truncated": done and n_dones % 3 == 0}],
-        )  # fmt: skip
+            [
+                {
+                    "agent_rewards": rng.normal(size=N_AGENTS).astype(np.float32),
+                    "TimeLimit.truncated": done and n_dones % 3 == 0,
+                }
+            ],
+        )
 
 
 def make_model(policy: str = "MlpPolicy", optimizer: type[th.optim.Optimizer] | None = th.optim.SGD, **kwargs):
-    env = DummyVecEnv([lambda: ParallelEnvToGymEnv(TargetActionProbe(n_agents=N_AGENTS, obs_dim=OBS_DIM,
-                                                                     act_dim=ACT_DIM))])  # fmt: skip
+    env = DummyVecEnv(
+        [lambda: ParallelEnvToGymEnv(TargetActionProbe(n_agents=N_AGENTS, obs_dim=OBS_DIM, act_dim=ACT_DIM))]
+    )
     policy_kwargs = dict(net_arch=[8, 8], embed_dim=EMBED_DIM, n_heads=N_HEADS, **kwargs.pop("policy_kwargs", {}))
     if optimizer is not None:
         policy_kwargs["optimizer_class"] = optimizer
@@ -274,8 +299,13 @@ def assert_params_match(model: PEMADDPG, expected: dict[str, th.Tensor], before:
 @pytest.mark.parametrize("max_grad_norm", [None, 0.05])
 def test_one_update_matches_the_per_agent_reference(policy, max_grad_norm):
     # Linear schedules at progress 0.5: the learning rates and beta must follow the progress.
-    model = make_model(policy, learning_rate=lambda p: 0.1 * p, critic_learning_rate=lambda p: 0.2 * p,
-                       actor_preactivation_penalty=0.1, max_grad_norm=max_grad_norm)  # fmt: skip
+    model = make_model(
+        policy,
+        learning_rate=lambda p: 0.1 * p,
+        critic_learning_rate=lambda p: 0.2 * p,
+        actor_preactivation_penalty=0.1,
+        max_grad_norm=max_grad_norm,
+    )
     model._current_progress_remaining = 0.5
     buffer = model.replay_buffer
     leaf_mass = np.array([buffer.tree[k] for k in range(48)])
@@ -287,8 +317,9 @@ def test_one_update_matches_the_per_agent_reference(policy, max_grad_norm):
     w = (48 * leaf_mass[data.indices] / leaf_mass.sum()) ** -0.75
     np.testing.assert_allclose(data.weights[:, 0].numpy(), w / w.max(), rtol=1e-5)
     assert data.weights.min() < 0.9  # the weights matter in this batch
-    expected, _ = ref_update(before, data, gamma=0.9, tau=0.2, actor_lr=0.05, critic_lr=0.1, penalty=0.1,
-                             max_grad_norm=max_grad_norm)  # fmt: skip
+    expected, _ = ref_update(
+        before, data, gamma=0.9, tau=0.2, actor_lr=0.05, critic_lr=0.1, penalty=0.1, max_grad_norm=max_grad_norm
+    )
     assert_params_match(model, expected, before)
 
 
@@ -299,8 +330,9 @@ def test_one_update_with_the_defaults_matches_the_reference():
     before = snapshot(model)
     (data,) = train_recording(model)
     assert th.all(data.weights == 1)
-    expected, _ = ref_update(before, data, gamma=0.9, tau=0.2, actor_lr=1e-3, critic_lr=2e-3, penalty=1e-3,
-                             optimizer="adam")  # fmt: skip
+    expected, _ = ref_update(
+        before, data, gamma=0.9, tau=0.2, actor_lr=1e-3, critic_lr=2e-3, penalty=1e-3, optimizer="adam"
+    )
     assert_params_match(model, expected, before)
 
 
@@ -331,21 +363,40 @@ def test_one_update_with_the_demonstration_anchor_matches_the_reference():
     (data,) = train_recording(model)
     (demo,) = demo_batches
     assert demo.observations.shape[0] == BATCH
-    expected, _ = ref_update(before, data, gamma=0.9, tau=0.2, actor_lr=0.05, critic_lr=0.1, penalty=1e-3, demo=demo,
-                             anchor_weight=0.75, anchor_alpha=1.5)  # fmt: skip
+    expected, _ = ref_update(
+        before,
+        data,
+        gamma=0.9,
+        tau=0.2,
+        actor_lr=0.05,
+        critic_lr=0.1,
+        penalty=1e-3,
+        demo=demo,
+        anchor_weight=0.75,
+        anchor_alpha=1.5,
+    )
     assert_params_match(model, expected, before)
 
 
 @pytest.mark.parametrize("policy", ["MlpPolicy", "AttentionPolicy"])
 def test_twin_critics_with_delayed_actor_updates_match_the_reference(policy):
     # MATD3: the first update trains the critics only, the second also the actors and all targets.
-    model = make_model(policy, policy_kwargs=dict(n_critics=2), policy_delay=2, target_policy_noise=0.4,
-                       target_noise_clip=0.3, learning_rate=0.05, critic_learning_rate=0.1, td_aggregation="max",
-                       per_epsilon=0.05)  # fmt: skip
+    model = make_model(
+        policy,
+        policy_kwargs=dict(n_critics=2),
+        policy_delay=2,
+        target_policy_noise=0.4,
+        target_noise_clip=0.3,
+        learning_rate=0.05,
+        critic_learning_rate=0.1,
+        td_aggregation="max",
+        per_epsilon=0.05,
+    )
     assert model.critic_twin is not None
     twin_keys = [k for k in snapshot(model) if k.startswith("critic_twin.")]
-    assert twin_keys and not th.equal(snapshot(model)["critic_twin." + twin_keys[0][12:]], snapshot(model)[
-        "critic." + twin_keys[0][12:]])  # independently initialized
+    assert twin_keys and not th.equal(
+        snapshot(model)["critic_twin." + twin_keys[0][12:]], snapshot(model)["critic." + twin_keys[0][12:]]
+    )  # independently initialized
     before = snapshot(model)
     th.manual_seed(11)
     batches = train_recording(model, gradient_steps=2)
@@ -406,8 +457,18 @@ def test_the_queried_demonstrator_labels_the_replay_batch_of_the_anchor():
     np.testing.assert_array_equal(queried, data.observations.numpy())
     labels = th.as_tensor(1.5 * data.observations.numpy()[..., :ACT_DIM]).clamp(-1, 1)
     assert float(labels.abs().max()) == 1.0
-    expected, _ = ref_update(before, data, gamma=0.9, tau=0.2, actor_lr=0.05, critic_lr=0.1, penalty=1e-3,
-                             demo=data._replace(actions=labels), anchor_weight=1.0, anchor_alpha=1.5)  # fmt: skip
+    expected, _ = ref_update(
+        before,
+        data,
+        gamma=0.9,
+        tau=0.2,
+        actor_lr=0.05,
+        critic_lr=0.1,
+        penalty=1e-3,
+        demo=data._replace(actions=labels),
+        anchor_weight=1.0,
+        anchor_alpha=1.5,
+    )
     assert_params_match(model, expected, before)
     model.anchor_demonstrator = None  # as after load: a clear error, not a silent plain update
     with pytest.raises(ValueError, match="anchor_demonstrator"):
@@ -516,8 +577,9 @@ def make_critic(kind: str, n_agents: int = N_AGENTS, share_heads: bool = False):
     th.manual_seed(0)
     if kind == "mlp":
         return MlpCentralCritic(n_agents, OBS_DIM, ACT_DIM, [8, 8], share_heads=share_heads)
-    return AttentionCentralCritic(n_agents, OBS_DIM, ACT_DIM, [8, 8], embed_dim=EMBED_DIM, n_heads=N_HEADS,
-                                  share_heads=share_heads)  # fmt: skip
+    return AttentionCentralCritic(
+        n_agents, OBS_DIM, ACT_DIM, [8, 8], embed_dim=EMBED_DIM, n_heads=N_HEADS, share_heads=share_heads
+    )
 
 
 def critic_inputs(n_agents: int = N_AGENTS, seed: int = 0):
@@ -637,8 +699,13 @@ def add_keyed(buffer: MultiAgentReplayBuffer, n: int, start: int = 0) -> None:
         actions = np.tile(
             np.arange(N_AGENTS * ACT_DIM, dtype=np.float32).reshape(N_AGENTS, ACT_DIM) / 10, (n_envs, 1, 1)
         )
-        infos = [{"agent_rewards": np.arange(N_AGENTS, dtype=np.float32) + 10 * step + e,
-                  "TimeLimit.truncated": step % 4 == 1} for e in range(n_envs)]  # fmt: skip
+        infos = [
+            {
+                "agent_rewards": np.arange(N_AGENTS, dtype=np.float32) + 10 * step + e,
+                "TimeLimit.truncated": step % 4 == 1,
+            }
+            for e in range(n_envs)
+        ]
         dones = np.full(n_envs, step % 2 == 1)
         buffer.add(obs, obs + 0.5, actions + step, np.full(n_envs, -99.0), dones, infos)
 
@@ -723,9 +790,15 @@ def test_update_priorities_takes_tensors_and_checks_shapes():
 @pytest.mark.parametrize("memory_efficient", [False, True])
 def test_stored_fields_come_back_at_their_keys(memory_efficient):
     n_envs = 2
-    buffer = MultiAgentReplayBuffer(16 * n_envs, OBS_SPACE, ACT_SPACE, device="cpu", n_envs=n_envs,
-                                    optimize_memory_usage=memory_efficient,
-                                    handle_timeout_termination=not memory_efficient)  # fmt: skip
+    buffer = MultiAgentReplayBuffer(
+        16 * n_envs,
+        OBS_SPACE,
+        ACT_SPACE,
+        device="cpu",
+        n_envs=n_envs,
+        optimize_memory_usage=memory_efficient,
+        handle_timeout_termination=not memory_efficient,
+    )
     add_keyed(buffer, 8)
     steps, envs = np.array([0, 1, 2, 5, 5, 6]), np.array([1, 0, 1, 0, 1, 1])
     weights = np.linspace(0.1, 0.6, 6)

@@ -16,8 +16,14 @@ def fill(buffer, n, n_envs=1, seed=0):
     rng = np.random.default_rng(seed)
     for step in range(n):
         obs = np.full((n_envs, N_AGENTS, OBS_DIM), step, dtype=np.float32)
-        buffer.add(obs, obs + 1, rng.uniform(-1, 1, (n_envs, N_AGENTS, ACT_DIM)), np.zeros(n_envs), np.zeros(n_envs),
-                   [{"agent_rewards": np.arange(N_AGENTS, dtype=np.float32) + step} for _ in range(n_envs)])
+        buffer.add(
+            obs,
+            obs + 1,
+            rng.uniform(-1, 1, (n_envs, N_AGENTS, ACT_DIM)),
+            np.zeros(n_envs),
+            np.zeros(n_envs),
+            [{"agent_rewards": np.arange(N_AGENTS, dtype=np.float32) + step} for _ in range(n_envs)],
+        )
 
 
 @pytest.mark.parametrize("capacity", [1, 5, 8, 100])
@@ -117,8 +123,9 @@ def test_importance_weights_lie_in_zero_one_and_follow_beta():
     [("mean", 2.0), ("max", 4.0), ("sum", 6.0), ("l2", np.sqrt(1 + 1 + 16))],
 )
 def test_td_aggregation_rules(rule, expected):
-    buffer = PrioritizedMultiAgentReplayBuffer(8, OBS_SPACE, ACT_SPACE, device="cpu", alpha=1.0,
-                                               td_aggregation=rule, epsilon=1e-6)
+    buffer = PrioritizedMultiAgentReplayBuffer(
+        8, OBS_SPACE, ACT_SPACE, device="cpu", alpha=1.0, td_aggregation=rule, epsilon=1e-6
+    )
     fill(buffer, 2)
     buffer.update_priorities(np.array([1]), th.tensor([[1.0, -1.0, 4.0]]))  # signs do not matter
     assert buffer.tree[[1]][0] == pytest.approx(expected + 1e-6)
@@ -128,8 +135,9 @@ def test_prioritized_buffer_rejects_bad_configuration():
     with pytest.raises(ValueError, match="td_aggregation"):
         PrioritizedMultiAgentReplayBuffer(8, OBS_SPACE, ACT_SPACE, td_aggregation="median")
     with pytest.raises(ValueError, match="optimize_memory_usage"):
-        PrioritizedMultiAgentReplayBuffer(8, OBS_SPACE, ACT_SPACE, optimize_memory_usage=True,
-                                          handle_timeout_termination=False)
+        PrioritizedMultiAgentReplayBuffer(
+            8, OBS_SPACE, ACT_SPACE, optimize_memory_usage=True, handle_timeout_termination=False
+        )
     with pytest.raises(ValueError, match="stacked"):
         MultiAgentReplayBuffer(8, spaces.Box(-1, 1, (4,)), ACT_SPACE)
     buffer = PrioritizedMultiAgentReplayBuffer(8, OBS_SPACE, ACT_SPACE)

@@ -17,9 +17,7 @@ def test_ddpg_baseline_defaults_and_overrides():
     assert model.learning_rate == 1e-4
     for net in (model.actor.mu, model.critic.qf0):
         assert [layer.out_features for layer in net if isinstance(layer, th.nn.Linear)] == [256, 256, 1]
-    model = make_ddpg_baseline(
-        TargetProbeEnv, learning_rate=3e-4, policy_kwargs=dict(net_arch=[8]), agent_id=True
-    )
+    model = make_ddpg_baseline(TargetProbeEnv, learning_rate=3e-4, policy_kwargs=dict(net_arch=[8]), agent_id=True)
     assert model.learning_rate == 3e-4 and model.observation_space.shape == (2 + 2,)
 
 

@@ -90,8 +90,17 @@ class HeterogeneousProbe(TargetActionProbe):
 def test_a_padded_model_acts_on_the_raw_envs_own_observations():
     env = HeterogeneousProbe(n_agents=2)
     policy_kwargs = dict(net_arch=[32, 32], weights_init_std=None)
-    model = MADDPG(env, pad_spaces=True, seed=0, learning_starts=64, batch_size=32, learning_rate=1e-3,
-                   critic_learning_rate=2e-3, policy_kwargs=policy_kwargs, device="cpu")  # fmt: skip
+    model = MADDPG(
+        env,
+        pad_spaces=True,
+        seed=0,
+        learning_starts=64,
+        batch_size=32,
+        learning_rate=1e-3,
+        critic_learning_rate=2e-3,
+        policy_kwargs=policy_kwargs,
+        device="cpu",
+    )
     model.learn(600)
     errors = []
     for seed in range(20):

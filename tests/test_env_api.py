@@ -77,8 +77,7 @@ def test_infos_every_step_and_at_the_end():
     for a in env.possible_agents:
         assert infos[a]["is_success"] is False
         m = infos[a]["episode_metrics"]
-        assert set(m) == {"MCR", "OAR", "BVR", "FKR", "FT", "FD", "EP", "end_cause", "end_detail",
-                          "end_agents"}
+        assert set(m) == {"MCR", "OAR", "BVR", "FKR", "FT", "FD", "EP", "end_cause", "end_detail", "end_agents"}
         assert m["end_cause"] == "timeout" and m["end_cause"] in END_CAUSES and m["FT"] == 5
         assert m["end_detail"] == infos[a]["end_detail"] == "" and m["end_detail"] in END_DETAILS["timeout"]
         assert infos[a]["end_agents"] == () and m["end_agents"] == ""
@@ -152,9 +151,7 @@ def test_bad_configuration_names_the_parameter(kwargs, name):
 
 
 def test_settings_objects_and_dicts_are_equivalent():
-    a = urban_inspection_v0.parallel_env(
-        reward_weights=RewardWeights(velocity=0.25), limits=UAVLimits(v_max=15.0)
-    )
+    a = urban_inspection_v0.parallel_env(reward_weights=RewardWeights(velocity=0.25), limits=UAVLimits(v_max=15.0))
     b = urban_inspection_v0.parallel_env(reward_weights={"velocity": 0.25}, limits={"v_max": 15.0})
     assert a.config == b.config
     assert urban_inspection_v0.parallel_env(theta_max=0.3).limits.theta_max == 0.3

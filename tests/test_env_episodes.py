@@ -10,9 +10,7 @@ from urban_uav import City, RewardWeights, Scenario, ScriptedPlanner, urban_insp
 STRAIGHT = np.array([0.0, 0.0, 0.0], np.float32)
 
 
-def scenario(
-    boxes=(), start=(1000.0, 1000.0, 100.0), heading=0.0, target=(1900.0, 1000.0, 100.0)
-) -> Scenario:
+def scenario(boxes=(), start=(1000.0, 1000.0, 100.0), heading=0.0, target=(1900.0, 1000.0, 100.0)) -> Scenario:
     """A hand-made scenario; ``boxes`` are (x0, y0, x1, y1, height)."""
     b = np.array(boxes, dtype=float).reshape(-1, 5)
     city = City(np.column_stack((b[:, :2], np.zeros(len(b)))), np.column_stack((b[:, 2:4], b[:, 4])))
@@ -67,8 +65,9 @@ def test_overflying_a_low_building_is_safe():
 
 
 def test_uav_collision_ends_the_episode():
-    env = urban_inspection_v0.parallel_env(n_followers=1, formation_distance=20.0, collision_radius=25.0,
-                                           start_wall_clearance=400.0)
+    env = urban_inspection_v0.parallel_env(
+        n_followers=1, formation_distance=20.0, collision_radius=25.0, start_wall_clearance=400.0
+    )
     _, infos, steps = run(env, const(STRAIGHT), sc=scenario())
     m = infos["follower_0"]["episode_metrics"]
     assert steps == 1 and m["end_cause"] == "collision" and m["end_detail"] == "uav"
@@ -161,8 +160,11 @@ def test_formation_term():
 def test_velocity_cooperation_term():
     env = urban_inspection_v0.parallel_env(n_followers=2)
     env.reset(options={"scenario": scenario()})
-    actions = {"leader": STRAIGHT, "follower_0": np.array([1.0, 1.0, 0.0], np.float32),
-               "follower_1": np.array([1.0, -1.0, 0.0], np.float32)}
+    actions = {
+        "leader": STRAIGHT,
+        "follower_0": np.array([1.0, 1.0, 0.0], np.float32),
+        "follower_1": np.array([1.0, -1.0, 0.0], np.float32),
+    }
     _, _, _, _, infos = env.step(actions)
     dv = 0.75  # followers 10.75 m/s, leader 10 m/s
     dpsi = 0.3  # +-0.6 rad/s * 0.5 s

@@ -41,8 +41,9 @@ def test_integrate_matches_the_model():
 
 def test_speed_never_negative():
     accel, yaw = LIMITS.scales(0)
-    _, v, *_ = integrate(np.zeros((1, 3)), np.array([0.2]), np.zeros(1), np.array([[-1.0, 0, 0]]), accel[:1],
-                         yaw[:1], LIMITS, 0.5)
+    _, v, *_ = integrate(
+        np.zeros((1, 3)), np.array([0.2]), np.zeros(1), np.array([[-1.0, 0, 0]]), accel[:1], yaw[:1], LIMITS, 0.5
+    )
     assert v[0] == 0.0
 
 
@@ -90,8 +91,9 @@ def test_cast_rays_buildings_floor_and_ceiling():
     assert r[1, 1] == pytest.approx(150.0)  # to the left: nothing in range
     assert r[1, 0] == pytest.approx(150.0)  # floor 80 m below: 160 m along the ray, out of range
     assert r[2, 2] == pytest.approx(150.0)  # ceiling at 100 / sin(30 deg) = 200 > range
-    low = cast_rays(np.array([[0.0, 0.0, 40.0]]), dirs, box_min, box_max, np.zeros((1, 1), bool), 20.0, 200.0,
-                    150.0)[0].reshape(4, 3)
+    low = cast_rays(np.array([[0.0, 0.0, 40.0]]), dirs, box_min, box_max, np.zeros((1, 1), bool), 20.0, 200.0, 150.0)[
+        0
+    ].reshape(4, 3)
     assert low[1, 0] == pytest.approx(20.0 / math.sin(math.pi / 6))  # the floor, 40 m below the fan
     assert np.all((ranges >= 0) & (ranges <= 150))
 
@@ -118,9 +120,17 @@ def test_free_path_check():
 
 def _scenario(seed, **overrides):
     kwargs = dict(
-        n_buildings=20, footprint_range=(80.0, 250.0), height_range=(40.0, 300.0), corridor_fraction=0.5,
-        start_wall_clearance=400.0, start_altitude=100.0, target_distance_range=(900.0, 1300.0),
-        target_altitude_range=(60.0, 150.0), start_keepout=360.0, target_keepout=110.0, path_clearance=30.0,
+        n_buildings=20,
+        footprint_range=(80.0, 250.0),
+        height_range=(40.0, 300.0),
+        corridor_fraction=0.5,
+        start_wall_clearance=400.0,
+        start_altitude=100.0,
+        target_distance_range=(900.0, 1300.0),
+        target_altitude_range=(60.0, 150.0),
+        start_keepout=360.0,
+        target_keepout=110.0,
+        path_clearance=30.0,
         street_width=60.0,
     )
     kwargs.update(overrides)
@@ -156,8 +166,9 @@ def test_buildings_are_in_the_way():
     for seed in range(20):
         sc = _scenario(seed)
         inflated = (sc.city.box_min - 30.0, sc.city.box_max + 30.0)
-        blocked += segment_hits_boxes(sc.start[None], sc.target[None], *inflated,
-                                      np.ones((1, sc.city.n_buildings), bool))[0]
+        blocked += segment_hits_boxes(
+            sc.start[None], sc.target[None], *inflated, np.ones((1, sc.city.n_buildings), bool)
+        )[0]
     assert blocked >= 14
 
 

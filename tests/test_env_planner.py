@@ -13,9 +13,15 @@ from urban_uav import (
 )
 
 
-@pytest.mark.parametrize("task, settings", [(urban_inspection_v0, {}), (urban_inspection_v1, {}),
-                                            (urban_inspection_v1, {"speed_control": "speed"}),
-                                            (urban_inspection_v2, {})])  # fmt: skip
+@pytest.mark.parametrize(
+    "task, settings",
+    [
+        (urban_inspection_v0, {}),
+        (urban_inspection_v1, {}),
+        (urban_inspection_v1, {"speed_control": "speed"}),
+        (urban_inspection_v2, {}),
+    ],
+)
 def test_planner_mission_completion_on_seeded_episodes(task, settings):
     # 100 seeded episodes are measured by `python zoo/bench_env.py --planner 100` (v0: 93 %, v1: 91 %); the
     # test plays 12.

@@ -94,9 +94,11 @@ def test_a_small_negative_speed_action_cruises_where_the_same_acceleration_actio
     env = urban_inspection_v1.parallel_env(speed_control="speed", speed_command=(4.0, 16.0))
     assert env.config.speed_hold == SpeedHold(4.0, 16.0, 0.5)
     assert urban_inspection_v1.parallel_env().config.speed_hold is None  # v1's default: the acceleration action
-    for bad, match in (({"speed_control": "throttle"}, "speed_control must be"),
-                       ({"speed_command": (0.0, 20.0)}, r"inside \[0, limits.v_max=18.0\]"),
-                       ({"speed_gain": 3.0}, "speed_gain must be positive with speed_gain \\* dt <= 1")):  # fmt: skip
+    for bad, match in (
+        ({"speed_control": "throttle"}, "speed_control must be"),
+        ({"speed_command": (0.0, 20.0)}, r"inside \[0, limits.v_max=18.0\]"),
+        ({"speed_gain": 3.0}, "speed_gain must be positive with speed_gain \\* dt <= 1"),
+    ):
         with pytest.raises(ValueError, match=match):
             urban_inspection_v1.parallel_env(**bad)
 
@@ -281,11 +283,24 @@ def test_team_term_charges_every_agent_while_the_leader_makes_no_progress():
 def _formation_terms(formation_cost: str, distances: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
     n = distances.size + 1
     _, terms = compute_rewards(
-        urban_inspection_v1.REWARD_WEIGHTS, wall_distance=np.full(n, 500.0), obstacle_distance=np.full(n, 500.0),
-        target_distance=(1000.0, 1000.0), leader_distances=distances, speed=np.full(n, 10.0), heading=np.zeros(n),
-        boundary_margin=50.0, safe_distance=30.0, formation_distance=300.0, v_max=20.0, dt=0.5, success=False,
-        failure=False, formation_cost=formation_cost, previous_leader_distances=previous, formation_tolerance=0.1,
-    )  # fmt: skip
+        urban_inspection_v1.REWARD_WEIGHTS,
+        wall_distance=np.full(n, 500.0),
+        obstacle_distance=np.full(n, 500.0),
+        target_distance=(1000.0, 1000.0),
+        leader_distances=distances,
+        speed=np.full(n, 10.0),
+        heading=np.zeros(n),
+        boundary_margin=50.0,
+        safe_distance=30.0,
+        formation_distance=300.0,
+        v_max=20.0,
+        dt=0.5,
+        success=False,
+        failure=False,
+        formation_cost=formation_cost,
+        previous_leader_distances=previous,
+        formation_tolerance=0.1,
+    )
     return terms[TERM_NAMES.index("formation"), 1:]
 
 
@@ -327,8 +342,9 @@ def test_formation_cost_is_an_env_setting_and_v1_keeps_the_capped_one():
     x = np.abs(np.linalg.norm(env._pos[1:] - env._pos[0], axis=1) - 300.0) / 300.0
     assert np.all(x > 1.0)
     w = urban_inspection_v1.REWARD_WEIGHTS.formation
-    np.testing.assert_allclose([infos[f]["reward_terms"]["formation"] for f in env.possible_agents[1:]],
-                               -w * x / (1 + x))  # fmt: skip
+    np.testing.assert_allclose(
+        [infos[f]["reward_terms"]["formation"] for f in env.possible_agents[1:]], -w * x / (1 + x)
+    )
     with pytest.raises(ValueError, match="formation_cost must be one of"):
         urban_inspection_v1.parallel_env(formation_cost="soft")
 

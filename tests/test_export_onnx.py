@@ -304,8 +304,18 @@ def test_zoo_export_and_evaluate_onnx_without_a_torch_model(urban_attention, tmp
     run_dir.mkdir(parents=True)
     model.save(run_dir / "urban_inspection_v1.zip")
     (run_dir / "config.yml").write_text(yaml.safe_dump({"env_kwargs": URBAN_KWARGS, "seed": 0}))
-    joint_path = export.main(["--algo", "pemaddpg", "--env", "urban_inspection_v1", "-f", str(tmp_path / "logs"),
-                              "-o", str(tmp_path / "joint.onnx")])  # fmt: skip
+    joint_path = export.main(
+        [
+            "--algo",
+            "pemaddpg",
+            "--env",
+            "urban_inspection_v1",
+            "-f",
+            str(tmp_path / "logs"),
+            "-o",
+            str(tmp_path / "joint.onnx"),
+        ]
+    )
     joint = OnnxPolicy(joint_path)
     assert joint.is_joint and joint.metadata["extra"]["env_kwargs"] == URBAN_KWARGS
     assert joint.metadata["extra"]["algo"] == "pemaddpg" and joint.metadata["extra"]["run_dir"] == str(run_dir)
@@ -320,8 +330,9 @@ def test_zoo_export_and_evaluate_onnx_without_a_torch_model(urban_attention, tmp
     assert_actions_close(leader.predict(obs[:, 0])[0], model.predict(obs, deterministic=True)[0][:, 0], low[0], high[0])
     capsys.readouterr()
 
-    torch_result = evaluate.main(["--algo", "pemaddpg", "--env", "urban_inspection_v1", "--run-dir", str(run_dir),
-                                  "-n", "2"])  # fmt: skip
+    torch_result = evaluate.main(
+        ["--algo", "pemaddpg", "--env", "urban_inspection_v1", "--run-dir", str(run_dir), "-n", "2"]
+    )
 
     def no_torch_model(*args, **kwargs):
         raise AssertionError("evaluate.py --onnx loaded a torch model")

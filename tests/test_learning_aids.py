@@ -152,8 +152,9 @@ def planner_for(env):
 def test_a_warm_start_clones_the_demonstrator_and_keeps_its_transitions(algo):
     probe = TargetActionProbe(n_agents=2, obs_dim=3)
     model = algo(probe, seed=0, **{**FAST, "buffer_size": 600})
-    model.warm_start(planner_for(probe), n_transitions=500, bc_steps=600, critic_warmup_steps=300,
-                     anchor_decay_steps=400, seed=1)  # fmt: skip
+    model.warm_start(
+        planner_for(probe), n_transitions=500, bc_steps=600, critic_warmup_steps=300, anchor_decay_steps=400, seed=1
+    )
     demo = model.demonstration_buffer
     assert demo.full and demo.buffer_size == 500 and model.replay_buffer.pos == 500
     # The stored demonstrations are the demonstrator's actions, scaled to [-1, 1] (here the identity).

@@ -237,8 +237,16 @@ def test_sb3_surface_callbacks_logger_progress_bar_evaluate(tmp_path):
     checkpoint = CheckpointCallback(save_freq=100, save_path=str(tmp_path / "ckpt"), save_replay_buffer=True)
     model.learn(200, callback=[checkpoint], log_interval=50, progress_bar=True)
     header = (tmp_path / "log" / "progress.csv").read_text().splitlines()[0].split(",")
-    for key in ("train/critic_loss", "train/actor_loss", "train/noise_sigma", "train/per_weight_mean",
-                "train/per_beta", "train/per_priority_max", "rollout/success_rate", "rollout/ep_rew_mean"):
+    for key in (
+        "train/critic_loss",
+        "train/actor_loss",
+        "train/noise_sigma",
+        "train/per_weight_mean",
+        "train/per_beta",
+        "train/per_priority_max",
+        "rollout/success_rate",
+        "rollout/ep_rew_mean",
+    ):
         assert key in header, key
     assert (tmp_path / "ckpt" / "rl_model_200_steps.zip").exists()
     assert (tmp_path / "ckpt" / "rl_model_replay_buffer_200_steps.pkl").exists()
@@ -317,8 +325,10 @@ def test_trains_on_cuda():
 
 
 def test_attention_critic_shared_heads_and_shared_actor_train():
-    kwargs = {**FAST, "policy_kwargs": {**FAST["policy_kwargs"], "share_actor_parameters": True,
-                                         "share_critic_heads": True}}
+    kwargs = {
+        **FAST,
+        "policy_kwargs": {**FAST["policy_kwargs"], "share_actor_parameters": True, "share_critic_heads": True},
+    }
     model = PEMADDPG(TargetActionProbe(n_agents=3), seed=0, **kwargs).learn(300)
     assert model.actor.mu.n_members == 1 and model.critic.heads.n_members == 1
 
@@ -332,8 +342,13 @@ def test_dummy_vec_env_of_stacked_copies_is_accepted():
 def test_subprocess_env_copies_train():
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    env = make_stacked_vec_env(lambda: TargetActionProbe(n_agents=2), n_envs=2, seed=0, vec_env_cls=SubprocVecEnv,
-                               vec_env_kwargs={"start_method": "fork"})  # fmt: skip
+    env = make_stacked_vec_env(
+        lambda: TargetActionProbe(n_agents=2),
+        n_envs=2,
+        seed=0,
+        vec_env_cls=SubprocVecEnv,
+        vec_env_kwargs={"start_method": "fork"},
+    )
     try:
         model = PEMADDPG(env, seed=0, **{**FAST, "learning_starts": 16}).learn(100)
         assert model.num_timesteps == 100 and model.agent_ids == ["agent_0", "agent_1"]

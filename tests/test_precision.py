@@ -18,8 +18,13 @@ def make_model(algo, **kwargs):
     policy_kwargs = dict(net_arch=[64, 64], embed_dim=32, n_heads=4)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # bf16 without a fast path
-        return algo(TargetActionProbe(n_agents=N_AGENTS, obs_dim=OBS_DIM), seed=0, device="cpu",
-                    policy_kwargs=policy_kwargs, **kwargs)  # fmt: skip
+        return algo(
+            TargetActionProbe(n_agents=N_AGENTS, obs_dim=OBS_DIM),
+            seed=0,
+            device="cpu",
+            policy_kwargs=policy_kwargs,
+            **kwargs,
+        )
 
 
 def large_return_batch(model) -> MultiAgentReplayBufferSamples:

@@ -319,10 +319,31 @@ def test_a_real_interrupt_cancels_queued_runs_stops_live_ones_and_a_rerun_resume
     # A budget no run finishes: the interrupt is what ends it. Seed 2 is complete already, seed 1 queued.
     # "ctrl-c": SIGINT to the whole group, as a terminal sends it. "sigterm-in-background": SIGTERM to
     # compare.py alone, started with SIGINT ignored (its runs inherit that): it must forward SIGTERM.
-    options = ["--output-dir", str(tmp_path), "--algos", "maddpg", "--seeds", "0", "1", "2", "-n", "10000000",
-               "--eval-episodes", "1", "--n-jobs", "1", "--env-kwargs", "max_steps:50", "--train-eval-freq", "0",
-               "-params", "learning_starts:20", "batch_size:16", "buffer_size:1000",
-               "policy_kwargs:dict(net_arch=[8])"]  # fmt: skip
+    options = [
+        "--output-dir",
+        str(tmp_path),
+        "--algos",
+        "maddpg",
+        "--seeds",
+        "0",
+        "1",
+        "2",
+        "-n",
+        "10000000",
+        "--eval-episodes",
+        "1",
+        "--n-jobs",
+        "1",
+        "--env-kwargs",
+        "max_steps:50",
+        "--train-eval-freq",
+        "0",
+        "-params",
+        "learning_starts:20",
+        "batch_size:16",
+        "buffer_size:1000",
+        "policy_kwargs:dict(net_arch=[8])",
+    ]
     args = parse_args(options)
     first, queued, done = build_grid(args).jobs
     (done.log_folder / "maddpg" / f"{ENV_ID}_1").mkdir(parents=True)
@@ -346,9 +367,14 @@ def test_a_real_interrupt_cancels_queued_runs_stops_live_ones_and_a_rerun_resume
     for attempt in ("first", "rerun"):
         log = tmp_path / f"compare_{attempt}.log"
         with open(log, "w") as out:
-            process = subprocess.Popen([sys.executable, str(ZOO_DIR / "compare.py"), *options], cwd=REPO_ROOT,
-                                       stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
-                                       preexec_fn=default_sigint if stop == "ctrl-c" else ignore_sigint)  # fmt: skip
+            process = subprocess.Popen(
+                [sys.executable, str(ZOO_DIR / "compare.py"), *options],
+                cwd=REPO_ROOT,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+                preexec_fn=default_sigint if stop == "ctrl-c" else ignore_sigint,
+            )
         try:
             wait_until(functools.partial(training, attempt == "rerun"), process, "training of the first run", log)
             if stop == "ctrl-c":
@@ -424,10 +450,17 @@ class EpisodeRunner(FakeRunner):
         if algo == "scripted":
             ends = [("success", ""), ("timeout", ""), ("success", ""), ("success", "")]
         ev["episodes"] = [
-            {"seed": 1_000_000 + i, "MCR": float(cause == "success"), "FT": ft + i, "FD": 900.0, "EP": 4.0,
-             "end_cause": cause, "end_detail": detail}
+            {
+                "seed": 1_000_000 + i,
+                "MCR": float(cause == "success"),
+                "FT": ft + i,
+                "FD": 900.0,
+                "EP": 4.0,
+                "end_cause": cause,
+                "end_detail": detail,
+            }
             for i, (cause, detail) in enumerate(ends)
-        ]  # fmt: skip
+        ]
         ev["aggregate"]["BVR"] = 25.0
         (out / EVAL_FILE).write_text(json.dumps(ev))
         return rc
@@ -453,8 +486,23 @@ def test_reports_show_end_causes_paired_differences_and_learning_curves(tmp_path
 
 def test_warm_start_is_passed_on_and_refused_for_algorithms_that_cannot(tmp_path, capsys):
     runner = FakeRunner()
-    assert main(_argv(tmp_path, "--algos", "pemaddpg", "--seeds", "0", "--warm-start", "planner",
-                      "--env", "urban_inspection_v0"), runner=runner) == 0  # fmt: skip
+    assert (
+        main(
+            _argv(
+                tmp_path,
+                "--algos",
+                "pemaddpg",
+                "--seeds",
+                "0",
+                "--warm-start",
+                "planner",
+                "--env",
+                "urban_inspection_v0",
+            ),
+            runner=runner,
+        )
+        == 0
+    )
     assert _flag(runner.calls[0], "--warm-start") == "planner"
     with pytest.raises(SystemExit):
         parse_args(_argv(tmp_path, "--algos", "mappo", "--warm-start", "planner"))
@@ -478,14 +526,25 @@ def test_load_best_evaluates_the_best_models_of_the_same_runs_and_reports_apart(
 
 
 def test_select_checkpoint_trains_with_snapshots_and_evaluates_the_selected_ones_apart(tmp_path):
-    argv = _argv(tmp_path, "--algos", "maddpg", "--seeds", "0", "--scripted", "--train-eval-freq", "250",
-                 "--select-checkpoint", "MCR")  # fmt: skip
+    argv = _argv(
+        tmp_path,
+        "--algos",
+        "maddpg",
+        "--seeds",
+        "0",
+        "--scripted",
+        "--train-eval-freq",
+        "250",
+        "--select-checkpoint",
+        "MCR",
+    )
     runner = FakeRunner()
     assert main(argv, runner=runner) == 0
     train_cmd, eval_cmd, scripted_cmd = sorted(runner.calls, key=lambda c: (Path(c[1]).name != "train.py", c))
     assert _flag(train_cmd, "--save-freq") == "250"  # a snapshot at every evaluation during training
     assert _flag(eval_cmd, "--select-checkpoint") == "MCR" and Path(_flag(eval_cmd, "--output-dir")).name == (
-        "eval_select_MCR")
+        "eval_select_MCR"
+    )
     assert "--select-checkpoint" not in scripted_cmd and Path(_flag(scripted_cmd, "--output-dir")).name == "eval"
     table = (tmp_path / "selected_MCR" / "comparison.md").read_text()
     assert "snapshot at the best validation MCR" in table and "| Scripted planner |" in table

@@ -14,10 +14,24 @@ from stable_baselines3.common.save_util import load_from_zip_file
 from pemaddpg_zoo import episodes, evaluate, export_policy, model_files, registry, runs, snapshots, train
 from pemaddpg_zoo.study_results import paired_differences
 
-TINY = ["-n", "100", "--seed", "0", "--verbose", "0", "--eval-freq", "-1", "--eval-episodes", "1",
-        "--env-kwargs", "max_steps:40"]  # fmt: skip
-PARAMS = {"pemaddpg": ["buffer_size:500", "batch_size:16", "learning_starts:20", "policy_kwargs:dict(net_arch=[8])"],
-          "mappo": ["n_steps:50", "batch_size:50", "n_epochs:1", "policy_kwargs:dict(net_arch=[8])"]}  # fmt: skip
+TINY = [
+    "-n",
+    "100",
+    "--seed",
+    "0",
+    "--verbose",
+    "0",
+    "--eval-freq",
+    "-1",
+    "--eval-episodes",
+    "1",
+    "--env-kwargs",
+    "max_steps:40",
+]
+PARAMS = {
+    "pemaddpg": ["buffer_size:500", "batch_size:16", "learning_starts:20", "policy_kwargs:dict(net_arch=[8])"],
+    "mappo": ["n_steps:50", "batch_size:50", "n_epochs:1", "policy_kwargs:dict(net_arch=[8])"],
+}
 
 
 def check_outputs(out: str, output_dir, n_episodes: int) -> dict:
@@ -59,12 +73,25 @@ def test_missing_run_is_a_clear_error(tmp_path):
 
 
 def test_load_checkpoint_evaluates_the_snapshot_at_those_steps(tmp_path, capsys):
-    run = train.main(["--algo", "pemaddpg", "-f", str(tmp_path), *TINY, "--save-freq", "50", "-params",
-                      *PARAMS["pemaddpg"]])  # fmt: skip
+    run = train.main(
+        ["--algo", "pemaddpg", "-f", str(tmp_path), *TINY, "--save-freq", "50", "-params", *PARAMS["pemaddpg"]]
+    )
     args = evaluate.parse_args(["--algo", "pemaddpg", "-f", str(tmp_path), "--load-checkpoint", "50"])
     assert runs.load_trained_run(args).model.num_timesteps == 50  # not the final model's 100
-    result = evaluate.main(["--algo", "pemaddpg", "-f", str(tmp_path), "-n", "1", "--load-checkpoint", "50",
-                            "--output-dir", str(tmp_path / "at_50")])  # fmt: skip
+    result = evaluate.main(
+        [
+            "--algo",
+            "pemaddpg",
+            "-f",
+            str(tmp_path),
+            "-n",
+            "1",
+            "--load-checkpoint",
+            "50",
+            "--output-dir",
+            str(tmp_path / "at_50"),
+        ]
+    )
     assert result["model"] == "rl_model_50_steps.zip" and (tmp_path / "at_50" / "eval_metrics.json").is_file()
     with pytest.raises(FileNotFoundError, match=r"its snapshots: \[50, 100\]"):
         evaluate.main(["--algo", "pemaddpg", "--run-dir", str(run.run_dir), "--load-checkpoint", "70"])
@@ -73,8 +100,21 @@ def test_load_checkpoint_evaluates_the_snapshot_at_those_steps(tmp_path, capsys)
 
 
 def test_select_checkpoint_evaluates_the_snapshot_at_the_best_validation_mcr(tmp_path, capsys):
-    run = train.main(["--algo", "pemaddpg", "-f", str(tmp_path), *TINY, "--eval-freq", "25", "--save-freq", "25",
-                      "-params", *PARAMS["pemaddpg"]])  # fmt: skip
+    run = train.main(
+        [
+            "--algo",
+            "pemaddpg",
+            "-f",
+            str(tmp_path),
+            *TINY,
+            "--eval-freq",
+            "25",
+            "--save-freq",
+            "25",
+            "-params",
+            *PARAMS["pemaddpg"],
+        ]
+    )
     path = run.run_dir / "eval_metrics.csv"
     with open(path, newline="") as file:
         rows = list(csv.DictReader(file))
@@ -89,8 +129,20 @@ def test_select_checkpoint_evaluates_the_snapshot_at_the_best_validation_mcr(tmp
         writer.writeheader()
         writer.writerows(rows)
 
-    result = evaluate.main(["--algo", "pemaddpg", "-f", str(tmp_path), "-n", "1", "--select-checkpoint", "MCR",
-                            "--output-dir", str(tmp_path / "selected")])  # fmt: skip
+    result = evaluate.main(
+        [
+            "--algo",
+            "pemaddpg",
+            "-f",
+            str(tmp_path),
+            "-n",
+            "1",
+            "--select-checkpoint",
+            "MCR",
+            "--output-dir",
+            str(tmp_path / "selected"),
+        ]
+    )
     assert "Selected the snapshot at 50 steps" in capsys.readouterr().out
     assert result["model"] == "rl_model_50_steps.zip"
     assert result["selected"] == {"steps": 50, "metric": "MCR", "value": 100.0, "mean_reward": -2.0, "n_candidates": 4}
@@ -99,8 +151,9 @@ def test_select_checkpoint_evaluates_the_snapshot_at_the_best_validation_mcr(tmp
     # The best mean reward among the snapshots (the highest value of 100 steps) is another metric's choice.
     assert snapshots.select_checkpoint(run.run_dir, "mean_reward").steps == 100
     with pytest.raises(ValueError, match="drop --load-best and --load-checkpoint"):
-        evaluate.main(["--algo", "pemaddpg", "--run-dir", str(run.run_dir), "--select-checkpoint", "MCR",
-                       "--load-best"])  # fmt: skip
+        evaluate.main(
+            ["--algo", "pemaddpg", "--run-dir", str(run.run_dir), "--select-checkpoint", "MCR", "--load-best"]
+        )
     for snapshot in run.run_dir.glob("rl_model_*_steps.zip"):
         snapshot.unlink()
     with pytest.raises(FileNotFoundError, match=r"at steps \[25, 50, 60, 75, 100\]\) has a model snapshot.*save-freq"):
@@ -110,8 +163,9 @@ def test_select_checkpoint_evaluates_the_snapshot_at_the_best_validation_mcr(tmp
 @pytest.mark.parametrize("algo", ["pemaddpg", "mappo"])
 def test_a_policy_only_zip_reproduces_the_full_model(algo, tmp_path, capsys):
     run = train.main(["--algo", algo, "-f", str(tmp_path), *TINY, "-params", *PARAMS[algo]])
-    path = export_policy.main(["--algo", algo, "-f", str(tmp_path), "-o",
-                               str(tmp_path / "policy.zip"), "--label", "best of 3 seeds"])  # fmt: skip
+    path = export_policy.main(
+        ["--algo", algo, "-f", str(tmp_path), "-o", str(tmp_path / "policy.zip"), "--label", "best of 3 seeds"]
+    )
     full_zip = run.run_dir / f"{registry.DEFAULT_ENV}.zip"
     with zipfile.ZipFile(path) as archive:
         names = archive.namelist()
@@ -120,8 +174,9 @@ def test_a_policy_only_zip_reproduces_the_full_model(algo, tmp_path, capsys):
     # SB3's own load expects every network and the optimizers' state; the zoo's loader does without them.
     with pytest.raises((KeyError, RuntimeError), match="optimizer|Missing key"):
         registry.get_algo(algo).cls.load(path)
-    assert load_from_zip_file(path)[1].keys() == {"policy"} | {k for k in load_from_zip_file(full_zip)[1]
-                                                               if "optimizer" not in k}  # fmt: skip
+    assert load_from_zip_file(path)[1].keys() == {"policy"} | {
+        k for k in load_from_zip_file(full_zip)[1] if "optimizer" not in k
+    }
     policy, full = runs.load_model_file(path, algo), runs.load_model_file(full_zip, algo)
     obs = np.random.default_rng(0).uniform(-1, 1, (5, *full.observation_space.shape)).astype(np.float32)
     np.testing.assert_array_equal(policy.predict(obs, deterministic=True)[0], full.predict(obs, deterministic=True)[0])
@@ -161,8 +216,21 @@ def test_a_policy_only_zip_reproduces_the_full_model(algo, tmp_path, capsys):
 
 def test_a_run_is_flown_on_the_env_it_trained_on(tmp_path, capsys):
     # A v2 run named by its folder: its snapshots (and the zip exported from it) carry no env in their names.
-    run = train.main(["--algo", "pemaddpg", "--env", "urban_inspection_v2", "-f", str(tmp_path), *TINY,
-                      "--save-freq", "50", "-params", *PARAMS["pemaddpg"]])  # fmt: skip
+    run = train.main(
+        [
+            "--algo",
+            "pemaddpg",
+            "--env",
+            "urban_inspection_v2",
+            "-f",
+            str(tmp_path),
+            *TINY,
+            "--save-freq",
+            "50",
+            "-params",
+            *PARAMS["pemaddpg"],
+        ]
+    )
     at_50 = ["--run-dir", str(run.run_dir), "--load-checkpoint", "50", "-n", "1"]
     result = evaluate.main(["--algo", "pemaddpg", *at_50])  # no --env: the run's, not evaluate's default v0
     assert result["env"] == "urban_inspection_v2"
@@ -206,20 +274,59 @@ def test_paired_differences_use_only_the_seeds_where_both_succeed():
 
 
 def test_scripted_planner_on_task_v1(tmp_path, capsys):
-    evaluate.main(["--algo", "scripted", "--env", "urban_inspection_v1", "-f", str(tmp_path), "-n", "1",
-                   "--env-kwargs", "max_steps:30"])  # fmt: skip
+    evaluate.main(
+        [
+            "--algo",
+            "scripted",
+            "--env",
+            "urban_inspection_v1",
+            "-f",
+            str(tmp_path),
+            "-n",
+            "1",
+            "--env-kwargs",
+            "max_steps:30",
+        ]
+    )
     check_outputs(capsys.readouterr().out, tmp_path / "scripted" / "urban_inspection_v1_eval", 1)
 
 
 def test_the_end_causes_name_who_failed():
     records = [
-        {"MCR": 0.0, "OAR": 0.0, "FKR": 0.0, "FT": 9.0, "FD": 1.0, "EP": 1.0, "end_cause": "collision",
-         "end_detail": "building", "end_agents": "follower_1"},
-        {"MCR": 0.0, "OAR": 0.0, "FKR": 0.0, "FT": 9.0, "FD": 1.0, "EP": 1.0, "end_cause": "collision",
-         "end_detail": "uav", "end_agents": "leader follower_1"},
-        {"MCR": 1.0, "OAR": 1.0, "FKR": 0.0, "FT": 9.0, "FD": 1.0, "EP": 1.0, "end_cause": "success",
-         "end_detail": "", "end_agents": ""},
-    ]  # fmt: skip
+        {
+            "MCR": 0.0,
+            "OAR": 0.0,
+            "FKR": 0.0,
+            "FT": 9.0,
+            "FD": 1.0,
+            "EP": 1.0,
+            "end_cause": "collision",
+            "end_detail": "building",
+            "end_agents": "follower_1",
+        },
+        {
+            "MCR": 0.0,
+            "OAR": 0.0,
+            "FKR": 0.0,
+            "FT": 9.0,
+            "FD": 1.0,
+            "EP": 1.0,
+            "end_cause": "collision",
+            "end_detail": "uav",
+            "end_agents": "leader follower_1",
+        },
+        {
+            "MCR": 1.0,
+            "OAR": 1.0,
+            "FKR": 0.0,
+            "FT": 9.0,
+            "FD": 1.0,
+            "EP": 1.0,
+            "end_cause": "success",
+            "end_detail": "",
+            "end_agents": "",
+        },
+    ]
     agg = episodes.summarize_episodes(records)
     assert {k: v for k, v in agg.items() if k.startswith("failed_")} == {"failed_follower_1": 2.0, "failed_leader": 1.0}
     line = episodes.format_end_causes(agg)

@@ -34,8 +34,23 @@ optuna.logging.set_verbosity(optuna.logging.WARNING)
 
 
 def search_argv(log_folder: Path, *extra: str, algo: str = "maddpg", env: str = PROBE, steps: int = 200) -> list[str]:
-    return ["--algo", algo, "--env", env, "-n", str(steps), "-f", str(log_folder), "-optimize", "--eval-episodes", "2",
-            "--verbose", "0", "--no-optim-plots", *extra]  # fmt: skip
+    return [
+        "--algo",
+        algo,
+        "--env",
+        env,
+        "-n",
+        str(steps),
+        "-f",
+        str(log_folder),
+        "-optimize",
+        "--eval-episodes",
+        "2",
+        "--verbose",
+        "0",
+        "--no-optim-plots",
+        *extra,
+    ]
 
 
 def load(log_folder: Path, name: str) -> optuna.Study:
@@ -73,8 +88,10 @@ def test_pemaddpg_space_keeps_noise_order_and_heads_divide_embedding():
 
 
 def test_sampled_net_arch_keeps_the_yaml_policy_kwargs():
-    merged = hyperparams_opt.merge_hyperparams({"policy_kwargs": {"net_arch": [256], "n_heads": 4}, "tau": 0.1},
-                                               {"policy_kwargs": {"net_arch": [64, 64]}, "tau": 0.01})  # fmt: skip
+    merged = hyperparams_opt.merge_hyperparams(
+        {"policy_kwargs": {"net_arch": [256], "n_heads": 4}, "tau": 0.1},
+        {"policy_kwargs": {"net_arch": [64, 64]}, "tau": 0.01},
+    )
     assert merged == {"policy_kwargs": {"net_arch": [64, 64], "n_heads": 4}, "tau": 0.01}
 
 
@@ -111,9 +128,26 @@ def test_continuing_a_study_with_other_settings_is_refused(tmp_path):
 # ------------------------------------------------------------------------------------------ search
 def test_tiny_search_with_pruning_finishes_in_sqlite_and_a_rerun_continues(tmp_path):
     # Few gradient steps (learning starts late): the sampled networks can be large.
-    argv = search_argv(tmp_path, "--study-name", "tiny", "--n-trials", "8", "--n-evaluations", "4",
-                       "--n-startup-trials", "2", "--pruner", "median", "--sampler", "tpe", "--seed", "0",
-                       "-params", "learning_starts:250", steps=300)  # fmt: skip
+    argv = search_argv(
+        tmp_path,
+        "--study-name",
+        "tiny",
+        "--n-trials",
+        "8",
+        "--n-evaluations",
+        "4",
+        "--n-startup-trials",
+        "2",
+        "--pruner",
+        "median",
+        "--sampler",
+        "tpe",
+        "--seed",
+        "0",
+        "-params",
+        "learning_starts:250",
+        steps=300,
+    )
     argv.remove("--no-optim-plots")
     train.main(argv)
     assert (tmp_path / "study.db").is_file()
@@ -130,19 +164,54 @@ def test_tiny_search_with_pruning_finishes_in_sqlite_and_a_rerun_continues(tmp_p
     assert len((report / "trials.csv").read_text().splitlines()) == 9
 
     # Same --study-name: the study goes on from trial 8 (with the TPE model of the first 8).
-    train.main(search_argv(tmp_path, "--study-name", "tiny", "--n-trials", "2", "--n-evaluations", "4",
-                           "--n-startup-trials", "2", "--seed", "0", "-params", "learning_starts:250",
-                           steps=300))  # fmt: skip
+    train.main(
+        search_argv(
+            tmp_path,
+            "--study-name",
+            "tiny",
+            "--n-trials",
+            "2",
+            "--n-evaluations",
+            "4",
+            "--n-startup-trials",
+            "2",
+            "--seed",
+            "0",
+            "-params",
+            "learning_starts:250",
+            steps=300,
+        )
+    )
     study = load(tmp_path, "tiny")
     assert [t.number for t in study.trials] == list(range(10))
     assert len(optuna.get_all_study_names(optuna_storage.default_storage_url(str(tmp_path)))) == 1
 
     # --trial-id trains with a stored trial's hyperparameters.
     best = study.best_trial
-    result = train.main(["--algo", "maddpg", "--env", PROBE, "-n", "150", "-f", str(tmp_path / "runs"), "--verbose",
-                         "0", "--eval-freq", "-1", "--eval-episodes", "2", "--study-name", "tiny", "--storage",
-                         optuna_storage.default_storage_url(str(tmp_path)), "--trial-id",
-                         str(best.number)])  # fmt: skip
+    result = train.main(
+        [
+            "--algo",
+            "maddpg",
+            "--env",
+            PROBE,
+            "-n",
+            "150",
+            "-f",
+            str(tmp_path / "runs"),
+            "--verbose",
+            "0",
+            "--eval-freq",
+            "-1",
+            "--eval-episodes",
+            "2",
+            "--study-name",
+            "tiny",
+            "--storage",
+            optuna_storage.default_storage_url(str(tmp_path)),
+            "--trial-id",
+            str(best.number),
+        ]
+    )
     assert result.model.lr_schedule(1.0) == pytest.approx(best.params["learning_rate"])
     assert result.model.tau == pytest.approx(best.params["tau"])
 
@@ -192,11 +261,29 @@ def test_a_nan_metric_is_fail_not_pruned(tmp_path):
 
 
 def test_grid_sampler_runs_its_grid_and_stops(tmp_path):
-    train.main(search_argv(tmp_path, "--study-name", "g", "--sampler", "grid", "--grid", "tau=0.01,0.02",
-                           "batch_size=32,64", "--n-trials", "10", "--pruner", "none"))  # fmt: skip
+    train.main(
+        search_argv(
+            tmp_path,
+            "--study-name",
+            "g",
+            "--sampler",
+            "grid",
+            "--grid",
+            "tau=0.01,0.02",
+            "batch_size=32,64",
+            "--n-trials",
+            "10",
+            "--pruner",
+            "none",
+        )
+    )
     trials = load(tmp_path, "g").trials
     assert sorted((t.params["tau"], t.params["batch_size"]) for t in trials) == [
-        (0.01, 32), (0.01, 64), (0.02, 32), (0.02, 64)]  # fmt: skip
+        (0.01, 32),
+        (0.01, 64),
+        (0.02, 32),
+        (0.02, 64),
+    ]
     assert all(t.user_attrs["hyperparams"]["tau"] == t.params["tau"] for t in trials)
 
 
@@ -217,7 +304,7 @@ def storage_url(request, tmp_path):
     if not url:
         if os.environ.get("CI") == "true":
             pytest.fail(f"CI=true but {POSTGRES_ENV} is unset: .ci/run must start PostgreSQL with .ci/postgres.sh.")
-        pytest.skip(f"No PostgreSQL server: set {POSTGRES_ENV} (e.g. {POSTGRES_ENV}=\"$(.ci/postgres.sh)\").")
+        pytest.skip(f'No PostgreSQL server: set {POSTGRES_ENV} (e.g. {POSTGRES_ENV}="$(.ci/postgres.sh)").')
     yield url  # an unreachable server fails the test below, it is not skipped
 
 
@@ -226,18 +313,52 @@ def zoo_env(storage: str) -> dict[str, str]:
     return {**os.environ, optuna_storage.STORAGE_ENV: storage, "PYTHONPATH": str(REPO / "zoo"), "MPLBACKEND": "Agg"}
 
 
-def worker(storage: str, study: str, log_folder: Path, total: int, steps: int = 300,
-           own_trials: int | None = None, trials_folder: Path | None = None) -> subprocess.Popen:  # fmt: skip
+def worker(
+    storage: str,
+    study: str,
+    log_folder: Path,
+    total: int,
+    steps: int = 300,
+    own_trials: int | None = None,
+    trials_folder: Path | None = None,
+) -> subprocess.Popen:
     # A grid far larger than the budget: tiny networks for every trial, and never exhausted.
     taus = ",".join(f"{0.001 * (i + 1):.3f}" for i in range(50))
     budget = ["--max-total-trials", str(total)] if own_trials is None else ["--n-trials", str(own_trials)]
     keep = ["--optimization-log-path", str(trials_folder)] if trials_folder is not None else []
-    argv = search_argv(log_folder, "--study-name", study, *budget, *keep,
-                       "--sampler", "grid", "--grid", f"tau={taus}", "--pruner", "none", "--n-evaluations", "1",
-                       "--num-threads", "1", "--heartbeat-interval", "1", "--heartbeat-grace-period", "4",
-                       "-params", "policy_kwargs:dict(net_arch=[16])", "batch_size:32", steps=steps)  # fmt: skip
-    return subprocess.Popen([sys.executable, str(REPO / "zoo" / "train.py"), *argv], env=zoo_env(storage),
-                            cwd=log_folder, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
+    argv = search_argv(
+        log_folder,
+        "--study-name",
+        study,
+        *budget,
+        *keep,
+        "--sampler",
+        "grid",
+        "--grid",
+        f"tau={taus}",
+        "--pruner",
+        "none",
+        "--n-evaluations",
+        "1",
+        "--num-threads",
+        "1",
+        "--heartbeat-interval",
+        "1",
+        "--heartbeat-grace-period",
+        "4",
+        "-params",
+        "policy_kwargs:dict(net_arch=[16])",
+        "batch_size:32",
+        steps=steps,
+    )
+    return subprocess.Popen(
+        [sys.executable, str(REPO / "zoo" / "train.py"), *argv],
+        env=zoo_env(storage),
+        cwd=log_folder,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 def finish(process: subprocess.Popen) -> None:
@@ -285,8 +406,11 @@ def test_a_worker_killed_mid_trial_leaves_the_study_usable(storage_url, tmp_path
             trials = optuna.load_study(study_name=name, storage=storage_url).get_trials(deepcopy=False)
         except KeyError:  # the study is not created yet
             return False
-        running[:] = [t for t in trials if t.state == TrialState.RUNNING
-                      and t.user_attrs.get("worker", "").endswith(f":{victim.pid}")]  # fmt: skip
+        running[:] = [
+            t
+            for t in trials
+            if t.state == TrialState.RUNNING and t.user_attrs.get("worker", "").endswith(f":{victim.pid}")
+        ]
         return bool(running) and (tmp_path / "victim" / f"trial_{running[0].number}").is_dir()
 
     try:
@@ -352,19 +476,83 @@ def test_the_storage_password_is_recorded_nowhere(storage_url, tmp_path, tmp_pat
     tiny = ["-params", "policy_kwargs:dict(net_arch=[16])", "batch_size:32", "learning_rate:0.0001"]
     train_py, sensitivity_py = str(REPO / "zoo" / "train.py"), str(REPO / "zoo" / "sensitivity.py")
     commands = [
-        [train_py, *search_argv(logs, *on_command_line, "--study-name", name, "--n-trials", "1", "--pruner", "none",
-                                "--optimization-log-path", str(logs / "trials"), *tiny)],
-        [train_py, "--algo", "maddpg", "--env", PROBE, "-n", "100", "-f", str(logs / "runs"), "--verbose", "0",
-         "--eval-freq", "-1", "--eval-episodes", "1", *on_command_line, "--study-name", name, "--trial-id", "0"],
-        [sensitivity_py, "--algo", "maddpg", "--env", PROBE, "-n", "150", "--seeds", "0", "--params", "learning_rate",
-         "--values", "learning_rate=0.0001", "--eval-episodes", "1", "--output", str(logs / "sensitivity"), "-f",
-         str(logs), *on_command_line, "--study-name", f"{name}_sens", "--verbose", "1", *tiny],
-    ]  # fmt: skip
+        [
+            train_py,
+            *search_argv(
+                logs,
+                *on_command_line,
+                "--study-name",
+                name,
+                "--n-trials",
+                "1",
+                "--pruner",
+                "none",
+                "--optimization-log-path",
+                str(logs / "trials"),
+                *tiny,
+            ),
+        ],
+        [
+            train_py,
+            "--algo",
+            "maddpg",
+            "--env",
+            PROBE,
+            "-n",
+            "100",
+            "-f",
+            str(logs / "runs"),
+            "--verbose",
+            "0",
+            "--eval-freq",
+            "-1",
+            "--eval-episodes",
+            "1",
+            *on_command_line,
+            "--study-name",
+            name,
+            "--trial-id",
+            "0",
+        ],
+        [
+            sensitivity_py,
+            "--algo",
+            "maddpg",
+            "--env",
+            PROBE,
+            "-n",
+            "150",
+            "--seeds",
+            "0",
+            "--params",
+            "learning_rate",
+            "--values",
+            "learning_rate=0.0001",
+            "--eval-episodes",
+            "1",
+            "--output",
+            str(logs / "sensitivity"),
+            "-f",
+            str(logs),
+            *on_command_line,
+            "--study-name",
+            f"{name}_sens",
+            "--verbose",
+            "1",
+            *tiny,
+        ],
+    ]
     outputs = tmp_path_factory.mktemp("outputs")  # what the commands print, outside the folder grepped below
     try:
         for i, command in enumerate(commands):
-            done = subprocess.run([sys.executable, *command], env=zoo_env(url), cwd=tmp_path, capture_output=True,
-                                  text=True, timeout=SAFETY_TIMEOUT_S)  # fmt: skip
+            done = subprocess.run(
+                [sys.executable, *command],
+                env=zoo_env(url),
+                cwd=tmp_path,
+                capture_output=True,
+                text=True,
+                timeout=SAFETY_TIMEOUT_S,
+            )
             (outputs / f"{i}.log").write_text(done.stdout + done.stderr)
             assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
             if on_command_line:  # printed logs: redacted (SQLite's path is no credential and may be printed)

@@ -36,9 +36,28 @@ def test_registered_envs_are_the_stacked_tasks():
 
 
 def test_rl_zoo3_trains_maddpg_and_saves_a_model_that_loads(tmp_path):
-    command = [sys.executable, "-m", "pemaddpg_zoo.rl_zoo3_train", "--algo", "maddpg", "--env", "urban_inspection_v1",
-               "-n", "300", "--seed", "3", "--eval-freq", "-1", "--num-threads", "1", "-f", str(tmp_path),
-               "-params", "learning_starts:100", "policy_kwargs:dict(net_arch=[32, 32])"]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "pemaddpg_zoo.rl_zoo3_train",
+        "--algo",
+        "maddpg",
+        "--env",
+        "urban_inspection_v1",
+        "-n",
+        "300",
+        "--seed",
+        "3",
+        "--eval-freq",
+        "-1",
+        "--num-threads",
+        "1",
+        "-f",
+        str(tmp_path),
+        "-params",
+        "learning_starts:100",
+        "policy_kwargs:dict(net_arch=[32, 32])",
+    ]
     result = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     run = tmp_path / "maddpg" / "urban_inspection_v1_1"

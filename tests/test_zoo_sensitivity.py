@@ -16,10 +16,37 @@ optuna.logging.set_verbosity(optuna.logging.WARNING)
 
 
 def argv(tmp_path, *extra: str) -> list[str]:
-    return ["--algo", "maddpg", "--env", PROBE, "-n", "150", "--seeds", "0", "1", "--params", "learning_rate",
-            "batch_size", "--values", "learning_rate=1e-4,1e-3", "batch_size=32,64", "--eval-episodes", "2",
-            "--output", str(tmp_path / "out"), "-f", str(tmp_path), "--study-name", "s", "--verbose", "0",
-            "-params", "policy_kwargs:dict(net_arch=[16])", "batch_size:32", *extra]  # fmt: skip
+    return [
+        "--algo",
+        "maddpg",
+        "--env",
+        PROBE,
+        "-n",
+        "150",
+        "--seeds",
+        "0",
+        "1",
+        "--params",
+        "learning_rate",
+        "batch_size",
+        "--values",
+        "learning_rate=1e-4,1e-3",
+        "batch_size=32,64",
+        "--eval-episodes",
+        "2",
+        "--output",
+        str(tmp_path / "out"),
+        "-f",
+        str(tmp_path),
+        "--study-name",
+        "s",
+        "--verbose",
+        "0",
+        "-params",
+        "policy_kwargs:dict(net_arch=[16])",
+        "batch_size:32",
+        *extra,
+    ]
 
 
 def load(tmp_path, name: str = "s") -> optuna.Study:
@@ -31,15 +58,26 @@ def test_points_share_the_default_and_keep_the_noise_order():
     points = sensitivity.build_points(base, {"learning_rate": [3e-5, 1e-4, 3e-4], "noise_sigma": [0.1, 0.2]})
     assert points == ["default", "learning_rate=3e-05", "learning_rate=0.0003", "noise_sigma=0.1"]
     assert [sensitivity_results.parse_point(p) for p in points[1:]] == [
-        {"learning_rate": 3e-5}, {"learning_rate": 3e-4}, {"noise_sigma": 0.1}]  # fmt: skip
+        {"learning_rate": 3e-5},
+        {"learning_rate": 3e-4},
+        {"noise_sigma": 0.1},
+    ]
     with pytest.raises(ValueError, match="noise_sigma_min < noise_sigma < noise_sigma_max"):
         sensitivity.build_points(base, {"noise_sigma": [0.2, 0.6]})
     with pytest.raises(ValueError, match="must contain its default"):
         sensitivity.build_points(base, {"learning_rate": [3e-5, 3e-4]})
     # The default grids themselves keep the order around the YAML's defaults.
-    yaml_defaults = {"noise_sigma": 0.2, "noise_sigma_min": 0.02, "noise_sigma_max": 0.5, "noise_sigma_step": 0.02,
-                     "learning_rate": 1e-4, "critic_learning_rate": 2e-4, "batch_size": 128, "tau": 0.005,
-                     "gamma": 0.95}  # fmt: skip
+    yaml_defaults = {
+        "noise_sigma": 0.2,
+        "noise_sigma_min": 0.02,
+        "noise_sigma_max": 0.5,
+        "noise_sigma_step": 0.02,
+        "learning_rate": 1e-4,
+        "critic_learning_rate": 2e-4,
+        "batch_size": 128,
+        "tau": 0.005,
+        "gamma": 0.95,
+    }
     assert len(sensitivity.build_points(yaml_defaults, sensitivity.DEFAULT_GRIDS)) == 1 + 2 * 9
 
 
@@ -67,7 +105,11 @@ def test_grid_runs_as_one_study_writes_its_outputs_and_a_rerun_adds_nothing(tmp_
     out = tmp_path / "out"
     rows = list(csv.DictReader(open(out / "table.csv")))
     assert [(r["parameter"], float(r["value"]), r["n_seeds"]) for r in rows] == [
-        ("learning_rate", 1e-4, "2"), ("learning_rate", 1e-3, "2"), ("batch_size", 32, "2"), ("batch_size", 64, "2")]
+        ("learning_rate", 1e-4, "2"),
+        ("learning_rate", 1e-3, "2"),
+        ("batch_size", 32, "2"),
+        ("batch_size", 64, "2"),
+    ]
     # Both curves go through the shared default point.
     assert rows[0]["mean"] == rows[2]["mean"] and rows[0]["default"] == rows[2]["default"] == "True"
     for name in ("report.md", "learning_rate.png", "batch_size.png", "importance.png", "importance.csv"):

@@ -50,8 +50,15 @@ def test_each_algo_writes_the_run_folder(algo, tmp_path, capsys):
     assert result.completed and result.run_dir == run_dir
     # Snapshots are named in environment steps, as the evaluations (SB3 counts agent transitions for ddpg, mappo).
     assert snapshots.snapshot_steps(run_dir) == [100, 200]
-    for name in (f"{DEFAULT_ENV}.zip", "best_model.zip", "config.yml", "evaluations.npz", "eval_metrics.csv",
-                 "episodes.csv", "training_complete.json"):  # fmt: skip
+    for name in (
+        f"{DEFAULT_ENV}.zip",
+        "best_model.zip",
+        "config.yml",
+        "evaluations.npz",
+        "eval_metrics.csv",
+        "episodes.csv",
+        "training_complete.json",
+    ):
         assert (run_dir / name).is_file(), name
     assert list(run_dir.glob("*.monitor.csv"))
 
@@ -105,8 +112,9 @@ def test_ctrl_c_saves_the_model_without_training_complete(tmp_path, monkeypatch)
         assert (result.run_dir / name).is_file()
     assert not (result.run_dir / "training_complete.json").exists()
     monkeypatch.undo()
-    resumed = train.main(tiny_args("pemaddpg", tmp_path, 40, "--eval-freq", "-1", "-i",
-                                   str(result.run_dir / f"{DEFAULT_ENV}.zip")))  # fmt: skip
+    resumed = train.main(
+        tiny_args("pemaddpg", tmp_path, 40, "--eval-freq", "-1", "-i", str(result.run_dir / f"{DEFAULT_ENV}.zip"))
+    )
     assert resumed.completed and resumed.model.num_timesteps == 60 + 40
 
 
@@ -122,8 +130,10 @@ def _group(pgid: int) -> list[int]:
     return members
 
 
-@pytest.mark.parametrize(("vec_env", "target"), [("dummy", "group"), ("subproc", "group"), ("subproc", "parent"),
-                                               ("dummy", "parent-sigterm")])  # fmt: skip
+@pytest.mark.parametrize(
+    ("vec_env", "target"),
+    [("dummy", "group"), ("subproc", "group"), ("subproc", "parent"), ("dummy", "parent-sigterm")],
+)
 def test_a_real_sigint_saves_the_model_and_exits_130(vec_env, target, tmp_path, wait_until):
     """
     SIGINT to the process group (a terminal's Ctrl-C: the SubprocVecEnv workers get it too) or to the parent
@@ -133,9 +143,14 @@ def test_a_real_sigint_saves_the_model_and_exits_130(vec_env, target, tmp_path, 
     argv = tiny_args("maddpg", tmp_path, 10_000_000, "--vec-env", vec_env, "--n-envs", "2", "--eval-freq", "-1")
     log = tmp_path / "train.log"
     with open(log, "w") as out:
-        process = subprocess.Popen([sys.executable, str(REPO / "zoo" / "train.py"), *argv], cwd=tmp_path, stdout=out,
-                                   stderr=subprocess.STDOUT, start_new_session=True,
-                                   preexec_fn=default_sigint)  # fmt: skip
+        process = subprocess.Popen(
+            [sys.executable, str(REPO / "zoo" / "train.py"), *argv],
+            cwd=tmp_path,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            preexec_fn=default_sigint,
+        )
     episodes = tmp_path / "maddpg" / f"{DEFAULT_ENV}_1" / "episodes.csv"
 
     def logged() -> int:
@@ -173,8 +188,9 @@ def test_hyperparams_resolution_uses_the_paper_settings():
     assert hyperparams["buffer_size"] == 20_000 and hyperparams["n_timesteps"] == 500_000
     assert hyperparams["env_kwargs"] == {"max_steps": 1000}
     # --env-kwargs is merged over the YAML's, schedules use rl-zoo's format.
-    hyperparams, _ = resolve_hyperparams("maddpg", "urban_inspection_v0", overrides={"learning_rate": "lin_1e-3"},
-                                               env_kwargs={"n_followers": 3})  # fmt: skip
+    hyperparams, _ = resolve_hyperparams(
+        "maddpg", "urban_inspection_v0", overrides={"learning_rate": "lin_1e-3"}, env_kwargs={"n_followers": 3}
+    )
     assert hyperparams["env_kwargs"] == {"max_steps": 1000, "n_followers": 3}
     for algo in registry.ALGOS:  # every YAML entry is valid for its algo
         for env_id in ("urban_inspection_v0", "mpe2.simple_spread_v4:parallel_env"):
@@ -235,10 +251,27 @@ def test_bad_env_input_fails_before_the_run_folder_is_made(extra, match, tmp_pat
 
 
 def test_resume_reads_the_config_as_data_never_as_code(tmp_path):
-    params = ["policy_kwargs:dict(net_arch=[8], activation_fn=nn.Tanh)", "buffer_size:1000", "batch_size:16",
-              "learning_starts:20"]  # fmt: skip
-    common = ["--algo", "maddpg", "-f", str(tmp_path), "--seed", "0", "--verbose", "0", "--eval-freq", "-1",
-              "--eval-episodes", "1", *ENV_KWARGS]  # fmt: skip
+    params = [
+        "policy_kwargs:dict(net_arch=[8], activation_fn=nn.Tanh)",
+        "buffer_size:1000",
+        "batch_size:16",
+        "learning_starts:20",
+    ]
+    common = [
+        "--algo",
+        "maddpg",
+        "-f",
+        str(tmp_path),
+        "--seed",
+        "0",
+        "--verbose",
+        "0",
+        "--eval-freq",
+        "-1",
+        "--eval-episodes",
+        "1",
+        *ENV_KWARGS,
+    ]
     first = train.main([*common, "-n", "60", "-params", *params])
     config_path = first.run_dir / "config.yml"
     config = yaml.safe_load(config_path.read_text())
@@ -264,10 +297,31 @@ def test_malformed_command_line_value_names_it(capsys):
 
 
 def test_third_party_env_by_module_factory(tmp_path):
-    result = train.main(["--algo", "maddpg", "--env", "mpe2.simple_spread_v4:parallel_env", "-n", "60",
-                         "-f", str(tmp_path), "--seed", "1", "--verbose", "0", "--eval-freq", "-1",
-                         "--eval-episodes", "1", "--env-kwargs", "max_cycles:20", "continuous_actions:True",
-                         "-params", *OFF_POLICY])  # fmt: skip
+    result = train.main(
+        [
+            "--algo",
+            "maddpg",
+            "--env",
+            "mpe2.simple_spread_v4:parallel_env",
+            "-n",
+            "60",
+            "-f",
+            str(tmp_path),
+            "--seed",
+            "1",
+            "--verbose",
+            "0",
+            "--eval-freq",
+            "-1",
+            "--eval-episodes",
+            "1",
+            "--env-kwargs",
+            "max_cycles:20",
+            "continuous_actions:True",
+            "-params",
+            *OFF_POLICY,
+        ]
+    )
     assert result.run_dir.name == "mpe2.simple_spread_v4-parallel_env_1"
     assert (result.run_dir / "mpe2.simple_spread_v4-parallel_env.zip").is_file()
     assert np.isnan(result.metrics["MCR"])  # no urban metrics, but a team reward
@@ -312,7 +366,8 @@ def test_a_run_stopped_by_ctrl_c_resumes_in_its_folder_to_the_full_budget(tmp_pa
     assert sorted(p.name for p in checkpoints.iterdir()) == ["checkpoint_200", "checkpoint_300"]
     # The run's own model snapshots go on (its --save-freq), at the same steps as its evaluations.
     assert sorted(p.name for p in resumed.run_dir.glob("rl_model_*")) == [
-        f"rl_model_{steps}_steps.zip" for steps in (100, 200, 300)]
+        f"rl_model_{steps}_steps.zip" for steps in (100, 200, 300)
+    ]
     # The first segment's Monitor file is kept beside the new one, both read by SB3's load_results.
     assert (resumed.run_dir / "0.before_130.monitor.csv").is_file() and (resumed.run_dir / "0.monitor.csv").is_file()
     config = yaml.safe_load((resumed.run_dir / "config.yml").read_text())
@@ -330,8 +385,9 @@ def test_a_crashed_run_resumes_from_its_last_checkpoint_dropping_the_later_logs(
     assert not (run_dir / f"{DEFAULT_ENV}.zip").exists()
     monkeypatch.undo()
 
-    resumed = train.main(["--resume", str(run_dir / runs.CHECKPOINT_DIR / "checkpoint_100"), "--verbose", "0",
-                          "--save-freq", "100"])  # fmt: skip
+    resumed = train.main(
+        ["--resume", str(run_dir / runs.CHECKPOINT_DIR / "checkpoint_100"), "--verbose", "0", "--save-freq", "100"]
+    )
     assert resumed.completed and resumed.run_dir == run_dir and resumed.model.num_timesteps == 200
     # Snapshots asked for by the resume: from it on, and recorded for a later resume.
     assert [p.name for p in run_dir.glob("rl_model_*")] == ["rl_model_200_steps.zip"]
@@ -357,18 +413,38 @@ def test_resume_refuses_a_finished_run_and_a_folder_without_checkpoints(tmp_path
 
 # ---------------------------------------------------------------------------------------- warm start
 def test_warm_start_from_the_planner_is_recorded_and_fills_the_demonstration_buffer(tmp_path):
-    warm = ["--warm-start", "planner", "--demo-transitions", "120", "--bc-steps", "5", "--critic-warmup-steps", "5",
-            "--anchor-decay-steps", "40", "--eval-freq", "-1"]  # fmt: skip
+    warm = [
+        "--warm-start",
+        "planner",
+        "--demo-transitions",
+        "120",
+        "--bc-steps",
+        "5",
+        "--critic-warmup-steps",
+        "5",
+        "--anchor-decay-steps",
+        "40",
+        "--eval-freq",
+        "-1",
+    ]
     noisy_warm = [*warm, "--demo-noise", "0.1"]
     result = train.main(tiny_args("pemaddpg", tmp_path, 60, "--env", "urban_inspection_v1", *noisy_warm))
     assert result.completed and result.model.num_timesteps == 60  # the demonstrations' steps are not counted
     assert result.model.demonstration_buffer.size() == 120
     assert result.model.replay_buffer.size() == 120 + 60  # copied into the replay buffer too, by default
     config = yaml.safe_load((result.run_dir / "config.yml").read_text())
-    assert config["warm_start"] == {"demonstrator": "planner", "seed": 0, "n_transitions": 120,
-                                    "demonstration_noise": 0.1, "bc_steps": 5,
-                                    "critic_warmup_steps": 5, "anchor_alpha": 2.5, "anchor_decay_steps": 40,
-                                    "copy_to_replay": True, "query_demonstrator": False}  # fmt: skip
+    assert config["warm_start"] == {
+        "demonstrator": "planner",
+        "seed": 0,
+        "n_transitions": 120,
+        "demonstration_noise": 0.1,
+        "bc_steps": 5,
+        "critic_warmup_steps": 5,
+        "anchor_alpha": 2.5,
+        "anchor_decay_steps": 40,
+        "copy_to_replay": True,
+        "query_demonstrator": False,
+    }
     # The training's files hold its own episodes only, not the demonstrator's.
     assert all(int(row["timesteps"]) <= 60 for row in read_csv(result.run_dir / "episodes.csv"))
     monitor_rows = (result.run_dir / "0.monitor.csv").read_text().splitlines()[2:]
@@ -385,8 +461,21 @@ def test_warm_start_from_the_planner_is_recorded_and_fills_the_demonstration_buf
 def test_a_queried_demonstrator_labels_the_anchor_and_is_reattached_on_resume(tmp_path, monkeypatch):
     from urban_uav import ScriptedPlanner
 
-    warm = ["--warm-start", "planner", "--query-demonstrator", "--demo-transitions", "60", "--bc-steps", "2",
-            "--critic-warmup-steps", "2", "--eval-freq", "-1", "--checkpoint-freq", "40"]  # fmt: skip
+    warm = [
+        "--warm-start",
+        "planner",
+        "--query-demonstrator",
+        "--demo-transitions",
+        "60",
+        "--bc-steps",
+        "2",
+        "--critic-warmup-steps",
+        "2",
+        "--eval-freq",
+        "-1",
+        "--checkpoint-freq",
+        "40",
+    ]
     _stop_at(monkeypatch, 50, RuntimeError)  # a crash: only the periodic checkpoint survives
     with pytest.raises(RuntimeError):
         train.main(tiny_args("pemaddpg", tmp_path, 80, "--env", "urban_inspection_v1", *warm))
@@ -395,8 +484,9 @@ def test_a_queried_demonstrator_labels_the_anchor_and_is_reattached_on_resume(tm
     assert yaml.safe_load((run_dir / "config.yml").read_text())["warm_start"]["query_demonstrator"] is True
     asked = []
     original = ScriptedPlanner.predict
-    monkeypatch.setattr(ScriptedPlanner, "predict", lambda self, obs, *a, **k: asked.append(obs.shape) or original(
-        self, obs, *a, **k))  # fmt: skip
+    monkeypatch.setattr(
+        ScriptedPlanner, "predict", lambda self, obs, *a, **k: asked.append(obs.shape) or original(self, obs, *a, **k)
+    )
     resumed = train.main(["--resume", str(run_dir), "--verbose", "0"])
     assert resumed.completed and resumed.model.num_timesteps == 80
     assert isinstance(resumed.model.anchor_demonstrator, ScriptedPlanner) and resumed.model.query_demonstrator
@@ -409,8 +499,11 @@ def test_a_queried_demonstrator_labels_the_anchor_and_is_reattached_on_resume(tm
     [
         ("mappo", [], r"mappo \(MAPPO\) cannot warm-start"),
         ("ddpg", [], r"ddpg \(DDPG\) cannot warm-start"),
-        ("maddpg", ["--env", "mpe2.simple_spread_v4:parallel_env", "--env-kwargs", "continuous_actions:True"],
-         "urban_uav tasks only"),
+        (
+            "maddpg",
+            ["--env", "mpe2.simple_spread_v4:parallel_env", "--env-kwargs", "continuous_actions:True"],
+            "urban_uav tasks only",
+        ),
         ("maddpg", ["-i", "model.zip"], "cannot go with -i"),
         ("pemaddpg", ["--env", "urban_inspection_v1", "--demo-noise", "-0.1"], "--demo-noise must be >= 0"),
     ],
@@ -432,15 +525,33 @@ def test_validation_seeds_are_disjoint_from_training_and_evaluation_seeds():
 
 def test_each_evaluation_plays_one_episode_per_validation_seed(tmp_path):
     # No learning (learning_starts above the budget): every evaluation is of the same policy.
-    result = train.main(tiny_args("maddpg", tmp_path, 100, "--eval-freq", "50", "--eval-episodes", "3",
-                                  "-params", *OFF_POLICY, "learning_starts:1000"))  # fmt: skip
+    result = train.main(
+        tiny_args(
+            "maddpg",
+            tmp_path,
+            100,
+            "--eval-freq",
+            "50",
+            "--eval-episodes",
+            "3",
+            "-params",
+            *OFF_POLICY,
+            "learning_starts:1000",
+        )
+    )
     env_fn = registry.make_env_fn(DEFAULT_ENV, {"max_steps": 50})
     records = play_episodes(result.model, env_fn, runs.validation_seeds(3))
     evaluations = np.load(result.run_dir / "evaluations.npz")
     np.testing.assert_allclose(evaluations["results"][-1], [r["team_reward"] for r in records], rtol=1e-5)
     curve = read_csv(result.run_dir / "eval_metrics.csv")[-1]
-    assert float(curve["n_episodes"]) == 3 and float(curve["end_timeout"]) + float(curve["end_collision"]) + float(
-        curve["end_out_of_bounds"]) + float(curve["end_success"]) == 3  # fmt: skip
+    assert (
+        float(curve["n_episodes"]) == 3
+        and float(curve["end_timeout"])
+        + float(curve["end_collision"])
+        + float(curve["end_out_of_bounds"])
+        + float(curve["end_success"])
+        == 3
+    )
     assert {"BVR", *study_results.END_COUNT_KEYS} <= set(curve)
 
 

@@ -191,9 +191,7 @@ def cast_rays(
     ranges = np.minimum(t_plane, max_range)
     ia, ib = np.nonzero(candidates)
     if ia.size:
-        t_in, t_out = _slab(
-            origins[ia][:, None, :], inv[ia], box_min[ib][:, None, :], box_max[ib][:, None, :]
-        )
+        t_in, t_out = _slab(origins[ia][:, None, :], inv[ia], box_min[ib][:, None, :], box_max[ib][:, None, :])
         t = np.where((t_out >= t_in) & (t_out >= 0.0), np.maximum(t_in, 0.0), max_range)
         np.minimum.at(ranges, ia, t)
     return ranges
@@ -220,16 +218,13 @@ def closest_approach_sq(p0: np.ndarray, rel1: np.ndarray) -> np.ndarray:
     return approach
 
 
-def _rect_disk_overlap(
-    lo: np.ndarray, hi: np.ndarray, centers: np.ndarray, radii: np.ndarray
-) -> bool:
+def _rect_disk_overlap(lo: np.ndarray, hi: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> bool:
     """Whether the rectangle [lo, hi] (2-D) comes within ``radii`` of any of ``centers``."""
     gap = np.maximum(np.maximum(lo - centers, centers - hi), 0.0)
     return bool(np.any(np.einsum("ij,ij->i", gap, gap) < radii**2))
 
 
-def _rects_closer(lo: np.ndarray, hi: np.ndarray, others_lo: np.ndarray, others_hi: np.ndarray,
-                  gap: float) -> bool:
+def _rects_closer(lo: np.ndarray, hi: np.ndarray, others_lo: np.ndarray, others_hi: np.ndarray, gap: float) -> bool:
     """Whether rectangle [lo, hi] comes closer than ``gap`` to (or overlaps) any of the others (2-D)."""
     if others_lo.shape[0] == 0:
         return False
@@ -370,8 +365,10 @@ def generate_scenario(
                     center = rng.uniform(side / 2, size - side / 2)
                 lo, hi = center - side / 2, center + side / 2
                 inside = np.all(lo >= 0.0) and np.all(hi <= size)
-                if inside and not _rect_disk_overlap(lo, hi, centers, radii) and not _rects_closer(
-                    lo, hi, box_min[:b, :2], box_max[:b, :2], street_width
+                if (
+                    inside
+                    and not _rect_disk_overlap(lo, hi, centers, radii)
+                    and not _rects_closer(lo, hi, box_min[:b, :2], box_max[:b, :2], street_width)
                 ):
                     break
             else:
@@ -385,6 +382,5 @@ def generate_scenario(
         if free_path_exists(city, airspace, start, target, path_clearance):
             return Scenario(city=city, start=start, heading=float(heading), target=target)
     raise ValueError(
-        f"no city with a free start-target path found in {max_redraws} draws; lower n_buildings "
-        "or building_footprint"
+        f"no city with a free start-target path found in {max_redraws} draws; lower n_buildings or building_footprint"
     )

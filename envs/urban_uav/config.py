@@ -173,8 +173,15 @@ class EnvConfig:
         if self.render_mode not in (None, "rgb_array", "human"):
             raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {self.render_mode!r}")
         for name in (
-            "dt", "target_radius", "formation_distance", "formation_tolerance", "safe_distance",
-            "boundary_margin", "collision_radius", "ray_range", "start_wall_clearance",
+            "dt",
+            "target_radius",
+            "formation_distance",
+            "formation_tolerance",
+            "safe_distance",
+            "boundary_margin",
+            "collision_radius",
+            "ray_range",
+            "start_wall_clearance",
         ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -184,9 +191,7 @@ class EnvConfig:
         if not 0.0 <= self.corridor_fraction <= 1.0:
             raise ValueError(f"corridor_fraction must lie in [0, 1], got {self.corridor_fraction!r}")
         if not 0.0 <= self.start_speed <= limits.v_max:
-            raise ValueError(
-                f"start_speed must lie in [0, limits.v_max={limits.v_max}], got {self.start_speed!r}"
-            )
+            raise ValueError(f"start_speed must lie in [0, limits.v_max={limits.v_max}], got {self.start_speed!r}")
         set_(self, "area_size", _range("area_size", self.area_size, low=1e-9))
         set_(self, "altitude_range", _range("altitude_range", self.altitude_range))
         set_(self, "building_footprint", _range("building_footprint", self.building_footprint, low=1e-9))
@@ -216,15 +221,11 @@ class EnvConfig:
             raise ValueError("building_footprint does not fit in area_size; lower its max")
         elev = tuple(float(e) for e in self.ray_elevations)
         if not elev or any(abs(e) >= math.pi / 2 for e in elev):
-            raise ValueError(
-                f"ray_elevations must be a non-empty tuple of angles in (-pi/2, pi/2), got {elev!r}"
-            )
+            raise ValueError(f"ray_elevations must be a non-empty tuple of angles in (-pi/2, pi/2), got {elev!r}")
         set_(self, "ray_elevations", elev)
         self._check_task_version_settings()
         # Cheap necessary condition; generate_scenario raises if a city still cannot be placed.
-        free_area = self.area_size[0] * self.area_size[1] - math.pi * (
-            self.start_keepout**2 + self.target_keepout**2
-        )
+        free_area = self.area_size[0] * self.area_size[1] - math.pi * (self.start_keepout**2 + self.target_keepout**2)
         if self.n_buildings * self.building_footprint[0] ** 2 > free_area:
             raise ValueError(
                 f"n_buildings={self.n_buildings} buildings of footprint >= {self.building_footprint[0]} m "
@@ -254,9 +255,7 @@ class EnvConfig:
         if scale is not None and not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
             raise ValueError(f"relative_scale must be None or a positive length in m, got {scale!r}")
         if self.progress_shaping not in ("clipped", "potential"):
-            raise ValueError(
-                f"progress_shaping must be 'clipped' or 'potential', got {self.progress_shaping!r}"
-            )
+            raise ValueError(f"progress_shaping must be 'clipped' or 'potential', got {self.progress_shaping!r}")
         if self.formation_cost not in FORMATION_COSTS:
             raise ValueError(f"formation_cost must be one of {FORMATION_COSTS}, got {self.formation_cost!r}")
         if not (isinstance(self.shaping_gamma, (int, float)) and 0.0 < self.shaping_gamma <= 1.0):

@@ -12,8 +12,16 @@ import numpy as np
 
 from urban_uav.settings import coerce_settings
 
-__all__ = ["AltitudeHold", "LinearCommand", "SpeedHold", "UAVLimits", "formation_slots", "integrate", "velocity",
-           "wrap_angle"]
+__all__ = [
+    "AltitudeHold",
+    "LinearCommand",
+    "SpeedHold",
+    "UAVLimits",
+    "formation_slots",
+    "integrate",
+    "velocity",
+    "wrap_angle",
+]
 
 
 @dataclass(frozen=True)

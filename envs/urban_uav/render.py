@@ -18,13 +18,23 @@ if TYPE_CHECKING:
 
 __all__ = ["close_figure", "render_frame", "save_trajectory_gif", "save_trajectory_png", "show_frame"]
 
-_COLORS = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink",
-           "tab:olive", "tab:cyan")
+_COLORS = (
+    "tab:red",
+    "tab:blue",
+    "tab:green",
+    "tab:orange",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+)
 
 
 def _history(source: Any) -> EpisodeHistory:
-    history = source if isinstance(source, EpisodeHistory) else getattr(getattr(source, "unwrapped", source),
-                                                                       "history", None)
+    history = (
+        source if isinstance(source, EpisodeHistory) else getattr(getattr(source, "unwrapped", source), "history", None)
+    )
     if history is None or not history.positions:
         raise ValueError("no episode recorded: pass an env after reset()/step() or an EpisodeHistory")
     return history
@@ -39,8 +49,9 @@ def _new_figure(size: tuple[float, float], dpi: int) -> Figure:
 def _box_faces(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
     x0, y0, z0 = lo
     x1, y1, z1 = hi
-    corners = np.array([[x0, y0, z0], [x1, y0, z0], [x1, y1, z0], [x0, y1, z0],
-                        [x0, y0, z1], [x1, y0, z1], [x1, y1, z1], [x0, y1, z1]])
+    corners = np.array(
+        [[x0, y0, z0], [x1, y0, z0], [x1, y1, z0], [x0, y1, z0], [x0, y0, z1], [x1, y0, z1], [x1, y1, z1], [x0, y1, z1]]
+    )
     idx = ([0, 1, 2, 3], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7])
     return [corners[list(i)] for i in idx]
 
@@ -50,8 +61,7 @@ def _draw_3d(ax: Any, h: EpisodeHistory, upto: int) -> None:
 
     faces = [f for lo, hi in zip(h.city.box_min, h.city.box_max) for f in _box_faces(lo, hi)]
     if faces:
-        ax.add_collection3d(Poly3DCollection(faces, facecolor="0.7", edgecolor="0.45", linewidth=0.3,
-                                             alpha=0.35))
+        ax.add_collection3d(Poly3DCollection(faces, facecolor="0.7", edgecolor="0.45", linewidth=0.3, alpha=0.35))
     p = np.stack(h.positions[: upto + 1])
     for i, name in enumerate(h.agents):
         c = _COLORS[i % len(_COLORS)]
@@ -74,8 +84,9 @@ def _draw_top(ax: Any, h: EpisodeHistory, upto: int) -> None:
     ceiling = h.airspace.z_max
     for lo, hi in zip(h.city.box_min, h.city.box_max):
         tall = hi[2] > ceiling
-        ax.add_patch(Rectangle(lo[:2], *(hi[:2] - lo[:2]), facecolor="0.35" if tall else "0.75",
-                               edgecolor="0.2", lw=0.5))
+        ax.add_patch(
+            Rectangle(lo[:2], *(hi[:2] - lo[:2]), facecolor="0.35" if tall else "0.75", edgecolor="0.2", lw=0.5)
+        )
     ax.add_patch(Circle(h.target[:2], h.target_radius, color="gold", alpha=0.6))
     p = np.stack(h.positions[: upto + 1])
     for i in range(p.shape[1]):
@@ -184,9 +195,7 @@ def save_trajectory_png(source: Any, path: str | Path, dpi: int = 100) -> Path:
     return path
 
 
-def save_trajectory_gif(
-    source: Any, path: str | Path, frames: int = 40, fps: int = 8, dpi: int = 60
-) -> Path:
+def save_trajectory_gif(source: Any, path: str | Path, frames: int = 40, fps: int = 8, dpi: int = 60) -> Path:
     """Animate the episode's trajectory (the PNG's three panels, growing) as a GIF.
 
     :param source: an env or an :class:`~urban_uav.history.EpisodeHistory`.

@@ -54,8 +54,12 @@ class UrbanInspectionEnv(ParallelEnv):
     :param kwargs: any field of :class:`~urban_uav.config.EnvConfig`.
     """
 
-    metadata = {"name": "urban_inspection_v0", "render_modes": ["human", "rgb_array"], "render_fps": 10,
-                "is_parallelizable": True}
+    metadata = {
+        "name": "urban_inspection_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 10,
+        "is_parallelizable": True,
+    }
 
     def __init__(self, **kwargs) -> None:
         cfg = EnvConfig.from_kwargs(**kwargs)
@@ -72,9 +76,7 @@ class UrbanInspectionEnv(ParallelEnv):
         self.obs_layout = ObservationLayout.for_config(cfg)
         dim = self.obs_layout.obs_dim
         # Equal but distinct space objects, so per-agent seeding (PettingZoo's seed tests) works.
-        self.observation_spaces = {
-            a: spaces.Box(-1.0, 1.0, (dim,), np.float32) for a in self.possible_agents
-        }
+        self.observation_spaces = {a: spaces.Box(-1.0, 1.0, (dim,), np.float32) for a in self.possible_agents}
         self.action_spaces = {a: spaces.Box(-1.0, 1.0, (3,), np.float32) for a in self.possible_agents}
         self.state_space = spaces.Box(-1.0, 1.0, (STATE_FEATURES * n + 3,), np.float32)
         self._accel_scale, self._yaw_scale = self.limits.scales(cfg.n_followers)
@@ -226,7 +228,12 @@ class UrbanInspectionEnv(ParallelEnv):
         self.agents = self.possible_agents[:]
         self._metrics.reset()
         self.history = EpisodeHistory(
-            self.airspace, sc.city, sc.target, cfg.target_radius, cfg.formation_distance, cfg.dt,
+            self.airspace,
+            sc.city,
+            sc.target,
+            cfg.target_radius,
+            cfg.formation_distance,
+            cfg.dt,
             self.possible_agents[:],
         )
         self.history.record(self._pos)
@@ -252,8 +259,16 @@ class UrbanInspectionEnv(ParallelEnv):
         self._check_finite(action)
         p0 = self._pos
         pos, speed, heading, pitch, vel = integrate(
-            p0, self._speed, self._heading, action, self._accel_scale, self._yaw_scale, self.limits, cfg.dt,
-            self._altitude_hold, self._speed_hold,
+            p0,
+            self._speed,
+            self._heading,
+            action,
+            self._accel_scale,
+            self._yaw_scale,
+            self.limits,
+            cfg.dt,
+            self._altitude_hold,
+            self._speed_hold,
         )
         self._pos, self._speed, self._heading, self._pitch, self._vel = pos, speed, heading, pitch, vel
         self._t += 1
@@ -317,8 +332,7 @@ class UrbanInspectionEnv(ParallelEnv):
         info: dict = {"reward_terms": terms}
         if terminated or truncated:
             cause = (
-                "collision" if collided else "out_of_bounds" if out_of_bounds else "success" if success
-                else "timeout"
+                "collision" if collided else "out_of_bounds" if out_of_bounds else "success" if success else "timeout"
             )
             detail = self._end_detail(collided, bool(hit_building.any()), out_of_bounds, walls)
             # Who failed, by the same precedence as the cause: the colliders, else the UAVs outside the airspace.
@@ -448,8 +462,14 @@ class UrbanInspectionEnv(ParallelEnv):
         dirs[..., 0] = self._ray_cos_el * np.cos(world_az)
         dirs[..., 1] = self._ray_cos_el * np.sin(world_az)
         raw[:, lay.rays] = cast_rays(
-            pos, dirs, self._box_min, self._box_max, box_d < cfg.ray_range,
-            self.airspace.z_min, self.airspace.z_max, cfg.ray_range,
+            pos,
+            dirs,
+            self._box_min,
+            self._box_max,
+            box_d < cfg.ray_range,
+            self.airspace.z_min,
+            self.airspace.z_max,
+            cfg.ray_range,
         )
         raw[:, lay.walls] = self.airspace.wall_distances(pos)
         obs = raw * self._obs_scale

@@ -236,9 +236,7 @@ class CountingProbeEnv(ParallelEnv):
 
     metadata = {"render_modes": [], "name": "counting_probe_v0"}
 
-    def __init__(
-        self, n_agents: int = 3, max_steps: int = 4, terminate_at: int | None = None, stagger: bool = False
-    ):
+    def __init__(self, n_agents: int = 3, max_steps: int = 4, terminate_at: int | None = None, stagger: bool = False):
         self.possible_agents = [f"agent_{i}" for i in range(n_agents)]
         self.agents: list[str] = []
         self.max_steps = max_steps
@@ -258,8 +256,7 @@ class CountingProbeEnv(ParallelEnv):
 
     def _obs(self) -> dict[str, np.ndarray]:
         return {
-            agent: np.array([i, self.t, self.noise], dtype=np.float32)
-            for i, agent in enumerate(self.possible_agents)
+            agent: np.array([i, self.t, self.noise], dtype=np.float32) for i, agent in enumerate(self.possible_agents)
         }
 
     def state(self) -> np.ndarray:
@@ -276,10 +273,7 @@ class CountingProbeEnv(ParallelEnv):
 
     def step(self, actions: dict[str, np.ndarray]):
         self.t += 1
-        rewards = {
-            agent: 10.0 * i + self.t + float(actions[agent][0])
-            for i, agent in enumerate(self.possible_agents)
-        }
+        rewards = {agent: 10.0 * i + self.t + float(actions[agent][0]) for i, agent in enumerate(self.possible_agents)}
         terminated = self.terminate_at is not None and self.t >= self.terminate_at
         truncated = not terminated and self.t >= self.max_steps
         terminations = {agent: terminated for agent in self.agents}

@@ -13,6 +13,7 @@ import torch as th
 #: The update's numeric precisions.
 PRECISIONS = ("fp32", "bf16")
 
+
 @contextlib.contextmanager
 def flush_denormals(enabled: bool = True) -> Iterator[None]:
     """

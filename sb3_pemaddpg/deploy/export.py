@@ -231,9 +231,16 @@ def export_onnx(
     else:
         i, own_obs, own_act = model.agent_ids.index(agent), obs_sizes[agent], act_sizes[agent]
         module = _ExportedActor(
-            model.actor, low[i, :own_act], high[i, :own_act], None if mean is None else mean[i],
-            None if std is None else std[i], clip_obs, i, own_obs, own_act,
-        )  # fmt: skip
+            model.actor,
+            low[i, :own_act],
+            high[i, :own_act],
+            None if mean is None else mean[i],
+            None if std is None else std[i],
+            clip_obs,
+            i,
+            own_obs,
+            own_act,
+        )
         example = th.zeros(2, own_obs)
         obs_space = _space_json(obs_low[i, :own_obs], obs_high[i, :own_obs])
         act_space = _space_json(low[i, :own_act], high[i, :own_act])
@@ -262,10 +269,17 @@ def export_onnx(
         for category in (FutureWarning, DeprecationWarning, UserWarning):  # the exporter's notes on torch internals
             warnings.simplefilter("ignore", category)
         program = th.onnx.export(
-            module, (example,), None, dynamo=True, input_names=[INPUT_NAME], output_names=[OUTPUT_NAME],
-            dynamic_shapes=({0: th.export.Dim("batch")},), opset_version=OPSET_VERSION, external_data=False,
+            module,
+            (example,),
+            None,
+            dynamo=True,
+            input_names=[INPUT_NAME],
+            output_names=[OUTPUT_NAME],
+            dynamic_shapes=({0: th.export.Dim("batch")},),
+            opset_version=OPSET_VERSION,
+            external_data=False,
             verbose=False,
-        )  # fmt: skip
+        )
     proto = _strip_exporter_annotations(program.model_proto)
     proto.doc_string = f"sb3-pemaddpg {info['algorithm']} actor of {agent or 'every agent'} ({model.agent_ids})"
     onnx.helper.set_model_props(

@@ -229,8 +229,12 @@ class PEMADDPG(OffPolicyAlgorithm):
             replay_buffer_class = PrioritizedMultiAgentReplayBuffer if prioritized_replay else MultiAgentReplayBuffer
         replay_buffer_kwargs = dict(replay_buffer_kwargs or {})
         if issubclass(replay_buffer_class, PrioritizedMultiAgentReplayBuffer):
-            for key, value in (("alpha", per_alpha), ("beta", per_beta), ("td_aggregation", td_aggregation),
-                               ("epsilon", per_epsilon)):  # fmt: skip
+            for key, value in (
+                ("alpha", per_alpha),
+                ("beta", per_beta),
+                ("td_aggregation", td_aggregation),
+                ("epsilon", per_epsilon),
+            ):
                 replay_buffer_kwargs.setdefault(key, value)
         super().__init__(
             policy,
@@ -271,9 +275,14 @@ class PEMADDPG(OffPolicyAlgorithm):
         self.exploration_noise: AdaptiveGaussianNoise | None = None
         if action_noise is None:
             self.exploration_noise = AdaptiveGaussianNoise(
-                noise_sigma, noise_sigma_min, noise_sigma_max, noise_sigma_step, adaptive_noise, noise_success_window,
+                noise_sigma,
+                noise_sigma_min,
+                noise_sigma_max,
+                noise_sigma_step,
+                adaptive_noise,
+                noise_success_window,
                 noise_target_success_rate,
-            )  # fmt: skip
+            )
         self._warned_no_success = False
         self.demonstration_buffer: MultiAgentReplayBuffer | None = None
         self.anchor_alpha, self.anchor_decay_steps = 2.5, None

@@ -443,9 +443,14 @@ class MultiAgentPolicy(BasePolicy):
         self.critic_lr_schedule = critic_lr_schedule or lr_schedule
 
         self.actor = MultiAgentActor(
-            self.n_agents, self.obs_dim, self.action_dim, actor_arch, activation_fn, share_actor_parameters,
+            self.n_agents,
+            self.obs_dim,
+            self.action_dim,
+            actor_arch,
+            activation_fn,
+            share_actor_parameters,
             weights_init_std,
-        )  # fmt: skip
+        )
         self.n_critics = n_critics
         self.critic = self._make_critic(critic_arch)
         # Twin critic (MATD3): its own initialization, so that the two estimates' errors differ.
@@ -466,13 +471,25 @@ class MultiAgentPolicy(BasePolicy):
     def _make_critic(self, net_arch: list[int]) -> MlpCentralCritic | AttentionCentralCritic:
         if self.critic_type == "attention":
             return AttentionCentralCritic(
-                self.n_agents, self.obs_dim, self.action_dim, net_arch, self.activation_fn,
-                self.embed_dim, self.n_heads, self.share_critic_heads, self.weights_init_std,
-            )  # fmt: skip
+                self.n_agents,
+                self.obs_dim,
+                self.action_dim,
+                net_arch,
+                self.activation_fn,
+                self.embed_dim,
+                self.n_heads,
+                self.share_critic_heads,
+                self.weights_init_std,
+            )
         return MlpCentralCritic(
-            self.n_agents, self.obs_dim, self.action_dim, net_arch, self.activation_fn, self.share_critic_heads,
+            self.n_agents,
+            self.obs_dim,
+            self.action_dim,
+            net_arch,
+            self.activation_fn,
+            self.share_critic_heads,
             self.weights_init_std,
-        )  # fmt: skip
+        )
 
     def critic_parameters(self) -> list[nn.Parameter]:
         """The parameters of the critic and, with ``n_critics=2``, of its twin (what the critic optimizer steps)."""

@@ -67,12 +67,15 @@ def evaluate_planner(n_episodes: int, seed: int = 0, **settings) -> dict[str, fl
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=5000, help="steps timed per configuration")
-    parser.add_argument("--planner", type=int, default=0, metavar="N",
-                        help="also run the scripted planner on N seeded episodes of the default env")
+    parser.add_argument(
+        "--planner",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also run the scripted planner on N seeded episodes of the default env",
+    )
     args = parser.parse_args()
     print(f"load average before: {os.getloadavg()}")
     for label, settings in (("default (2 followers)", {}), ("8 followers", {"n_followers": 8})):

@@ -97,7 +97,7 @@ def make_env(name: str):
     import importlib
 
     # Imported by name: an older checkout of the package has no task v1.
-    return importlib.import_module(f"urban_uav.urban_inspection_{name[len('urban_'):]}").parallel_env()
+    return importlib.import_module(f"urban_uav.urban_inspection_{name[len('urban_') :]}").parallel_env()
 
 
 def main() -> None:
@@ -121,8 +121,11 @@ def main() -> None:
     if args.compile:
         kwargs["compile_losses"] = True
     algo = PEMADDPG if args.algo == "pemaddpg" else MADDPG
-    print(f"{args.algo} on {args.env}, {kwargs or 'defaults'}, {args.threads} thread(s); torch {th.__version__}; "
-          f"load average {os.getloadavg()}", flush=True)  # fmt: skip
+    print(
+        f"{args.algo} on {args.env}, {kwargs or 'defaults'}, {args.threads} thread(s); torch {th.__version__}; "
+        f"load average {os.getloadavg()}",
+        flush=True,
+    )
     model = algo(make_env(args.env), seed=args.seed, device="cpu", **kwargs)
     eval_env = None
     if args.eval_every > 0:
@@ -134,8 +137,10 @@ def main() -> None:
     if first in report.marks and last in report.marks:
         (wall0, cpu0), (wall1, cpu1) = report.marks[first], report.marks[last]
         n = last - first
-        print(f"steps {first}-{last}: {n / (wall1 - wall0):.1f} steps/s wall, {n / (cpu1 - cpu0):.1f} steps/s cpu, "
-              f"{1000 * (wall1 - wall0) / n:.1f} ms/step")  # fmt: skip
+        print(
+            f"steps {first}-{last}: {n / (wall1 - wall0):.1f} steps/s wall, {n / (cpu1 - cpu0):.1f} steps/s cpu, "
+            f"{1000 * (wall1 - wall0) / n:.1f} ms/step"
+        )
     print(f"total {time.perf_counter() - start:.0f} s; load average after {os.getloadavg()}")
     by_step = {step: rss - filled for step, rss, filled in report.rows}
     if 5000 in by_step and args.steps in by_step and args.steps > 5000:

@@ -109,15 +109,21 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
 
     widths = "x".join(map(str, model.policy.net_arch if args.model else args.net_arch))
     n_agents, obs_dim = model.observation_space.shape
-    print(f"{args.env}: {n_agents} agents, obs {obs_dim}, actor {widths}, one thread, batch 1, "
-          f"{args.rounds} rounds x {args.calls} calls")  # fmt: skip
+    print(
+        f"{args.env}: {n_agents} agents, obs {obs_dim}, actor {widths}, one thread, batch 1, "
+        f"{args.rounds} rounds x {args.calls} calls"
+    )
     results = {}
     for name, rounds in samples.items():
         times = np.concatenate(rounds)
         results[name] = float(np.median(times))
-        print(f"  {name:28s} median {results[name]:7.1f} us per predict (p90 {np.percentile(times, 90):7.1f}, "
-              f"mean {times.mean():7.1f})")  # fmt: skip
+        print(
+            f"  {name:28s} median {results[name]:7.1f} us per predict (p90 {np.percentile(times, 90):7.1f}, "
+            f"mean {times.mean():7.1f})"
+        )
     print("  files: " + ", ".join(f"{name} {size / 1e3:.1f} kB" for name, size in sizes.items()))
-    print(f"  load average (1, 5, 15 min): before {tuple(round(x, 2) for x in load_before)}, "
-          f"after {tuple(round(x, 2) for x in load_after)} on {os.cpu_count()} cores")  # fmt: skip
+    print(
+        f"  load average (1, 5, 15 min): before {tuple(round(x, 2) for x in load_before)}, "
+        f"after {tuple(round(x, 2) for x in load_after)} on {os.cpu_count()} cores"
+    )
     return results

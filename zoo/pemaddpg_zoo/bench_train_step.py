@@ -53,8 +53,14 @@ def fill_buffer(buffer: MultiAgentReplayBuffer, n_agents: int, obs_dim: int, act
     rng = np.random.default_rng(0)
     for _ in range(n):
         obs = rng.uniform(-1, 1, (1, n_agents, obs_dim)).astype(np.float32)
-        buffer.add(obs, obs, rng.uniform(-1, 1, (1, n_agents, act_dim)), np.zeros(1), np.zeros(1),
-                   [{"agent_rewards": rng.normal(size=n_agents).astype(np.float32)}])  # fmt: skip
+        buffer.add(
+            obs,
+            obs,
+            rng.uniform(-1, 1, (1, n_agents, act_dim)),
+            np.zeros(1),
+            np.zeros(1),
+            [{"agent_rewards": rng.normal(size=n_agents).astype(np.float32)}],
+        )
 
 
 def _mlp(in_dim: int, out_dim: int, hidden: int = 256, out_act: type[nn.Module] | None = None) -> nn.Sequential:
@@ -164,9 +170,10 @@ def after_updates(
             from torch.profiler import ProfilerActivity
             from torch.profiler import profile as torch_profile
 
-            with flush_denormals(model.flush_denormal), torch_profile(
-                activities=[ProfilerActivity.CPU], record_shapes=True
-            ) as prof:
+            with (
+                flush_denormals(model.flush_denormal),
+                torch_profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof,
+            ):
                 model.train(gradient_steps=steps, batch_size=model.batch_size)
             table = prof.key_averages(group_by_input_shape=True).table(
                 sort_by="self_cpu_time_total", row_limit=25, max_name_column_width=24, max_shapes_column_width=70
@@ -206,8 +213,9 @@ def main() -> None:
                 batch = (data.observations, data.actions, data.rewards, data.next_observations, data.dones)
                 batched, looped = [], []
                 for _ in range(args.repeats):
-                    batched.append(time_ms(lambda m=model: m.train(gradient_steps=1, batch_size=args.batch_size),
-                                           args.steps))  # fmt: skip
+                    batched.append(
+                        time_ms(lambda m=model: m.train(gradient_steps=1, batch_size=args.batch_size), args.steps)
+                    )
                     looped.append(time_ms(lambda b=batch, lp=loop: lp.train_step(*b), args.steps))
                 b, lp = float(np.median(batched)), float(np.median(looped))
                 print(f"{threads:>7} {n_agents:>6} {critic:>9} {b:>10.2f} {lp:>8.2f} {lp / b:>12.2f}", flush=True)

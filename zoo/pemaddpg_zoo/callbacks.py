@@ -125,8 +125,14 @@ class MetricsEvalCallback(EvalCallback):
     :param kwargs: the other arguments of ``EvalCallback`` (``eval_freq`` counts env steps per env copy)
     """
 
-    def __init__(self, eval_env: VecEnv, seed: int = VALIDATION_SEED, agents_per_step: int = 1,
-                 n_eval_episodes: int = 10, **kwargs: Any):  # fmt: skip
+    def __init__(
+        self,
+        eval_env: VecEnv,
+        seed: int = VALIDATION_SEED,
+        agents_per_step: int = 1,
+        n_eval_episodes: int = 10,
+        **kwargs: Any,
+    ):
         # Every agent sub-env counts its own episodes: n_agents of them per team episode.
         super().__init__(eval_env, n_eval_episodes=n_eval_episodes * agents_per_step, **kwargs)
         self.seed = seed
@@ -138,8 +144,9 @@ class MetricsEvalCallback(EvalCallback):
     def _init_callback(self) -> None:
         super()._init_callback()
         if self.log_path is not None:
-            self._writer = CsvWriter(os.path.join(os.path.dirname(self.log_path), "eval_metrics.csv"),
-                                      EVAL_METRICS_COLUMNS)  # fmt: skip
+            self._writer = CsvWriter(
+                os.path.join(os.path.dirname(self.log_path), "eval_metrics.csv"), EVAL_METRICS_COLUMNS
+            )
 
     def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
         super()._log_success_callback(locals_, globals_)
@@ -158,14 +165,21 @@ class MetricsEvalCallback(EvalCallback):
                 # evaluations.npz in environment steps, as every other file of the run.
                 self.evaluations_timesteps[-1] = self.num_timesteps // self.agents_per_step
                 successes = dict(successes=self.evaluations_successes) if self.evaluations_successes else {}
-                np.savez(self.log_path, timesteps=self.evaluations_timesteps, results=self.evaluations_results,
-                         ep_lengths=self.evaluations_length, **successes)  # fmt: skip
+                np.savez(
+                    self.log_path,
+                    timesteps=self.evaluations_timesteps,
+                    results=self.evaluations_results,
+                    ep_lengths=self.evaluations_length,
+                    **successes,
+                )
 
             # SB3 keeps the per-episode rewards only with a log path; without one the std is unknown.
             std_reward = float(np.std(self.evaluations_results[-1])) if self.evaluations_results else float("nan")
-            agg: dict[str, float] = {"timesteps": self.num_timesteps // self.agents_per_step,
-                                     "mean_reward": float(self.last_mean_reward),
-                                     "std_reward": std_reward}  # fmt: skip
+            agg: dict[str, float] = {
+                "timesteps": self.num_timesteps // self.agents_per_step,
+                "mean_reward": float(self.last_mean_reward),
+                "std_reward": std_reward,
+            }
             if self.episode_metrics:
                 agg.update(summarize_episodes(self.episode_metrics))
             self.last_aggregate = agg

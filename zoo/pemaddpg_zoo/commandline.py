@@ -36,10 +36,14 @@ def stop_on_sigterm() -> None:
 
 def add_num_threads_argument(parser: argparse.ArgumentParser) -> None:
     """``--num-threads``, default 1: see :func:`set_num_threads`."""
-    parser.add_argument("--num-threads", type=int, default=1,
-                        help="torch threads of this process (default 1: the zoo's small networks run fastest on "
-                             "one, and several slow down many times over when another process holds a core; "
-                             "0 or -1: torch's default)")  # fmt: skip
+    parser.add_argument(
+        "--num-threads",
+        type=int,
+        default=1,
+        help="torch threads of this process (default 1: the zoo's small networks run fastest on "
+        "one, and several slow down many times over when another process holds a core; "
+        "0 or -1: torch's default)",
+    )
 
 
 def set_num_threads(num_threads: int) -> None:

@@ -122,11 +122,19 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("-n", "--n-timesteps", type=_positive(int), default=30_000, help="env steps per training run")
     parser.add_argument("--n-jobs", type=_positive(int), default=1, help="runs at a time (one torch thread each)")
     parser.add_argument("--output-dir", default="results/compare", help="where runs, tables and figures go")
-    parser.add_argument("--env", default=study_grid.ENV_ID, choices=list(ENVS),
-                        help=f"the task of every run (default {study_grid.ENV_ID})")
-    parser.add_argument("--warm-start", default="", choices=["", "planner"],
-                        help="passed to train.py: warm-start every learned run from the scripted planner (PE-MADDPG "
-                             "and the MADDPG variants only)")
+    parser.add_argument(
+        "--env",
+        default=study_grid.ENV_ID,
+        choices=list(ENVS),
+        help=f"the task of every run (default {study_grid.ENV_ID})",
+    )
+    parser.add_argument(
+        "--warm-start",
+        default="",
+        choices=["", "planner"],
+        help="passed to train.py: warm-start every learned run from the scripted planner (PE-MADDPG "
+        "and the MADDPG variants only)",
+    )
     parser.add_argument("--env-kwargs", nargs="+", default=[], metavar="KEY:VALUE", help="env settings of every run")
     parser.add_argument(
         "-params", "--hyperparams", nargs="+", default=[], metavar="KEY:VALUE", help="hyperparameters of every run"
@@ -145,14 +153,18 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--scalability-algos", nargs="+", default=[BASELINE, "pemaddpg"])
     parser.add_argument("--scalability-seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--run-timeout", type=_positive(float), default=None, help="seconds before a run is killed")
-    parser.add_argument("--num-threads", type=int, default=1,
-                        help="torch threads of each run, passed to train.py and evaluate.py (default 1; see there)")
+    parser.add_argument(
+        "--num-threads",
+        type=int,
+        default=1,
+        help="torch threads of each run, passed to train.py and evaluate.py (default 1; see there)",
+    )
     parser.add_argument(
         "--load-best",
         action="store_true",
         help="evaluate each trained run's best validation model (best_model.zip) instead of its final model: the\n"
-             "evaluations go to eval_best/ beside eval/, the report to <output-dir>/best_model/ (training is shared,\n"
-             "so a study can report both); needs evaluations during training (--train-eval-freq > 0)",
+        "evaluations go to eval_best/ beside eval/, the report to <output-dir>/best_model/ (training is shared,\n"
+        "so a study can report both); needs evaluations during training (--train-eval-freq > 0)",
     )
     parser.add_argument(
         "--select-checkpoint",
@@ -160,9 +172,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         choices=SELECTION_METRICS,
         metavar="METRIC",
         help="evaluate each trained run's snapshot at its best validation METRIC (evaluate.py --select-checkpoint;\n"
-             f"one of {', '.join(SELECTION_METRICS)}) instead of its final model: runs train with a snapshot at every\n"
-             "evaluation (train.py --save-freq), the evaluations go to eval_select_<METRIC>/ beside eval/, the\n"
-             "report to <output-dir>/selected_<METRIC>/",
+        f"one of {', '.join(SELECTION_METRICS)}) instead of its final model: runs train with a snapshot at every\n"
+        "evaluation (train.py --save-freq), the evaluations go to eval_select_<METRIC>/ beside eval/, the\n"
+        "report to <output-dir>/selected_<METRIC>/",
     )
     parser.add_argument("--report-only", action="store_true", help="rebuild tables and figures; run nothing")
     args = parser.parse_args(argv)
@@ -171,8 +183,11 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         if unknown:
             parser.error(f"--{option.replace('_', '-')}: unknown algo(s) {unknown}; choose from {list(LEARNED_ALGOS)}")
     if args.warm_start:
-        algos = [*args.algos, *(study_grid.ABLATION_ALGOS if args.ablation else ()),
-                 *(args.scalability_algos if args.scalability else ())]  # fmt: skip
+        algos = [
+            *args.algos,
+            *(study_grid.ABLATION_ALGOS if args.ablation else ()),
+            *(args.scalability_algos if args.scalability else ()),
+        ]
         cannot = sorted(set(algos) - set(WARM_STARTABLE))
         if cannot:
             parser.error(f"--warm-start: {cannot} cannot warm-start; pass --algos among {list(WARM_STARTABLE)}")

@@ -19,12 +19,29 @@ from urban_uav.metrics import END_CAUSES, END_DETAILS
 
 METRIC_KEYS = ("MCR", "OAR", "FKR", "FT", "FD", "EP")
 #: Columns of ``episodes.csv``: per-episode metrics as the env reports them (MCR and OAR 0/1, FKR a fraction).
-EPISODE_COLUMNS = ("episode", "timesteps", "team_reward", "is_success", *METRIC_KEYS, "end_cause", "end_detail",
-                   "end_agents", "wall_time_s")  # fmt: skip
+EPISODE_COLUMNS = (
+    "episode",
+    "timesteps",
+    "team_reward",
+    "is_success",
+    *METRIC_KEYS,
+    "end_cause",
+    "end_detail",
+    "end_agents",
+    "wall_time_s",
+)
 #: Columns of ``eval_metrics.csv``: :func:`summarize_episodes` of the evaluation's episodes (MCR, OAR, BVR,
 #: FKR in %; FT, FD, EP means over the successful episodes, NaN when none succeeded; end counts).
-EVAL_METRICS_COLUMNS = ("timesteps", "mean_reward", "std_reward", *METRIC_KEYS, "BVR", "n_episodes", "n_success",
-                        *END_COUNT_KEYS)  # fmt: skip
+EVAL_METRICS_COLUMNS = (
+    "timesteps",
+    "mean_reward",
+    "std_reward",
+    *METRIC_KEYS,
+    "BVR",
+    "n_episodes",
+    "n_success",
+    *END_COUNT_KEYS,
+)
 
 
 def _episode_record(seed: int, agents: Sequence[str], returns: np.ndarray, length: int, info: dict) -> dict[str, Any]:
@@ -176,6 +193,7 @@ def format_paired(paired: Mapping[str, float], reference: str = "the planner") -
 def format_metrics(agg: dict[str, float]) -> str:
     """The paper-style table of an aggregate: MCR, OAR (BVR beside it), FKR in %, FT, FD, EP over successful
     episodes, and the end causes."""
+
     def cell(key: str, unit: str = "") -> str:
         std = agg.get(f"{key}_std")
         value = agg[key]

@@ -124,8 +124,11 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     paired = None
     if args.paired_with:
         reference = episodes.play_episodes(PAIRED_REFERENCES[args.paired_with](env_fn), env_fn, seeds)
-        paired = {"reference": args.paired_with, "reference_aggregate": aggregate(reference),
-                  **paired_differences(records, reference)}  # fmt: skip
+        paired = {
+            "reference": args.paired_with,
+            "reference_aggregate": aggregate(reference),
+            **paired_differences(records, reference),
+        }
     result = {
         "aggregate": agg,
         "episodes": records,
@@ -156,18 +159,32 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(registry.ALGOS)} or scripted")
     runs.add_run_arguments(parser, default_env=registry.DEFAULT_ENV)
-    parser.add_argument("--model", type=str, default=None,
-                        help="a model .zip itself, e.g. a policy-only zip of zoo/export_policy.py (its algo, env and "
-                             "env settings are recorded in it); default output dir: the zip's name without .zip")
-    parser.add_argument("--onnx", type=str, default=None,
-                        help="a joint .onnx file of zoo/export.py, flown on ONNX Runtime without a torch model (its "
-                             "algo, env and env settings are recorded in it); default output dir: its name, no .onnx")
-    parser.add_argument("--paired-with", type=str, default="", choices=["", *PAIRED_REFERENCES],
-                        help="also fly this reference on the same seeds and compare FT, FD, EP where both succeed")
+    parser.add_argument(
+        "--model",
+        type=str,
+        default=None,
+        help="a model .zip itself, e.g. a policy-only zip of zoo/export_policy.py (its algo, env and "
+        "env settings are recorded in it); default output dir: the zip's name without .zip",
+    )
+    parser.add_argument(
+        "--onnx",
+        type=str,
+        default=None,
+        help="a joint .onnx file of zoo/export.py, flown on ONNX Runtime without a torch model (its "
+        "algo, env and env settings are recorded in it); default output dir: its name, no .onnx",
+    )
+    parser.add_argument(
+        "--paired-with",
+        type=str,
+        default="",
+        choices=["", *PAIRED_REFERENCES],
+        help="also fly this reference on the same seeds and compare FT, FD, EP where both succeed",
+    )
     parser.add_argument("-n", "--n-episodes", type=int, default=100, help="episodes (the first N evaluation seeds)")
     parser.add_argument("--env-kwargs", type=str, nargs="+", action=StoreDict, help="env settings over the run's")
-    parser.add_argument("--output-dir", type=str, default=None,
-                        help="default: the run folder (scripted: <folder>/scripted/<env>_eval)")
+    parser.add_argument(
+        "--output-dir", type=str, default=None, help="default: the run folder (scripted: <folder>/scripted/<env>_eval)"
+    )
     parser.add_argument("--render", type=int, default=0, help="write PNG trajectories of the first K episodes")
     parser.add_argument("--gif", action="store_true", help="with --render: also a GIF of each")
     commandline.add_num_threads_argument(parser)

@@ -31,8 +31,11 @@ def _vec_normalize_file(run_dir: Path | None, env_id: str) -> Path | None:
     """The run's saved ``VecNormalize`` statistics (rl-zoo's file names), or ``None``."""
     if run_dir is None:
         return None
-    for candidate in (run_dir / env_id / "vecnormalize.pkl", run_dir / env_name(env_id) / "vecnormalize.pkl",
-                      run_dir / "vecnormalize.pkl"):  # fmt: skip
+    for candidate in (
+        run_dir / env_id / "vecnormalize.pkl",
+        run_dir / env_name(env_id) / "vecnormalize.pkl",
+        run_dir / "vecnormalize.pkl",
+    ):
         if candidate.is_file():
             return candidate
     return None
@@ -70,8 +73,12 @@ def main(argv: list[str] | None = None) -> Path:
         trained = runs.load_trained_run(args, "cpu")
         run_dir, model, config = trained.run_dir, trained.model, trained.config
         env_kwargs = config.get("env_kwargs") or {}
-        source = {"run_dir": str(run_dir), "model": trained.model_name, "seed": config.get("seed"),
-                  "git_commit": config.get("git_commit")}  # fmt: skip
+        source = {
+            "run_dir": str(run_dir),
+            "model": trained.model_name,
+            "seed": config.get("seed"),
+            "git_commit": config.get("git_commit"),
+        }
     extra: dict[str, Any] = {"algo": args.algo, "env": args.env, "env_kwargs": env_kwargs, **source}
     vec_normalize = _vec_normalize_file(run_dir, args.env)
     path = export_onnx(model, args.output, agent=args.agent, vec_normalize=vec_normalize, metadata=extra)

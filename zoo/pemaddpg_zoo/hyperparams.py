@@ -30,8 +30,13 @@ HYPERPARAMS_DIR = REPO_ROOT / "hyperparams"
 #: Keys of a hyperparameter entry that the zoo consumes (the others go to the algorithm's constructor).
 ZOO_KEYS = ("n_timesteps", "n_envs", "env_kwargs", "noise_type", "noise_std")
 #: Constructor parameters set by command-line flags, never by the hyperparameters.
-FLAG_PARAMETERS = {"env": "--env", "seed": "--seed", "verbose": "--verbose", "device": "--device",
-                   "tensorboard_log": "-tb"}  # fmt: skip
+FLAG_PARAMETERS = {
+    "env": "--env",
+    "seed": "--seed",
+    "verbose": "--verbose",
+    "device": "--device",
+    "tensorboard_log": "-tb",
+}
 #: Hyperparameters that may be schedules (``lin_<initial value>``), converted with rl-zoo's parser.
 SCHEDULE_KEYS = ("learning_rate", "critic_learning_rate", "clip_range", "clip_range_vf")
 #: Hyperparameters given as ``dict(...)`` strings (rl-zoo format), read by :func:`literal_value`.

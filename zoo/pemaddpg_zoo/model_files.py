@@ -43,8 +43,10 @@ def _restore_dropped_targets(policy: Any, loaded_keys: Any, path: str | Path) ->
     dropped = target_network_names(missing)
     unexplained = sorted(key for key in missing if network_name(key) not in dropped)
     if unexplained:
-        raise ValueError(f"{path} lacks the policy weights {unexplained[:5]} (of {len(unexplained)}): not a zip of "
-                         "this algorithm's policy, or a damaged one; export it again with zoo/export_policy.py.")
+        raise ValueError(
+            f"{path} lacks the policy weights {unexplained[:5]} (of {len(unexplained)}): not a zip of "
+            "this algorithm's policy, or a damaged one; export it again with zoo/export_policy.py."
+        )
     for name in sorted(dropped):
         getattr(policy, name).load_state_dict(getattr(policy, name[: -len(TARGET_SUFFIX)]).state_dict())
 

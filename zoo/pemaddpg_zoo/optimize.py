@@ -26,30 +26,66 @@ from pemaddpg_zoo.optuna_storage import add_storage_arguments, storage_url
 def add_optuna_arguments(parser: argparse.ArgumentParser) -> None:
     """The search flags of ``train.py`` (rl-baselines3-zoo's names and meanings, plus storage heartbeats)."""
     group = parser.add_argument_group("hyperparameter optimization (Optuna)")
-    group.add_argument("-optimize", "--optimize-hyperparameters", action="store_true", default=False,
-                       help="Run a hyperparameter search instead of one training")
+    group.add_argument(
+        "-optimize",
+        "--optimize-hyperparameters",
+        action="store_true",
+        default=False,
+        help="Run a hyperparameter search instead of one training",
+    )
     group.add_argument("--n-trials", type=int, default=500, help="Trials this worker runs (rl-zoo: per worker)")
-    group.add_argument("--max-total-trials", type=int, default=None,
-                       help="Trials of the whole study, over all workers (complete, pruned and running ones count); "
-                            "replaces --n-trials")
+    group.add_argument(
+        "--max-total-trials",
+        type=int,
+        default=None,
+        help="Trials of the whole study, over all workers (complete, pruned and running ones count); "
+        "replaces --n-trials",
+    )
     group.add_argument("--n-jobs", type=int, default=1, help="Parallel trials (threads) in this process")
     group.add_argument("--sampler", type=str, default="tpe", choices=optuna_study.SAMPLERS, help="Optuna sampler")
     group.add_argument("--pruner", type=str, default="median", choices=optuna_study.PRUNERS, help="Optuna pruner")
     group.add_argument("--n-startup-trials", type=int, default=10, help="Trials before TPE and the pruner act")
-    group.add_argument("--n-evaluations", type=int, default=None,
-                       help="Evaluations per trial, the pruner's steps (default: one every 100 000 steps, at least 2)")
-    group.add_argument("--optimization-metric", type=str, default="reward", choices=optuna_objective.METRICS,
-                       help=f"Value of a trial: mean evaluation reward, or mission completion rate (success rate; "
-                            f"needs --eval-episodes >= {optuna_objective.MIN_MCR_EPISODES} to prune on)")
-    group.add_argument("--grid", type=str, nargs="+", default=None, metavar="KEY=V1,V2",
-                       help="Search space of --sampler grid, e.g. learning_rate=1e-4,3e-4 net_arch=small,big")
+    group.add_argument(
+        "--n-evaluations",
+        type=int,
+        default=None,
+        help="Evaluations per trial, the pruner's steps (default: one every 100 000 steps, at least 2)",
+    )
+    group.add_argument(
+        "--optimization-metric",
+        type=str,
+        default="reward",
+        choices=optuna_objective.METRICS,
+        help=f"Value of a trial: mean evaluation reward, or mission completion rate (success rate; "
+        f"needs --eval-episodes >= {optuna_objective.MIN_MCR_EPISODES} to prune on)",
+    )
+    group.add_argument(
+        "--grid",
+        type=str,
+        nargs="+",
+        default=None,
+        metavar="KEY=V1,V2",
+        help="Search space of --sampler grid, e.g. learning_rate=1e-4,3e-4 net_arch=small,big",
+    )
     add_storage_arguments(group)
-    group.add_argument("--study-name", type=str, default=None,
-                       help="Study to create or continue (default <algo>_<env>); the same name on every worker")
-    group.add_argument("--trial-id", type=int, default=None,
-                       help="Without -optimize: train with the hyperparameters of this trial of --study-name")
-    group.add_argument("--optimization-log-path", type=str, default=None,
-                       help="Folder for each trial's evaluations and best model (trial_<n>/)")
+    group.add_argument(
+        "--study-name",
+        type=str,
+        default=None,
+        help="Study to create or continue (default <algo>_<env>); the same name on every worker",
+    )
+    group.add_argument(
+        "--trial-id",
+        type=int,
+        default=None,
+        help="Without -optimize: train with the hyperparameters of this trial of --study-name",
+    )
+    group.add_argument(
+        "--optimization-log-path",
+        type=str,
+        default=None,
+        help="Folder for each trial's evaluations and best model (trial_<n>/)",
+    )
     group.add_argument("--no-optim-plots", action="store_true", default=False, help="Do not draw the study's plots")
 
 
@@ -78,8 +114,9 @@ class ZooTask:
     def from_args(cls, args: argparse.Namespace) -> ZooTask:
         """Resolve ``--algo --env -n -params --env-kwargs -conf --n-envs --device`` as ``train.py`` does."""
 
-        hyperparams, source = resolve_hyperparams(args.algo, args.env, args.conf_file, args.hyperparams,
-                                                        args.env_kwargs)  # fmt: skip
+        hyperparams, source = resolve_hyperparams(
+            args.algo, args.env, args.conf_file, args.hyperparams, args.env_kwargs
+        )
         if args.n_envs is not None:
             hyperparams["n_envs"] = args.n_envs
         n_timesteps = args.n_timesteps if args.n_timesteps > 0 else int(hyperparams.get("n_timesteps", 0))
@@ -135,25 +172,46 @@ def hyperparameters_optimization(args: argparse.Namespace) -> optuna.Study:
         task.check(hyperparams_opt.apply_overrides({}, {k: v[0] for k, v in grid.items()}), "--grid")
     seed = args.seed if args.seed >= 0 else None
     study_name = args.study_name or f"{args.algo}_{registry.env_name(args.env)}"
-    settings = {"algo": args.algo, "env": args.env, "n_timesteps": task.n_timesteps,
-                "metric": args.optimization_metric, "n_eval_episodes": args.eval_episodes,
-                "n_evaluations": n_evaluations, "sampler": args.sampler, "grid": grid}  # fmt: skip
-    study = optuna_study.open_study(args, study_name, settings,
-                                    optuna_study.make_sampler(args.sampler, seed, args.n_startup_trials, grid),
-                                    optuna_study.make_pruner(args.pruner, args.n_startup_trials, n_evaluations))
+    settings = {
+        "algo": args.algo,
+        "env": args.env,
+        "n_timesteps": task.n_timesteps,
+        "metric": args.optimization_metric,
+        "n_eval_episodes": args.eval_episodes,
+        "n_evaluations": n_evaluations,
+        "sampler": args.sampler,
+        "grid": grid,
+    }
+    study = optuna_study.open_study(
+        args,
+        study_name,
+        settings,
+        optuna_study.make_sampler(args.sampler, seed, args.n_startup_trials, grid),
+        optuna_study.make_pruner(args.pruner, args.n_startup_trials, n_evaluations),
+    )
     if args.verbose:
         url = storage_url(args.storage, args.log_folder)
-        print(f"Study {study_name!r} in {redact_credentials(url)}: {len(study.trials)} trials so far; "
-              f"sampler {args.sampler}, pruner {args.pruner}, {n_evaluations} evaluations of "
-              f"{args.eval_episodes} episodes per trial.", flush=True)  # fmt: skip
-    objective = optuna_objective.Objective(optuna_objective.sampled_setup(args.algo, task.base, seed, grid),
-                                           task.builder(), task.n_timesteps, n_evaluations, args.eval_episodes,
-                                           args.optimization_metric, args.optimization_log_path,
-                                           args.verbose)  # fmt: skip
+        print(
+            f"Study {study_name!r} in {redact_credentials(url)}: {len(study.trials)} trials so far; "
+            f"sampler {args.sampler}, pruner {args.pruner}, {n_evaluations} evaluations of "
+            f"{args.eval_episodes} episodes per trial.",
+            flush=True,
+        )
+    objective = optuna_objective.Objective(
+        optuna_objective.sampled_setup(args.algo, task.base, seed, grid),
+        task.builder(),
+        task.n_timesteps,
+        n_evaluations,
+        args.eval_episodes,
+        args.optimization_metric,
+        args.optimization_log_path,
+        args.verbose,
+    )
     interrupted = optuna_study.run_study(study, objective, args.n_trials, args.max_total_trials, args.n_jobs)
     folder = os.path.join(args.log_folder, args.algo, f"optuna_{study_name}")
-    report = optuna_study.write_report(study, folder, f"Hyperparameter search: {args.algo} on {args.env}",
-                          plots=not args.no_optim_plots)  # fmt: skip
+    report = optuna_study.write_report(
+        study, folder, f"Hyperparameter search: {args.algo} on {args.env}", plots=not args.no_optim_plots
+    )
     if args.verbose:
         counts = ", ".join(f"{n} {s}" for s, n in sorted(optuna_study.state_counts(study).items()))
         print(f"Trials: {counts}. Report: {report}", flush=True)

@@ -155,11 +155,19 @@ class Objective:
         n_copies = max(model.get_env().num_envs // per_step, 1)  # type: ignore[union-attr]
         # rl-zoo's spacing: n_evaluations evaluations over the trial, in calls of the vectorized env.
         eval_freq = max(self.n_timesteps // (self.n_evaluations * n_copies), 1)
-        callback = TrialEvalCallback(built.eval_env, trial, self.metric, self.n_evaluations, agents_per_step=per_step,
-                                     n_eval_episodes=self.n_eval_episodes, eval_freq=eval_freq,
-                                     log_path=os.path.join(path, "evaluations"),
-                                     best_model_save_path=path if keep else None, deterministic=True,
-                                     verbose=1 if self.verbose >= 2 else 0)  # fmt: skip
+        callback = TrialEvalCallback(
+            built.eval_env,
+            trial,
+            self.metric,
+            self.n_evaluations,
+            agents_per_step=per_step,
+            n_eval_episodes=self.n_eval_episodes,
+            eval_freq=eval_freq,
+            log_path=os.path.join(path, "evaluations"),
+            best_model_save_path=path if keep else None,
+            deterministic=True,
+            verbose=1 if self.verbose >= 2 else 0,
+        )
         start = time.perf_counter()
         try:
             model.learn(self.n_timesteps * per_step, callback=callback)
@@ -180,8 +188,9 @@ class Objective:
         return callback.last_value
 
 
-def sampled_setup(algo: str, base: dict[str, Any], seed: int | None = None,
-                  grid: dict[str, Sequence[Any]] | None = None) -> TrialSetup:  # fmt: skip
+def sampled_setup(
+    algo: str, base: dict[str, Any], seed: int | None = None, grid: dict[str, Sequence[Any]] | None = None
+) -> TrialSetup:
     """
     Trials of a search: the algo's search space (or a ``grid`` of overrides) laid over ``base``. With a
     ``seed``, trial ``n`` trains with seed ``seed + n``; without one, unseeded (as rl-zoo).
@@ -212,8 +221,10 @@ def check_metric(metric: str, pruner: str, n_eval_episodes: int) -> None:
     """
     if metric != "mcr" or n_eval_episodes >= MIN_MCR_EPISODES:
         return
-    message = (f"--optimization-metric mcr with --eval-episodes {n_eval_episodes}: a success rate over fewer than "
-               f"{MIN_MCR_EPISODES} episodes is too coarse to rank trials")  # fmt: skip
+    message = (
+        f"--optimization-metric mcr with --eval-episodes {n_eval_episodes}: a success rate over fewer than "
+        f"{MIN_MCR_EPISODES} episodes is too coarse to rank trials"
+    )
     if pruner != "none":
         raise ValueError(f"{message}; pass --eval-episodes {MIN_MCR_EPISODES} or more, or --pruner none.")
     warnings.warn(message + ".", stacklevel=2)

@@ -27,9 +27,11 @@ from pemaddpg_zoo.commandline import redact_credentials
 STORAGE_ENV = "SB3_PEMADDPG_STORAGE"
 
 
-STORAGE_HELP = (f"database URL shared by all workers, e.g. postgresql+psycopg2://user:password@host/db; better "
-                f"in the environment variable {STORAGE_ENV}, which keeps the password out of the command line "
-                "(default: sqlite:///<log folder>/study.db)")  # fmt: skip
+STORAGE_HELP = (
+    f"database URL shared by all workers, e.g. postgresql+psycopg2://user:password@host/db; better "
+    f"in the environment variable {STORAGE_ENV}, which keeps the password out of the command line "
+    "(default: sqlite:///<log folder>/study.db)"
+)
 
 
 def default_storage_url(log_folder: str) -> str:
@@ -112,9 +114,14 @@ def make_storage(
 def add_storage_arguments(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
     """``--storage`` and the heartbeat flags of :func:`make_storage` (``train.py -optimize``, ``sensitivity.py``)."""
     parser.add_argument("--storage", type=str, default=None, help=STORAGE_HELP)
-    parser.add_argument("--heartbeat-interval", type=int, default=60,
-                        help="Seconds between a running trial's heartbeats")
-    parser.add_argument("--heartbeat-grace-period", type=int, default=None,
-                        help="Seconds without heartbeat after which a trial of a dead worker is FAIL and re-queued "
-                             "(default: twice the interval)")
+    parser.add_argument(
+        "--heartbeat-interval", type=int, default=60, help="Seconds between a running trial's heartbeats"
+    )
+    parser.add_argument(
+        "--heartbeat-grace-period",
+        type=int,
+        default=None,
+        help="Seconds without heartbeat after which a trial of a dead worker is FAIL and re-queued "
+        "(default: twice the interval)",
+    )
     parser.add_argument("--failed-trial-max-retry", type=int, default=3, help="Re-queues of a stale trial")

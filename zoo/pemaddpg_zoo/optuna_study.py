@@ -37,8 +37,9 @@ PRUNERS = ("median", "halving", "none")
 COUNTED_STATES = (TrialState.COMPLETE, TrialState.RUNNING, TrialState.PRUNED)
 
 
-def make_sampler(name: str, seed: int | None = None, n_startup_trials: int = 10,
-                 grid: dict[str, Sequence[Any]] | None = None) -> BaseSampler:  # fmt: skip
+def make_sampler(
+    name: str, seed: int | None = None, n_startup_trials: int = 10, grid: dict[str, Sequence[Any]] | None = None
+) -> BaseSampler:
     """
     :param name: one of :data:`SAMPLERS`: ``tpe`` and ``random`` are rl_zoo3's (its ``ExperimentManager``
         factory: multivariate TPE, whose default constant liar keeps parallel workers apart), ``qmc`` and
@@ -130,8 +131,10 @@ def check_study_settings(study: optuna.Study, settings: dict[str, Any]) -> None:
     differ = {key: (stored.get(key), value) for key, value in settings.items() if stored.get(key) != value}
     if differ:
         details = "; ".join(f"{key}: study has {old!r}, this run {new!r}" for key, (old, new) in differ.items())
-        raise ValueError(f"Study {study.study_name!r} was made with other settings ({details}). "
-                         "Use another --study-name or the same settings.")  # fmt: skip
+        raise ValueError(
+            f"Study {study.study_name!r} was made with other settings ({details}). "
+            "Use another --study-name or the same settings."
+        )
 
 
 def run_study(
@@ -176,8 +179,9 @@ def run_study(
     elif n_trials is None or n_trials < 1:
         raise ValueError(f"--n-trials must be >= 1, got {n_trials}.")
     try:
-        study.optimize(objective, n_trials=n_trials, n_jobs=n_jobs, catch=(Exception,), callbacks=callbacks,
-                       gc_after_trial=True)  # fmt: skip
+        study.optimize(
+            objective, n_trials=n_trials, n_jobs=n_jobs, catch=(Exception,), callbacks=callbacks, gc_after_trial=True
+        )
     except KeyboardInterrupt:
         print("Interrupted: the trial in progress is lost, the finished ones are in the storage.")
         return True
@@ -283,16 +287,24 @@ def write_report(study: optuna.Study, folder: str, title: str, plots: bool = Tru
     return path
 
 
-def open_study(args: argparse.Namespace, study_name: str, settings: dict[str, Any], sampler: BaseSampler,
-               pruner: BasePruner) -> optuna.Study:  # fmt: skip
+def open_study(
+    args: argparse.Namespace, study_name: str, settings: dict[str, Any], sampler: BaseSampler, pruner: BasePruner
+) -> optuna.Study:
     """
     Create or continue ``study_name`` in the storage of :func:`add_storage_arguments`'s flags (and ``-f``),
     refusing one made with other settings.
     """
-    storage = make_storage(args.storage, args.log_folder, args.heartbeat_interval, args.heartbeat_grace_period,
-                           args.failed_trial_max_retry)  # fmt: skip
-    study = optuna.create_study(storage=storage, study_name=study_name, sampler=sampler, pruner=pruner,
-                                direction="maximize", load_if_exists=True)  # fmt: skip
+    storage = make_storage(
+        args.storage, args.log_folder, args.heartbeat_interval, args.heartbeat_grace_period, args.failed_trial_max_retry
+    )
+    study = optuna.create_study(
+        storage=storage,
+        study_name=study_name,
+        sampler=sampler,
+        pruner=pruner,
+        direction="maximize",
+        load_if_exists=True,
+    )
     check_study_settings(study, settings)
     if "command" not in study.user_attrs:
         study.set_user_attr("command", command_line())

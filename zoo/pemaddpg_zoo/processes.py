@@ -46,8 +46,9 @@ class Processes:
                     return EXIT_INTERRUPTED
                 f.write(f"$ {shlex.join(cmd)}\n")  # no credentials: the runs use no database
                 f.flush()
-                process = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=self.cwd, env=env,
-                                           process_group=0)  # fmt: skip
+                process = subprocess.Popen(
+                    cmd, stdout=f, stderr=subprocess.STDOUT, cwd=self.cwd, env=env, process_group=0
+                )
                 self._live.add(process)
             try:
                 return process.wait(timeout)

@@ -166,11 +166,16 @@ def make_vec_env_for(
     if spec.env_kind == "agents":
         monitor_path = None if monitor_dir is None else os.path.join(monitor_dir, "0")
         return make_agents_vec_env(
-            env_fn, n_copies=n_envs, seed=seed, agent_id=spec.agent_id, global_state=spec.global_state,
+            env_fn,
+            n_copies=n_envs,
+            seed=seed,
+            agent_id=spec.agent_id,
+            global_state=spec.global_state,
             monitor_path=monitor_path,
-        )  # fmt: skip
-    return make_stacked_vec_env(env_fn, n_envs=n_envs, seed=seed, vec_env_cls=vec_env_cls or DummyVecEnv,
-                                monitor_dir=monitor_dir)  # fmt: skip
+        )
+    return make_stacked_vec_env(
+        env_fn, n_envs=n_envs, seed=seed, vec_env_cls=vec_env_cls or DummyVecEnv, monitor_dir=monitor_dir
+    )
 
 
 def check_env(spec: AlgoSpec, env_fn: Callable[[], ParallelEnv]) -> None:

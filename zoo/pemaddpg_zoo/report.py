@@ -93,12 +93,18 @@ def write_report(out_dir: Path, study: Study) -> list[Path]:
         sections.append((title, f"{name}.md", body))
 
     table, records = report_tables.metrics_table(study.main)
-    emit("comparison", "Performance comparison of different algorithms (paper section 5.3)", report_tables.METRIC_NOTE,
-         table, records)
+    emit(
+        "comparison",
+        "Performance comparison of different algorithms (paper section 5.3)",
+        report_tables.METRIC_NOTE,
+        table,
+        records,
+    )
     if study.ablation:
         table, records = report_tables.metrics_table(study.ablation, ablation=True)
-        intro = report_tables.METRIC_NOTE + (' The paper\'s "MADDPG-Entropy" row is left out: the paper never '
-                                             "defines it.")
+        intro = report_tables.METRIC_NOTE + (
+            ' The paper\'s "MADDPG-Entropy" row is left out: the paper never defines it.'
+        )
         emit("ablation", "Ablation experiment (paper section 5.6)", intro, table, records)
 
     with_episodes = {a: runs for a, runs in study.main.items() if any(r.episodes for r in runs)}
@@ -144,13 +150,23 @@ def write_report(out_dir: Path, study: Study) -> list[Path]:
     trained_runs = {a: [r for r in runs if r.run_dir is not None] for a, runs in groups.items()}
     if any(read_learning_curve(r.run_dir)["timesteps"].size for runs in trained_runs.values() for r in runs):
         b = study.budget
-        plot_learning_curves(out_dir / "learning_curves.png", {a: r for a, r in trained_runs.items() if r},
-                             title=f"MCR of the evaluations during training, budget {b.n_timesteps:,} steps, "
-                                   f"seeds {list(b.seeds)} (thin: one seed)")  # fmt: skip
+        plot_learning_curves(
+            out_dir / "learning_curves.png",
+            {a: r for a, r in trained_runs.items() if r},
+            title=f"MCR of the evaluations during training, budget {b.n_timesteps:,} steps, "
+            f"seeds {list(b.seeds)} (thin: one seed)",
+        )
         written.append(out_dir / "learning_curves.png")
-        sections.append(("Learning curves", "learning_curves.png", (
-            "MCR of the deterministic evaluations during training (`train.py --eval-freq`, one episode per "
-            "validation seed, disjoint from the final evaluation's seeds) against environment steps.")))
+        sections.append(
+            (
+                "Learning curves",
+                "learning_curves.png",
+                (
+                    "MCR of the deterministic evaluations during training (`train.py --eval-freq`, one episode per "
+                    "validation seed, disjoint from the final evaluation's seeds) against environment steps."
+                ),
+            )
+        )
 
     if study.scalability:
         table, records = report_tables.scalability_table(study.scalability)
@@ -174,8 +190,11 @@ def write_report(out_dir: Path, study: Study) -> list[Path]:
     if study.missing:
         lines += ["**Runs without results** (failed, interrupted or not run; left out of the tables):", ""]
         lines += [f"- {m}" for m in study.missing] + [""]
-    figures = {"training.md": "training_curves.png", "scalability.md": "scalability.png",
-               "learning_curves.png": "learning_curves.png"}  # fmt: skip
+    figures = {
+        "training.md": "training_curves.png",
+        "scalability.md": "scalability.png",
+        "learning_curves.png": "learning_curves.png",
+    }
     for title, name, body in sections:
         lines += [f"## {title}", "", body.replace(budget + "\n\n", ""), ""]
         if name in figures:

@@ -42,7 +42,6 @@ def _plot_curves(ax, groups: Mapping[str, Sequence[RunResult]], ablation: bool) 
     ax.legend(fontsize=8)
 
 
-
 def _save_figure(fig: Any, path: Path, title: str) -> None:
     """Title a figure (with the budget), write it as PNG and free it.
 
@@ -57,6 +56,7 @@ def _save_figure(fig: Any, path: Path, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
 
 def plot_training_curves(path: Path, study: Study) -> None:
     """Training curves: mean over seeds ± one std band; one panel per table (comparison, ablation).
@@ -144,9 +144,7 @@ def plot_scalability(path: Path, study: Study) -> None:
             mean = np.array([s[0] for s in stats])
             std = np.nan_to_num(np.array([s[1] for s in stats]))
             if np.isfinite(mean).any():
-                ax.errorbar(
-                    ns, mean, yerr=std, marker="o", capsize=3, color=COLORS.get(algo), label=display_name(algo)
-                )
+                ax.errorbar(ns, mean, yerr=std, marker="o", capsize=3, color=COLORS.get(algo), label=display_name(algo))
         ax.set_xlabel("Followers")
         ax.set_ylabel(label)
         ax.set_xticks(ns)

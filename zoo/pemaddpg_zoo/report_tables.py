@@ -189,8 +189,15 @@ def end_causes_table(groups: Mapping[str, Sequence[RunResult]]) -> tuple[str, li
         counts = end_counts([e for r in runs for e in r.episodes])
         oar, bvr = mean_std([r.metrics["OAR"] for r in runs]), mean_std([r.metrics.get("BVR", math.nan) for r in runs])
         n = sum(len(r.episodes) for r in runs)
-        record = {"algo": algo, "n_episodes": n, "OAR": oar[0], "OAR_std": oar[1], "BVR": bvr[0], "BVR_std": bvr[1],
-                  **counts}  # fmt: skip
+        record = {
+            "algo": algo,
+            "n_episodes": n,
+            "OAR": oar[0],
+            "OAR_std": oar[1],
+            "BVR": bvr[0],
+            "BVR_std": bvr[1],
+            **counts,
+        }
         cells = []
         for cause in END_CAUSES:
             cell = str(int(counts[f"end_{cause}"]))
@@ -219,8 +226,11 @@ def paired_table(groups: Mapping[str, Sequence[RunResult]], reference: RunResult
         if not runs or algo == reference.algo:
             continue
         per_seed = [paired_differences(r.episodes, reference.episodes) for r in runs]
-        record: dict[str, Any] = {"algo": algo, "n_common": int(sum(p["n_common"] for p in per_seed)),
-                                  "n_seeds_with_common": sum(p["n_common"] > 0 for p in per_seed)}  # fmt: skip
+        record: dict[str, Any] = {
+            "algo": algo,
+            "n_common": int(sum(p["n_common"] for p in per_seed)),
+            "n_seeds_with_common": sum(p["n_common"] > 0 for p in per_seed),
+        }
         row = [display_name(algo), f"{record['n_common']} ({record['n_seeds_with_common']}/{len(runs)} seeds)"]
         for m in SUCCESS_ONLY:
             mean, std, _ = mean_std([p[f"d{m}"] for p in per_seed])

@@ -62,8 +62,16 @@ from pemaddpg_zoo.registry import env_name
 CHECKPOINT_DIR = "checkpoints"
 DEFAULT_CHECKPOINT_FREQ = 10_000
 #: The packages whose versions ``config.yml`` records.
-VERSIONED_PACKAGES = ("sb3-pemaddpg", "stable_baselines3", "rl_zoo3", "torch", "numpy", "gymnasium", "pettingzoo",
-                      "supersuit")  # fmt: skip
+VERSIONED_PACKAGES = (
+    "sb3-pemaddpg",
+    "stable_baselines3",
+    "rl_zoo3",
+    "torch",
+    "numpy",
+    "gymnasium",
+    "pettingzoo",
+    "supersuit",
+)
 
 #: Final evaluations (``zoo/evaluate.py``) play one episode per seed of this list, the same for every
 #: algorithm. Each episode resets a fresh env with its seed, so it is the first draw of that seed's stream.
@@ -163,8 +171,9 @@ def run_model_name(env_id: str, best: bool = False, checkpoint: int | None = Non
     return "best_model.zip" if best else f"{env_name(env_id)}.zip"
 
 
-def load_model(run_dir: str | Path, algo: str, env_id: str, best: bool = False, device: str = "auto",
-               checkpoint: int | None = None) -> BaseAlgorithm:  # fmt: skip
+def load_model(
+    run_dir: str | Path, algo: str, env_id: str, best: bool = False, device: str = "auto", checkpoint: int | None = None
+) -> BaseAlgorithm:
     """
     Load the final model of a run, its best one or one of its snapshots (:func:`run_model_name`).
 
@@ -192,22 +201,36 @@ def add_run_arguments(parser: argparse.ArgumentParser, default_env: str) -> None
     :param parser: the script's parser
     :param default_env: the env id when neither ``--env`` nor the run (or model) names one (:func:`settle_env`)
     """
-    parser.add_argument("--env", type=str, default=None,
-                        help="env id, as trained (default: the one the run's config.yml or the model zip records; "
-                             f"else {default_env})")
+    parser.add_argument(
+        "--env",
+        type=str,
+        default=None,
+        help=f"env id, as trained (default: the one the run's config.yml or the model zip records; else {default_env})",
+    )
     parser.set_defaults(default_env=default_env)
     parser.add_argument("-f", "--folder", type=str, default="logs", help="the log folder of train.py")
     parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
     parser.add_argument("--run-dir", type=str, default=None, help="the run folder itself (instead of -f/--exp-id)")
     parser.add_argument("--load-best", action="store_true", help="take best_model.zip instead of the final model")
-    parser.add_argument("--load-checkpoint", type=int, default=None, metavar="STEPS",
-                        help="take the snapshot at STEPS environment steps (rl_model_<STEPS>_steps.zip of "
-                             "train.py --save-freq) instead of the final model")
+    parser.add_argument(
+        "--load-checkpoint",
+        type=int,
+        default=None,
+        metavar="STEPS",
+        help="take the snapshot at STEPS environment steps (rl_model_<STEPS>_steps.zip of "
+        "train.py --save-freq) instead of the final model",
+    )
     metrics = snapshots.SELECTION_METRICS
-    parser.add_argument("--select-checkpoint", type=str, default=None, choices=metrics, metavar="METRIC",
-                        help="take the snapshot at the evaluation during training with the highest validation "
-                             f"METRIC (one of {', '.join(metrics)}; ties: the higher mean reward) instead of the "
-                             "final model; needs snapshots at the evaluations (train.py --save-freq)")
+    parser.add_argument(
+        "--select-checkpoint",
+        type=str,
+        default=None,
+        choices=metrics,
+        metavar="METRIC",
+        help="take the snapshot at the evaluation during training with the highest validation "
+        f"METRIC (one of {', '.join(metrics)}; ties: the higher mean reward) instead of the "
+        "final model; needs snapshots at the evaluations (train.py --save-freq)",
+    )
 
 
 @dataclass
@@ -314,6 +337,7 @@ def package_versions() -> dict[str, str]:
 
 def git_commit() -> dict[str, Any]:
     """The repository's commit and whether the working tree had changes (``None`` outside git)."""
+
     def git(*args: str) -> str | None:
         try:
             out = subprocess.run(["git", *args], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)

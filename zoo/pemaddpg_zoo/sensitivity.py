@@ -122,8 +122,6 @@ def parse_values(items: Sequence[str] | None) -> dict[str, list[Any]]:
     return grids
 
 
-
-
 # ------------------------------------------------------------------------------------------ importance
 def importance_setup(base: dict[str, Any], grids: dict[str, Sequence[float]], seed: int) -> optuna_objective.TrialSetup:
     """
@@ -133,8 +131,10 @@ def importance_setup(base: dict[str, Any], grids: dict[str, Sequence[float]], se
     ranges = {param: (min(values), max(values)) for param, values in grids.items()}
     noise = [ranges.get(k) for k in ("noise_sigma_min", "noise_sigma", "noise_sigma_max")]
     if None not in noise and not (noise[0][1] < noise[1][0] and noise[1][1] < noise[2][0]):  # type: ignore[index]
-        raise ValueError(f"The ranges of noise_sigma_min, noise_sigma, noise_sigma_max overlap ({noise}): a joint "
-                         "sample could break noise_sigma_min < noise_sigma < noise_sigma_max.")  # fmt: skip
+        raise ValueError(
+            f"The ranges of noise_sigma_min, noise_sigma, noise_sigma_max overlap ({noise}): a joint "
+            "sample could break noise_sigma_min < noise_sigma < noise_sigma_max."
+        )
 
     def setup(trial: optuna.Trial) -> tuple[dict[str, Any], int]:
         overrides: dict[str, Any] = {}
@@ -159,24 +159,48 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--env", type=str, default="urban_inspection_v0", help="env id or module:factory")
     parser.add_argument("-n", "--n-timesteps", type=int, default=10_000, help="environment steps per run")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="training seeds of every point")
-    parser.add_argument("--params", type=str, nargs="+", default=list(DEFAULT_GRIDS), choices=list(DEFAULT_GRIDS),
-                        metavar="PARAM", help=f"parameters to vary (default all: {', '.join(DEFAULT_GRIDS)})")
-    parser.add_argument("--values", type=str, nargs="+", default=None, metavar="PARAM=V1,V2",
-                        help="replace a parameter's grid (must include its default)")
+    parser.add_argument(
+        "--params",
+        type=str,
+        nargs="+",
+        default=list(DEFAULT_GRIDS),
+        choices=list(DEFAULT_GRIDS),
+        metavar="PARAM",
+        help=f"parameters to vary (default all: {', '.join(DEFAULT_GRIDS)})",
+    )
+    parser.add_argument(
+        "--values",
+        type=str,
+        nargs="+",
+        default=None,
+        metavar="PARAM=V1,V2",
+        help="replace a parameter's grid (must include its default)",
+    )
     parser.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes at the end of each run")
-    parser.add_argument("--metric", type=str, default="reward", choices=optuna_objective.METRICS,
-                        help="the result of a run")
+    parser.add_argument(
+        "--metric", type=str, default="reward", choices=optuna_objective.METRICS, help="the result of a run"
+    )
     parser.add_argument("--output", type=str, default="results/sensitivity", help="report, table and figures")
     parser.add_argument("-f", "--log-folder", type=str, default="logs", help="where the default SQLite study lives")
     optuna_storage.add_storage_arguments(parser)
     parser.add_argument("--study-name", type=str, default=None, help="default sensitivity_<algo>_<env>")
     parser.add_argument("--n-jobs", type=int, default=1, help="parallel trials (threads) in this process")
-    parser.add_argument("--importance-trials", type=int, default=0,
-                        help="trials of the separate all-at-once study for fANOVA importances (0: none)")
+    parser.add_argument(
+        "--importance-trials",
+        type=int,
+        default=0,
+        help="trials of the separate all-at-once study for fANOVA importances (0: none)",
+    )
     parser.add_argument("--importance-sampler", type=str, default="qmc", choices=["qmc", "random"])
     parser.add_argument("--report-only", action="store_true", help="write the report from the stored trials only")
-    parser.add_argument("-params", "--hyperparams", type=str, nargs="+", action=StoreDict,
-                        help="override the YAML's defaults, e.g. policy_kwargs:'dict(net_arch=[64, 64])'")
+    parser.add_argument(
+        "-params",
+        "--hyperparams",
+        type=str,
+        nargs="+",
+        action=StoreDict,
+        help="override the YAML's defaults, e.g. policy_kwargs:'dict(net_arch=[64, 64])'",
+    )
     parser.add_argument("--env-kwargs", type=str, nargs="+", action=StoreDict, help="e.g. max_steps:200")
     parser.add_argument("-conf", "--conf-file", type=str, default=None, help="hyperparameter YAML")
     parser.add_argument("--device", type=str, default="cpu", help="torch device")
@@ -205,9 +229,16 @@ def requeue_failed(study: optuna.Study, points: Sequence[str], seeds: Sequence[i
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = parse_args(argv)
     commandline.set_num_threads(args.num_threads)
-    task_args = argparse.Namespace(algo=args.algo, env=args.env, conf_file=args.conf_file, hyperparams=args.hyperparams,
-                                   env_kwargs=args.env_kwargs, n_envs=None, n_timesteps=args.n_timesteps,
-                                   device=args.device)  # fmt: skip
+    task_args = argparse.Namespace(
+        algo=args.algo,
+        env=args.env,
+        conf_file=args.conf_file,
+        hyperparams=args.hyperparams,
+        env_kwargs=args.env_kwargs,
+        n_envs=None,
+        n_timesteps=args.n_timesteps,
+        device=args.device,
+    )
     task = optimize.ZooTask.from_args(task_args)
     grids = {param: DEFAULT_GRIDS[param] for param in args.params}
     for param, values in parse_values(args.values).items():
@@ -223,37 +254,61 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.metric == "mcr" and args.eval_episodes < optuna_objective.MIN_MCR_EPISODES:
         optuna_objective.check_metric("mcr", "none", args.eval_episodes)  # a warning: no pruning here
     name = args.study_name or f"sensitivity_{args.algo}_{registry.env_name(args.env)}"
-    settings = {"algo": args.algo, "env": args.env, "n_timesteps": task.n_timesteps, "metric": args.metric,
-                "n_eval_episodes": args.eval_episodes, "points": points, "seeds": seeds,
-                "env_kwargs": task.base.get("env_kwargs") or {}}  # fmt: skip
-    study = optuna_study.open_study(args, name, settings,
-                                GridSampler({"point": points, "seed": seeds}, seed=0), NopPruner())  # fmt: skip
+    settings = {
+        "algo": args.algo,
+        "env": args.env,
+        "n_timesteps": task.n_timesteps,
+        "metric": args.metric,
+        "n_eval_episodes": args.eval_episodes,
+        "points": points,
+        "seeds": seeds,
+        "env_kwargs": task.base.get("env_kwargs") or {},
+    }
+    study = optuna_study.open_study(
+        args, name, settings, GridSampler({"point": points, "seed": seeds}, seed=0), NopPruner()
+    )
     build = task.builder()
     interrupted = False
     if not args.report_only:
         queued = requeue_failed(study, points, seeds)
         if args.verbose and queued:
             print(f"Re-queued {queued} failed grid cell(s).")
-        objective = optuna_objective.Objective(_grid_setup(task.base, points, seeds), build, task.n_timesteps, 1,
-                                       args.eval_episodes, args.metric, verbose=args.verbose)  # fmt: skip
+        objective = optuna_objective.Objective(
+            _grid_setup(task.base, points, seeds),
+            build,
+            task.n_timesteps,
+            1,
+            args.eval_episodes,
+            args.metric,
+            verbose=args.verbose,
+        )
         sampler: GridSampler = study.sampler  # type: ignore[assignment]
         if not sampler.is_exhausted(study) or queued:
             n_trials = len(points) * len(seeds) + queued
-            interrupted = optuna_study.run_study(study, _merging(study, objective, points, seeds), n_trials=n_trials,
-                                             n_jobs=args.n_jobs)  # fmt: skip
+            interrupted = optuna_study.run_study(
+                study, _merging(study, objective, points, seeds), n_trials=n_trials, n_jobs=args.n_jobs
+            )
 
     importances, n_importance = None, 0
     if args.importance_trials:
         if args.importance_trials < 2:
             raise ValueError("--importance-trials must be 0 or >= 2 (fANOVA needs several complete trials).")
-        sampler_ = (QMCSampler(seed=0, scramble=True) if args.importance_sampler == "qmc" else RandomSampler(seed=0))
+        sampler_ = QMCSampler(seed=0, scramble=True) if args.importance_sampler == "qmc" else RandomSampler(seed=0)
         imp_settings = {**settings, "points": None, "sampler": args.importance_sampler, "grids": grids}
         imp_study = optuna_study.open_study(args, f"{name}_importance", imp_settings, sampler_, NopPruner())
         if not args.report_only and not interrupted:
-            objective = optuna_objective.Objective(importance_setup(task.base, grids, 1000 + min(seeds)), build,
-                                           task.n_timesteps, 1, args.eval_episodes, args.metric, verbose=args.verbose)
-            interrupted = optuna_study.run_study(imp_study, objective, max_total_trials=args.importance_trials,
-                                             n_jobs=args.n_jobs)  # fmt: skip
+            objective = optuna_objective.Objective(
+                importance_setup(task.base, grids, 1000 + min(seeds)),
+                build,
+                task.n_timesteps,
+                1,
+                args.eval_episodes,
+                args.metric,
+                verbose=args.verbose,
+            )
+            interrupted = optuna_study.run_study(
+                imp_study, objective, max_total_trials=args.importance_trials, n_jobs=args.n_jobs
+            )
         complete = imp_study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
         n_importance = len(complete)
         if n_importance >= 2:
@@ -270,9 +325,17 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     missing = [(p, s) for p in points for s in seeds if (p, s) not in cells]
     given = [a for a in (sys.argv[1:] if argv is None else argv) if a != "--report-only"]
     settings["command"] = commandline.redact_credentials("python zoo/sensitivity.py " + shlex.join(given))
-    report = sensitivity_results.write_report(args.output, rows, list(grids), settings, cells,
-                                              optuna_study.state_counts(study), missing, importances,
-                                              n_importance)  # fmt: skip
+    report = sensitivity_results.write_report(
+        args.output,
+        rows,
+        list(grids),
+        settings,
+        cells,
+        optuna_study.state_counts(study),
+        missing,
+        importances,
+        n_importance,
+    )
     if args.verbose:
         print(f"Report: {report} ({len(cells)} of {len(points) * len(seeds)} cells done)")
     if interrupted:  # after the report of the cells done: the script exits with 130
@@ -293,8 +356,9 @@ def _grid_setup(base: dict[str, Any], points: Sequence[str], seeds: Sequence[int
     return setup
 
 
-def _merging(study: optuna.Study, objective: optuna_objective.Objective, points: Sequence[str],
-             seeds: Sequence[int]) -> Callable[[optuna.Trial], float]:  # fmt: skip
+def _merging(
+    study: optuna.Study, objective: optuna_objective.Objective, points: Sequence[str], seeds: Sequence[int]
+) -> Callable[[optuna.Trial], float]:
     """The objective, short-circuited when another worker already finished the same (point, seed)."""
 
     def run(trial: optuna.Trial) -> float:

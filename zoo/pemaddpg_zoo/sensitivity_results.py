@@ -69,8 +69,9 @@ def merge_trials(trials: Sequence[FrozenTrial]) -> dict[tuple[str, int], Cell]:
     return cells
 
 
-def parameter_table(cells: dict[tuple[str, int], Cell], base: dict[str, Any],
-                    params: Sequence[str]) -> list[dict[str, Any]]:  # fmt: skip
+def parameter_table(
+    cells: dict[tuple[str, int], Cell], base: dict[str, Any], params: Sequence[str]
+) -> list[dict[str, Any]]:
     """
     Rows (parameter, value, default?, seeds, mean, std, per-seed values) for every parameter's grid; the
     default row of each parameter is the shared default point.
@@ -85,12 +86,17 @@ def parameter_table(cells: dict[tuple[str, int], Cell], base: dict[str, Any],
         for value, point in sorted(entries, key=lambda e: e[0]):
             found = sorted(by_point.get(point, []), key=lambda c: c.seed)
             values = [c.value for c in found]
-            rows.append({
-                "parameter": param, "value": value, "default": point == DEFAULT_POINT, "n_seeds": len(values),
-                "mean": float(np.mean(values)) if values else float("nan"),
-                "std": float(np.std(values)) if values else float("nan"),
-                "per_seed": ";".join(f"{c.seed}:{c.value:.4g}" for c in found),
-            })  # fmt: skip
+            rows.append(
+                {
+                    "parameter": param,
+                    "value": value,
+                    "default": point == DEFAULT_POINT,
+                    "n_seeds": len(values),
+                    "mean": float(np.mean(values)) if values else float("nan"),
+                    "std": float(np.std(values)) if values else float("nan"),
+                    "per_seed": ";".join(f"{c.seed}:{c.value:.4g}" for c in found),
+                }
+            )
     return rows
 
 
@@ -112,8 +118,9 @@ def plot_parameter(rows: Sequence[dict[str, Any]], param: str, metric_label: str
     ax.errorbar(x, [r["mean"] for r in mine], yerr=[r["std"] for r in mine], marker="o", capsize=4)
     for r in mine:
         if r["default"]:
-            ax.plot([r["value"]], [r["mean"]], marker="*", markersize=14, color="tab:red", label="default",
-                    linestyle="none")  # fmt: skip
+            ax.plot(
+                [r["value"]], [r["mean"]], marker="*", markersize=14, color="tab:red", label="default", linestyle="none"
+            )
     if param in LOG_SCALE:
         ax.set_xscale("log")
         ax.xaxis.set_minor_formatter(NullFormatter())  # the grid's own values label the axis
@@ -150,9 +157,17 @@ def write_importances(study: optuna.Study, folder: str, seed: int = 0) -> list[t
     return importances
 
 
-def write_report(folder: str, rows: Sequence[dict[str, Any]], params: Sequence[str], settings: dict[str, Any],
-                 cells: dict[tuple[str, int], Cell], counts: dict[str, int], missing: list[tuple[str, int]],
-                 importances: list[tuple[str, float]] | None, importance_trials: int) -> str:  # fmt: skip
+def write_report(
+    folder: str,
+    rows: Sequence[dict[str, Any]],
+    params: Sequence[str],
+    settings: dict[str, Any],
+    cells: dict[tuple[str, int], Cell],
+    counts: dict[str, int],
+    missing: list[tuple[str, int]],
+    importances: list[tuple[str, float]] | None,
+    importance_trials: int,
+) -> str:
     """The markdown report of the sensitivity study (budget, one table and figure per parameter, importances)."""
     metric = settings["metric"]
     label = "mean evaluation reward" if metric == "reward" else "MCR (%)"
@@ -172,7 +187,7 @@ def write_report(folder: str, rows: Sequence[dict[str, Any]], params: Sequence[s
         "Each parameter moves alone; the starred point is the default, shared by every curve. Error bars: one "
         "standard deviation over seeds.",
         "",
-    ]  # fmt: skip
+    ]
     for param in params:
         mine = [r for r in rows if r["parameter"] == param]
         lines += [f"## {param}", "", f"| {param} | seeds | {label} (mean ± std) | per seed |"]

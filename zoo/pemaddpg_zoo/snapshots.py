@@ -46,8 +46,10 @@ class SelectedCheckpoint:
     n_candidates: int
 
     def describe(self) -> str:
-        return (f"the snapshot at {self.steps} steps: the best validation {self.metric} ({self.value:g}, mean reward "
-                f"{self.mean_reward:.2f}) of the {self.n_candidates} evaluations with a snapshot")  # fmt: skip
+        return (
+            f"the snapshot at {self.steps} steps: the best validation {self.metric} ({self.value:g}, mean reward "
+            f"{self.mean_reward:.2f}) of the {self.n_candidates} evaluations with a snapshot"
+        )
 
 
 def selection_record(selected: SelectedCheckpoint | None) -> dict[str, Any] | None:

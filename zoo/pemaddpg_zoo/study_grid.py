@@ -167,8 +167,9 @@ def build_grid(args: argparse.Namespace) -> Grid:
 
     def job(algo: str, seed: int | None, n_followers: int | None = None) -> Job:
         setting, kwargs = _setting_kwargs(args.env_kwargs, n_followers)
-        return jobs.setdefault((algo, seed, setting), Job(algo, seed, setting, kwargs, root, args.env,
-                                                         args.evaluated_model))  # fmt: skip
+        return jobs.setdefault(
+            (algo, seed, setting), Job(algo, seed, setting, kwargs, root, args.env, args.evaluated_model)
+        )
 
     def group(algos: Sequence[str], seeds: Sequence[int], n_followers: int | None = None) -> dict:
         out = {algo: tuple(job(algo, s, n_followers) for s in seeds) for algo in algos}
@@ -267,8 +268,11 @@ def run_job(job: Job, args: argparse.Namespace, runner: Runner) -> Outcome:
 
 def _job_budget(job: Job, args: argparse.Namespace) -> dict:
     """What a trained run was asked for; a rerun must ask for the same to reuse it."""
-    budget = {"n_timesteps": args.n_timesteps, "env_kwargs": list(job.env_kwargs),
-              "hyperparams": list(args.hyperparams)}  # fmt: skip
+    budget = {
+        "n_timesteps": args.n_timesteps,
+        "env_kwargs": list(job.env_kwargs),
+        "hyperparams": list(args.hyperparams),
+    }
     # Only when set, so that the studies recorded before these options stay resumable.
     if job.env != ENV_ID:
         budget["env"] = job.env
@@ -332,8 +336,11 @@ def run_grid(jobs: Sequence[Job], args: argparse.Namespace, runner: Runner | Non
         # Without this, leaving the pool would wait for every queued run to train.
         cancelled = sum(future.cancel() for future in futures)
         live = processes.interrupt()
-        print(f"Interrupted: {cancelled} queued run(s) cancelled, {live} live run(s) stopping (their models are "
-              "saved); rerun the same command to resume.", flush=True)  # fmt: skip
+        print(
+            f"Interrupted: {cancelled} queued run(s) cancelled, {live} live run(s) stopping (their models are "
+            "saved); rerun the same command to resume.",
+            flush=True,
+        )
         pool.shutdown(wait=True)  # the live runs' threads return once their processes exit
         raise
     pool.shutdown(wait=True)

@@ -77,6 +77,7 @@ def paired_differences(
         out[f"{key}_ref"] = float(ref.mean()) if pairs else math.nan
     return out
 
+
 ALGO_NAMES = {
     "ddpg": "DDPG",
     "mappo": "MAPPO",
@@ -327,8 +328,10 @@ def read_learning_curve(run_dir: str | Path, metric: str = "MCR") -> dict[str, n
     if path.is_file():
         with open(path, newline="") as f:
             rows = [row for row in csv.DictReader(f) if row.get(metric) not in (None, "")]
-    return {"timesteps": np.array([float(r["timesteps"]) for r in rows]),
-            metric: np.array([float(r[metric]) for r in rows])}  # fmt: skip
+    return {
+        "timesteps": np.array([float(r["timesteps"]) for r in rows]),
+        metric: np.array([float(r[metric]) for r in rows]),
+    }
 
 
 def mean_std(values: Sequence[float]) -> tuple[float, float, int]:

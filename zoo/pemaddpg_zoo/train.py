@@ -77,8 +77,9 @@ def train(args: argparse.Namespace) -> TrainResult:
     resume_dir, checkpoint, previous_config = None, None, None
     if args.resume:
         if args.trained_agent or args.hyperparams or args.env_kwargs or args.trial_id is not None:
-            raise ValueError("--resume continues a run with its own settings: drop -i, -params, --env-kwargs, "
-                             "--trial-id.")  # fmt: skip
+            raise ValueError(
+                "--resume continues a run with its own settings: drop -i, -params, --env-kwargs, --trial-id."
+            )
         resume_dir, checkpoint = runs.resume_target(args.resume, args.log_folder, args.algo, args.env)
         previous_config = runs.read_config(resume_dir / "config.yml")
         # The run's own algorithm, task, seed, budget and evaluations.
@@ -149,8 +150,11 @@ def train(args: argparse.Namespace) -> TrainResult:
     if args.tensorboard_log is None:
         tensorboard_log = None
     else:
-        tensorboard_log = str(run_dir) if args.tensorboard_log == "" else os.path.join(args.tensorboard_log,
-                                                                                          registry.env_name(args.env))
+        tensorboard_log = (
+            str(run_dir)
+            if args.tensorboard_log == ""
+            else os.path.join(args.tensorboard_log, registry.env_name(args.env))
+        )
 
     first_episode, wall_offset, budget, warm_start_record = 0, 0.0, n_timesteps * per_step, None
     load_kwargs = dict(seed=seed, device=args.device, tensorboard_log=tensorboard_log, verbose=args.verbose)
@@ -162,8 +166,12 @@ def train(args: argparse.Namespace) -> TrainResult:
         model, budget = load_checkpoint(spec.cls, checkpoint, env, **load_kwargs)
         warm_start.reattach_demonstrator(model, previous_config, env_fn)
         first_episode, wall_offset = runs.copy_previous_episodes(run_dir, run_dir, model.num_timesteps // per_step)
-        runs.keep_rows_up_to(run_dir / "eval_metrics.csv", run_dir / "eval_metrics.csv",
-                                  model.num_timesteps // per_step, episodes.EVAL_METRICS_COLUMNS)  # fmt: skip
+        runs.keep_rows_up_to(
+            run_dir / "eval_metrics.csv",
+            run_dir / "eval_metrics.csv",
+            model.num_timesteps // per_step,
+            episodes.EVAL_METRICS_COLUMNS,
+        )
     elif args.trained_agent:
         if args.verbose > 0:
             print(f"Loading the trained agent {args.trained_agent}")
@@ -183,10 +191,14 @@ def train(args: argparse.Namespace) -> TrainResult:
     if previous_config is not None:
         config = previous_config
         config["save_freq"] = args.save_freq  # a snapshot frequency given to the resume holds for the next one
-        config.setdefault("resumes", []).append({
-            "checkpoint": checkpoint.name, "num_timesteps": model.num_timesteps // per_step, **runs.git_commit(),
-            "command": commandline.command_line(),
-        })  # fmt: skip
+        config.setdefault("resumes", []).append(
+            {
+                "checkpoint": checkpoint.name,
+                "num_timesteps": model.num_timesteps // per_step,
+                **runs.git_commit(),
+                "command": commandline.command_line(),
+            }
+        )
     else:
         config = {
             "algo": args.algo,
@@ -199,8 +211,12 @@ def train(args: argparse.Namespace) -> TrainResult:
             "env_kwargs": env_kwargs,
             "fixed_kwargs": spec.fixed_kwargs,
             "env_kind": spec.env_kind,
-            "eval": {"eval_freq": args.eval_freq, "eval_episodes": args.eval_episodes, "n_eval_envs": n_eval_envs,
-                     "validation_seed": VALIDATION_SEED},
+            "eval": {
+                "eval_freq": args.eval_freq,
+                "eval_episodes": args.eval_episodes,
+                "n_eval_envs": n_eval_envs,
+                "validation_seed": VALIDATION_SEED,
+            },
             "warm_start": warm_start_record,
             "checkpoint_freq": checkpoint_freq,
             "save_freq": args.save_freq,
@@ -219,10 +235,16 @@ def train(args: argparse.Namespace) -> TrainResult:
     if args.eval_freq > 0:
         eval_env = registry.make_vec_env_for(spec, env_fn, n_eval_envs, seed=VALIDATION_SEED)
         eval_callback = MetricsEvalCallback(
-            eval_env, seed=VALIDATION_SEED, agents_per_step=per_step, n_eval_episodes=args.eval_episodes,
-            eval_freq=max(args.eval_freq // n_envs, 1), best_model_save_path=str(run_dir), log_path=str(run_dir),
-            deterministic=True, verbose=args.verbose,
-        )  # fmt: skip
+            eval_env,
+            seed=VALIDATION_SEED,
+            agents_per_step=per_step,
+            n_eval_episodes=args.eval_episodes,
+            eval_freq=max(args.eval_freq // n_envs, 1),
+            best_model_save_path=str(run_dir),
+            log_path=str(run_dir),
+            deterministic=True,
+            verbose=args.verbose,
+        )
         if checkpoint is not None:
             eval_callback.restore(model.num_timesteps // per_step)
         callbacks.append(eval_callback)
@@ -230,13 +252,21 @@ def train(args: argparse.Namespace) -> TrainResult:
     if checkpoint_freq > 0:
         from sb3_pemaddpg.common.checkpoints import ResumableCheckpointCallback
 
-        checkpoint_callback = ResumableCheckpointCallback(checkpoint_freq * per_step, run_dir / runs.CHECKPOINT_DIR,
-                                                          verbose=args.verbose)  # fmt: skip
+        checkpoint_callback = ResumableCheckpointCallback(
+            checkpoint_freq * per_step, run_dir / runs.CHECKPOINT_DIR, verbose=args.verbose
+        )
         callbacks.append(checkpoint_callback)
     if args.save_freq > 0:
-        callbacks.append(SnapshotCallback(max(args.save_freq // n_envs, 1), str(run_dir), agents_per_step=per_step,
-                                          name_prefix="rl_model", save_replay_buffer=args.save_replay_buffer,
-                                          verbose=1))  # fmt: skip
+        callbacks.append(
+            SnapshotCallback(
+                max(args.save_freq // n_envs, 1),
+                str(run_dir),
+                agents_per_step=per_step,
+                name_prefix="rl_model",
+                save_replay_buffer=args.save_replay_buffer,
+                verbose=1,
+            )
+        )
     if checkpoint is not None:
         # SB3's evaluations and snapshots fire when their call count is a multiple of their frequency: count the
         # calls before the stop too, so that a resumed run evaluates and snapshots where the uninterrupted run would.
@@ -255,13 +285,21 @@ def train(args: argparse.Namespace) -> TrainResult:
     try:
         # A resumed run's budget is what its checkpoint has left; SB3 adds the steps done to it, so the
         # schedules go on from where they were.
-        model.learn(budget, callback=callbacks, reset_num_timesteps=checkpoint is None and not args.trained_agent,
-                    tb_log_name=args.algo, **learn_kwargs)  # fmt: skip
+        model.learn(
+            budget,
+            callback=callbacks,
+            reset_num_timesteps=checkpoint is None and not args.trained_agent,
+            tb_log_name=args.algo,
+            **learn_kwargs,
+        )
         completed = True
     except KeyboardInterrupt:
         allow_sigint = commandline.defer_interrupts()
-        print("Interrupted: saving the model (further Ctrl-C ignored until saved); training_complete.json is "
-              "not written.", flush=True)  # fmt: skip
+        print(
+            "Interrupted: saving the model (further Ctrl-C ignored until saved); training_complete.json is "
+            "not written.",
+            flush=True,
+        )
     finally:
         wall_time = time.perf_counter() - start
         for callback in callbacks:
@@ -315,38 +353,82 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """The command line, rl-zoo's flag names and meanings."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(registry.ALGOS)}")
-    parser.add_argument("--env", type=str, default=registry.DEFAULT_ENV,
-                        help=f"one of {sorted(registry.ENVS)} or module:factory of a PettingZoo parallel env "
-                             f"(default {registry.DEFAULT_ENV})")
-    parser.add_argument("-tb", "--tensorboard-log", nargs="?", const="", default=None,
-                        help="TensorBoard events: in the run folder (no value) or under FOLDER/<env>/")
-    parser.add_argument("-i", "--trained-agent", type=str, default="",
-                        help="resume from this model .zip (step counter continues; its replay buffer is loaded). "
-                             "The model and buffer are pickles: load only files you trust")
-    parser.add_argument("-n", "--n-timesteps", type=int, default=-1,
-                        help="environment steps (further steps with -i); default: the YAML's n_timesteps")
+    parser.add_argument(
+        "--env",
+        type=str,
+        default=registry.DEFAULT_ENV,
+        help=f"one of {sorted(registry.ENVS)} or module:factory of a PettingZoo parallel env "
+        f"(default {registry.DEFAULT_ENV})",
+    )
+    parser.add_argument(
+        "-tb",
+        "--tensorboard-log",
+        nargs="?",
+        const="",
+        default=None,
+        help="TensorBoard events: in the run folder (no value) or under FOLDER/<env>/",
+    )
+    parser.add_argument(
+        "-i",
+        "--trained-agent",
+        type=str,
+        default="",
+        help="resume from this model .zip (step counter continues; its replay buffer is loaded). "
+        "The model and buffer are pickles: load only files you trust",
+    )
+    parser.add_argument(
+        "-n",
+        "--n-timesteps",
+        type=int,
+        default=-1,
+        help="environment steps (further steps with -i); default: the YAML's n_timesteps",
+    )
     commandline.add_num_threads_argument(parser)
     parser.add_argument("--log-interval", type=int, default=-1, help="log every N episodes/rollouts (-1: default)")
-    parser.add_argument("--eval-freq", type=int, default=commandline.DEFAULT_EVAL_FREQ,
-                        help="evaluate every N environment steps (<= 0: only a final evaluation); eval_metrics.csv "
-                             "is the learning curve (MCR against environment steps)")
-    parser.add_argument("--eval-episodes", type=int, default=20,
-                        help="episodes per evaluation, one per validation seed (500000, 500001, ...: disjoint from "
-                             "the training and the final evaluation seeds)")
-    parser.add_argument("--n-eval-envs", type=int, default=None,
-                        help="env copies of the evaluations (default: one per episode, so episode i is validation "
-                             "seed i; fewer copies play several episodes of one seed's stream)")
-    parser.add_argument("--save-freq", type=int, default=-1,
-                        help="SB3 model snapshot (rl_model_<steps>_steps.zip) every N environment steps (--resume: "
-                             "the run's own, unless given)")
-    parser.add_argument("--checkpoint-freq", type=int, default=None,
-                        help=f"resumable checkpoint (model, replay and demonstration buffers, budget; the last two "
-                             f"kept, in {runs.CHECKPOINT_DIR}/) every N environment steps; 0: off (default "
-                             f"{runs.DEFAULT_CHECKPOINT_FREQ:,} for off-policy algorithms, off for MAPPO)")
-    parser.add_argument("--resume", type=str, default="",
-                        help="continue an unfinished run in its own folder from its latest checkpoint: the run "
-                             "folder, one of its checkpoint folders, or its exp id under -f/--algo/--env (its own "
-                             "settings and budget; statistically, not bitwise, the same as an uninterrupted run)")
+    parser.add_argument(
+        "--eval-freq",
+        type=int,
+        default=commandline.DEFAULT_EVAL_FREQ,
+        help="evaluate every N environment steps (<= 0: only a final evaluation); eval_metrics.csv "
+        "is the learning curve (MCR against environment steps)",
+    )
+    parser.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=20,
+        help="episodes per evaluation, one per validation seed (500000, 500001, ...: disjoint from "
+        "the training and the final evaluation seeds)",
+    )
+    parser.add_argument(
+        "--n-eval-envs",
+        type=int,
+        default=None,
+        help="env copies of the evaluations (default: one per episode, so episode i is validation "
+        "seed i; fewer copies play several episodes of one seed's stream)",
+    )
+    parser.add_argument(
+        "--save-freq",
+        type=int,
+        default=-1,
+        help="SB3 model snapshot (rl_model_<steps>_steps.zip) every N environment steps (--resume: "
+        "the run's own, unless given)",
+    )
+    parser.add_argument(
+        "--checkpoint-freq",
+        type=int,
+        default=None,
+        help=f"resumable checkpoint (model, replay and demonstration buffers, budget; the last two "
+        f"kept, in {runs.CHECKPOINT_DIR}/) every N environment steps; 0: off (default "
+        f"{runs.DEFAULT_CHECKPOINT_FREQ:,} for off-policy algorithms, off for MAPPO)",
+    )
+    parser.add_argument(
+        "--resume",
+        type=str,
+        default="",
+        help="continue an unfinished run in its own folder from its latest checkpoint: the run "
+        "folder, one of its checkpoint folders, or its exp id under -f/--algo/--env (its own "
+        "settings and budget; statistically, not bitwise, the same as an uninterrupted run)",
+    )
     warm_start.add_warm_start_arguments(parser)
     parser.add_argument("--save-replay-buffer", action="store_true", help="save the replay buffer too")
     parser.add_argument("-f", "--log-folder", type=str, default="logs", help="the log folder")
@@ -354,12 +436,24 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--vec-env", type=str, default="dummy", choices=["dummy", "subproc"], help="VecEnv type")
     parser.add_argument("--n-envs", type=int, default=None, help="env copies (default: the YAML's n_envs, else 1)")
     parser.add_argument("--device", type=str, default="auto", help="torch device: auto, cpu, cuda")
-    parser.add_argument("-params", "--hyperparams", type=str, nargs="+", action=StoreDict,
-                        help="override hyperparameters, e.g. learning_rate:0.001 policy_kwargs:'dict(net_arch=[64])'")
-    parser.add_argument("--env-kwargs", type=str, nargs="+", action=StoreDict,
-                        help="env keyword arguments, e.g. max_steps:100 n_followers:4")
-    parser.add_argument("-conf", "--conf-file", type=str, default=None,
-                        help="hyperparameter YAML (default: hyperparams/<algo>.yml)")
+    parser.add_argument(
+        "-params",
+        "--hyperparams",
+        type=str,
+        nargs="+",
+        action=StoreDict,
+        help="override hyperparameters, e.g. learning_rate:0.001 policy_kwargs:'dict(net_arch=[64])'",
+    )
+    parser.add_argument(
+        "--env-kwargs",
+        type=str,
+        nargs="+",
+        action=StoreDict,
+        help="env keyword arguments, e.g. max_steps:100 n_followers:4",
+    )
+    parser.add_argument(
+        "-conf", "--conf-file", type=str, default=None, help="hyperparameter YAML (default: hyperparams/<algo>.yml)"
+    )
     parser.add_argument("-P", "--progress", action="store_true", help="show a progress bar (tqdm, rich)")
     parser.add_argument("--verbose", type=int, default=1, help="0: quiet, 1: info, 2: debug")
     optimize.add_optuna_arguments(parser)

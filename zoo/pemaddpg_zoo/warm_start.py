@@ -16,8 +16,15 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from pemaddpg_zoo import registry
 
 
-def warm_start(model: BaseAlgorithm, demonstrator: Any, args: argparse.Namespace, spec: registry.AlgoSpec,
-               env_fn: Callable, n_envs: int, seed: int) -> dict[str, Any]:  # fmt: skip
+def warm_start(
+    model: BaseAlgorithm,
+    demonstrator: Any,
+    args: argparse.Namespace,
+    spec: registry.AlgoSpec,
+    env_fn: Callable,
+    n_envs: int,
+    seed: int,
+) -> dict[str, Any]:
     """
     ``model.warm_start`` from the ``--warm-start`` demonstrator, recorded in its own env copies (no Monitor:
     the training's files hold its own episodes only); returns what ``config.yml`` records.
@@ -26,23 +33,35 @@ def warm_start(model: BaseAlgorithm, demonstrator: Any, args: argparse.Namespace
 
     demo_env = registry.make_vec_env_for(spec, env_fn, n_envs, seed=seed)
     try:
-        demonstrations = collect_demonstrations(demo_env, demonstrator, args.demo_transitions, seed=seed,
-                                                noise_std=args.demo_noise)  # fmt: skip
+        demonstrations = collect_demonstrations(
+            demo_env, demonstrator, args.demo_transitions, seed=seed, noise_std=args.demo_noise
+        )
     finally:
         demo_env.close()
-    settings = dict(n_transitions=args.demo_transitions, demonstration_noise=args.demo_noise, bc_steps=args.bc_steps,
-                    critic_warmup_steps=args.critic_warmup_steps, anchor_alpha=args.anchor_alpha,
-                    anchor_decay_steps=args.anchor_decay_steps, copy_to_replay=not args.no_demo_copy,
-                    query_demonstrator=args.query_demonstrator)  # fmt: skip
+    settings = dict(
+        n_transitions=args.demo_transitions,
+        demonstration_noise=args.demo_noise,
+        bc_steps=args.bc_steps,
+        critic_warmup_steps=args.critic_warmup_steps,
+        anchor_alpha=args.anchor_alpha,
+        anchor_decay_steps=args.anchor_decay_steps,
+        copy_to_replay=not args.no_demo_copy,
+        query_demonstrator=args.query_demonstrator,
+    )
     start = time.perf_counter()
     # The recording's settings (used above) and query_demonstrator (passed as the demonstrator) are not
     # model.warm_start's keywords.
     not_keywords = ("n_transitions", "demonstration_noise", "query_demonstrator")
-    model.warm_start(demonstrations, anchor_demonstrator=demonstrator if args.query_demonstrator else None,
-                     **{k: v for k, v in settings.items() if k not in not_keywords})
+    model.warm_start(
+        demonstrations,
+        anchor_demonstrator=demonstrator if args.query_demonstrator else None,
+        **{k: v for k, v in settings.items() if k not in not_keywords},
+    )
     if args.verbose > 0:
-        print(f"Warm start from the {args.warm_start} ({args.demo_transitions} transitions) in "
-              f"{time.perf_counter() - start:.1f} s")  # fmt: skip
+        print(
+            f"Warm start from the {args.warm_start} ({args.demo_transitions} transitions) in "
+            f"{time.perf_counter() - start:.1f} s"
+        )
     # The demonstrations' env steps are not in the step counter (-n counts the learner's own steps).
     return {"demonstrator": args.warm_start, "seed": seed, **settings}
 
@@ -76,25 +95,46 @@ def reattach_demonstrator(model: BaseAlgorithm, config: dict[str, Any] | None, e
 
 def add_warm_start_arguments(parser: argparse.ArgumentParser) -> None:
     """``--warm-start`` and its settings (``train.py``)."""
-    parser.add_argument("--warm-start", type=str, default="", choices=["", *registry.DEMONSTRATORS],
-                        help="before learning, record this demonstrator (planner: urban_uav's ScriptedPlanner "
-                             "on the training task), clone the actors from it, warm the critics up, then train "
-                             "with an anchor to it (PE-MADDPG and the MADDPG variants)")
+    parser.add_argument(
+        "--warm-start",
+        type=str,
+        default="",
+        choices=["", *registry.DEMONSTRATORS],
+        help="before learning, record this demonstrator (planner: urban_uav's ScriptedPlanner "
+        "on the training task), clone the actors from it, warm the critics up, then train "
+        "with an anchor to it (PE-MADDPG and the MADDPG variants)",
+    )
     parser.add_argument("--demo-transitions", type=int, default=10_000, help="--warm-start: joint transitions recorded")
-    parser.add_argument("--demo-noise", type=float, default=0.0,
-                        help="--warm-start: std of the Gaussian noise on the demonstrator's normalized actions "
-                             "while recording, the noisy actions executed and stored (DART; default 0: none)")
+    parser.add_argument(
+        "--demo-noise",
+        type=float,
+        default=0.0,
+        help="--warm-start: std of the Gaussian noise on the demonstrator's normalized actions "
+        "while recording, the noisy actions executed and stored (DART; default 0: none)",
+    )
     parser.add_argument("--bc-steps", type=int, default=5_000, help="--warm-start: behaviour-cloning steps")
-    parser.add_argument("--critic-warmup-steps", type=int, default=5_000,
-                        help="--warm-start: critic steps on the demonstrations before any actor update")
+    parser.add_argument(
+        "--critic-warmup-steps",
+        type=int,
+        default=5_000,
+        help="--warm-start: critic steps on the demonstrations before any actor update",
+    )
     parser.add_argument("--anchor-alpha", type=float, default=2.5, help="--warm-start: the anchor's alpha (TD3+BC)")
-    parser.add_argument("--anchor-decay-steps", type=int, default=None,
-                        help="--warm-start: the anchor's weight falls from 1 to 0 over this many updates (default: "
-                             "stays 1)")
-    parser.add_argument("--query-demonstrator", action="store_true",
-                        help="--warm-start: the anchor regresses the actors onto the demonstrator's actions on the "
-                             "replay batch's observations (expert queries, DAgger-style) instead of recorded "
-                             "demonstrations, so it also holds where the learned actors fly")
-    parser.add_argument("--no-demo-copy", action="store_true",
-                        help="--warm-start: keep the demonstrations in their own buffer only, not also in the replay "
-                             "buffer")
+    parser.add_argument(
+        "--anchor-decay-steps",
+        type=int,
+        default=None,
+        help="--warm-start: the anchor's weight falls from 1 to 0 over this many updates (default: stays 1)",
+    )
+    parser.add_argument(
+        "--query-demonstrator",
+        action="store_true",
+        help="--warm-start: the anchor regresses the actors onto the demonstrator's actions on the "
+        "replay batch's observations (expert queries, DAgger-style) instead of recorded "
+        "demonstrations, so it also holds where the learned actors fly",
+    )
+    parser.add_argument(
+        "--no-demo-copy",
+        action="store_true",
+        help="--warm-start: keep the demonstrations in their own buffer only, not also in the replay buffer",
+    )
