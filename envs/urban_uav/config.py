@@ -263,6 +263,7 @@ class EnvConfig:
         if self.progress_shaping == "potential":
             # A terminal state has phi = 0, so a crash far from the target earns up to w.target * max(-phi).
             w = self.reward_weights
+            assert isinstance(w, RewardWeights) and isinstance(self.limits, UAVLimits)  # set by __post_init__
             max_bonus = w.target * math.hypot(*self.area_size, z_hi - z_lo) / (self.limits.v_max * self.dt)
             if w.failure * w.failure_penalty <= max_bonus:
                 raise ValueError(
@@ -274,6 +275,7 @@ class EnvConfig:
     def _check_speed_command(self) -> None:
         if self.speed_control not in ("acceleration", "speed"):
             raise ValueError(f"speed_control must be 'acceleration' or 'speed', got {self.speed_control!r}")
+        assert isinstance(self.limits, UAVLimits)  # set by __post_init__
         v_max = self.limits.v_max
         command = (0.0, v_max) if self.speed_command is None else _range("speed_command", self.speed_command)
         if not (0.0 <= command[0] < command[1] <= v_max):
@@ -293,6 +295,7 @@ class EnvConfig:
         """The speed-command law of ``speed_control="speed"``, else None."""
         if self.speed_control != "speed":
             return None
+        assert self.speed_command is not None  # _check_speed_command replaces None with (0, v_max)
         return SpeedHold(*self.speed_command, self.speed_gain)
 
     @property

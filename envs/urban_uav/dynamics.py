@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from typing import overload
 
 import numpy as np
 
@@ -154,6 +155,14 @@ class SpeedHold(LinearCommand):
         :param accel_scale: per-UAV acceleration bound, shape (N,).
         """
         return np.minimum(np.maximum(self.gain * (self.command(action) - speed), -accel_scale), accel_scale)
+
+
+@overload
+def wrap_angle(angle: np.ndarray) -> np.ndarray: ...
+
+
+@overload
+def wrap_angle(angle: float) -> float: ...
 
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:

@@ -118,12 +118,12 @@ def aggregate_metrics(episodes: Iterable[Mapping[str, float | str]]) -> dict[str
             values = [e["BVR"] if "BVR" in e else e.get("end_cause") == "out_of_bounds" for e in episodes]
         else:
             values = [e[key] for e in episodes]
-        values = 100.0 * np.array([float(v) for v in values])
-        out[key], out[f"{key}_std"] = float(values.mean()), float(values.std())
+        percent = 100.0 * np.array([float(v) for v in values])
+        out[key], out[f"{key}_std"] = float(percent.mean()), float(percent.std())
     successes = [e for e in episodes if float(e["MCR"]) > 0.5]
     out["n_success"] = float(len(successes))
     for key in ("FT", "FD", "EP"):
-        values = np.array([float(e[key]) for e in successes])
-        out[key] = float(values.mean()) if values.size else float("nan")
-        out[f"{key}_std"] = float(values.std()) if values.size else float("nan")
+        success_values = np.array([float(e[key]) for e in successes])
+        out[key] = float(success_values.mean()) if success_values.size else float("nan")
+        out[f"{key}_std"] = float(success_values.std()) if success_values.size else float("nan")
     return out

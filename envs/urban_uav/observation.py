@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
+
+from urban_uav.dynamics import UAVLimits
 
 if TYPE_CHECKING:
     from urban_uav.config import EnvConfig
@@ -49,6 +52,17 @@ class ObservationLayout:
     max_neighbors: int
     n_rays: int
 
+    if TYPE_CHECKING:  # set in __post_init__; at runtime they are plain attributes, not dataclass fields
+        own: slice = field(init=False)
+        ref: slice = field(init=False)
+        neighbors: slice = field(init=False)
+        rays: slice = field(init=False)
+        walls: slice = field(init=False)
+        role: slice = field(init=False)
+        obs_dim: int = field(init=False)
+        relative_vectors: npt.NDArray[np.int_] = field(init=False)
+        relative_distances: npt.NDArray[np.int_] = field(init=False)
+
     def __post_init__(self) -> None:
         # Plain attributes, not properties: the env slices with them every step.
         set_ = object.__setattr__
@@ -81,6 +95,7 @@ class ObservationLayout:
         :param cfg: the env settings.
         :return: (scale, offset), each of shape (obs_dim,).
         """
+        assert isinstance(cfg.limits, UAVLimits)  # EnvConfig.__post_init__ coerces it
         low = np.array([0.0, 0.0, cfg.altitude_range[0]])
         span = np.array([cfg.area_size[0], cfg.area_size[1], cfg.altitude_range[1]]) - low
         pos_scale, vel_scale = float(max(cfg.area_size)), 2.0 * cfg.limits.v_max

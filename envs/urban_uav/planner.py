@@ -11,6 +11,7 @@ import numpy as np
 
 from urban_uav.city import ray_fan
 from urban_uav.config import EnvConfig
+from urban_uav.dynamics import UAVLimits
 from urban_uav.observation import NEIGHBOR_FEATURES, ObservationLayout
 
 __all__ = ["ScriptedPlanner"]
@@ -45,8 +46,8 @@ class ScriptedPlanner:
             cfg = env
         elif isinstance(env, dict):
             cfg = EnvConfig.from_kwargs(**env)
-        elif isinstance(getattr(getattr(env, "unwrapped", env), "config", None), EnvConfig):
-            cfg = getattr(env, "unwrapped", env).config
+        elif isinstance(env_cfg := getattr(getattr(env, "unwrapped", env), "config", None), EnvConfig):
+            cfg = env_cfg
         else:
             raise ValueError("env must be an UrbanInspectionEnv, an EnvConfig or a dict of env settings")
         self.config = cfg
@@ -106,6 +107,7 @@ class ScriptedPlanner:
         :return: shape (M, 3) float32 in [-1, 1].
         """
         cfg, lay = self.config, self.layout
+        assert isinstance(cfg.limits, UAVLimits)  # EnvConfig.__post_init__ coerces it
         raw = (np.asarray(obs, dtype=float) - self._offset) / self._scale
         if cfg.relative_scale is not None:
             lay.expand_relative(raw, cfg.relative_scale)

@@ -87,7 +87,7 @@ def _draw_top(ax: Any, h: EpisodeHistory, upto: int) -> None:
         ax.add_patch(
             Rectangle(lo[:2], *(hi[:2] - lo[:2]), facecolor="0.35" if tall else "0.75", edgecolor="0.2", lw=0.5)
         )
-    ax.add_patch(Circle(h.target[:2], h.target_radius, color="gold", alpha=0.6))
+    ax.add_patch(Circle((float(h.target[0]), float(h.target[1])), h.target_radius, color="gold", alpha=0.6))
     p = np.stack(h.positions[: upto + 1])
     for i in range(p.shape[1]):
         c = _COLORS[i % len(_COLORS)]

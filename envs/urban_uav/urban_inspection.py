@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import cast
 
 import numpy as np
 from gymnasium import spaces
@@ -22,11 +23,11 @@ from urban_uav.city import (
     segment_hits_boxes,
 )
 from urban_uav.config import EnvConfig
-from urban_uav.dynamics import formation_slots, integrate, velocity
+from urban_uav.dynamics import UAVLimits, formation_slots, integrate, velocity
 from urban_uav.history import EpisodeHistory
 from urban_uav.metrics import EpisodeMetricsTracker
 from urban_uav.observation import NEIGHBOR_FEATURES, ObservationLayout
-from urban_uav.rewards import compute_rewards, terms_dict
+from urban_uav.rewards import RewardWeights, compute_rewards, terms_dict
 
 __all__ = ["STATE_FEATURES", "UrbanInspectionEnv", "aec_factories"]
 
@@ -63,10 +64,12 @@ class UrbanInspectionEnv(ParallelEnv):
 
     def __init__(self, **kwargs) -> None:
         cfg = EnvConfig.from_kwargs(**kwargs)
+        # EnvConfig.__post_init__ coerces both (a dict or None becomes the dataclass).
+        assert isinstance(cfg.limits, UAVLimits) and isinstance(cfg.reward_weights, RewardWeights)
         self.config = cfg
         self.render_mode = cfg.render_mode
-        self.limits = cfg.limits
-        self.weights = cfg.reward_weights
+        self.limits: UAVLimits = cfg.limits
+        self.weights: RewardWeights = cfg.reward_weights
         n = cfg.n_agents
         self.possible_agents = ["leader"] + [f"follower_{i}" for i in range(cfg.n_followers)]
         self.agents: list[str] = []
@@ -171,6 +174,7 @@ class UrbanInspectionEnv(ParallelEnv):
         self._own_raw(out)
         out[:, :7] = out[:, :7] * self._obs_scale[:7] + self._obs_offset[:7]
         out[:, 7] = self._role
+        assert self.scenario is not None  # set by reset_arrays, like the positions read above
         target = self.scenario.target * self._obs_scale[:3] + self._obs_offset[:3]
         return np.clip(np.concatenate((out.ravel(), target)), -1.0, 1.0).astype(np.float32)
 
@@ -256,6 +260,7 @@ class UrbanInspectionEnv(ParallelEnv):
             raise ValueError(f"action must have shape ({cfg.n_agents}, 3), got {action.shape}")
         if not self.agents:
             raise RuntimeError("step called on a finished episode; call reset() first")
+        assert self.scenario is not None and self.history is not None  # live agents: reset_arrays set them
         self._check_finite(action)
         p0 = self._pos
         pos, speed, heading, pitch, vel = integrate(
@@ -363,7 +368,8 @@ class UrbanInspectionEnv(ParallelEnv):
         if collided:
             return "building" if hit_building else "uav"
         if out_of_bounds:
-            exits = (walls < 0.0).any(axis=0)  # x_min, x_max, y_min, y_max, floor, ceiling
+            # x_min, x_max, y_min, y_max, floor, ceiling (walls is 2-D, so any(axis=0) gives an array)
+            exits = cast(np.ndarray, (walls < 0.0).any(axis=0))
             return "floor" if exits[4] else "ceiling" if exits[5] else "wall"
         return ""
 
@@ -422,6 +428,7 @@ class UrbanInspectionEnv(ParallelEnv):
 
     def _observe(self, box_d: np.ndarray, rel: np.ndarray, dist: np.ndarray) -> np.ndarray:
         cfg, lay = self.config, self.obs_layout
+        assert self.scenario is not None  # set by reset_arrays before its first observation
         raw, vecs, k = self._raw, self._vecs, self._n_nb
         pos, vel, n = self._pos, self._vel, cfg.n_agents
         self._own_raw(raw)
