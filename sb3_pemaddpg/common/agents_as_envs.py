@@ -50,6 +50,9 @@ class AgentsVecEnv(VecEnv):
     :param pad_spaces: pad agents' spaces of different sizes with SuperSuit instead of raising
     """
 
+    observation_space: spaces.Box
+    action_space: spaces.Box
+
     def __init__(
         self,
         env_fns: Sequence[Callable[[], ParallelEnv]],
@@ -195,6 +198,7 @@ class AgentsVecEnv(VecEnv):
         :return: the seed of each sub-env, shape ``(num_envs,)``
         """
         first_seed = super().seed(seed)[0]  # SB3 draws a random one for `None`
+        assert first_seed is not None
         self._seeds = [first_seed + idx // self.n_agents for idx in range(self.num_envs)]
         return self._seeds
 

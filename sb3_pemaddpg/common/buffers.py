@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import torch as th
@@ -81,6 +81,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
             optimize_memory_usage=optimize_memory_usage,
             handle_timeout_termination=handle_timeout_termination,
         )
+        assert isinstance(action_space, spaces.Box)  # checked above
         self.n_agents, self.agent_action_dim = action_space.shape
         self.rewards = np.zeros((self.buffer_size, self.n_envs, self.n_agents), dtype=np.float32)
 
@@ -113,13 +114,25 @@ class MultiAgentReplayBuffer(ReplayBuffer):
             ) from error
         super().add(obs, next_obs, action, agent_rewards, done, infos)
 
-    def _get_samples(
+    def sample(  # type: ignore[override]
+        self, batch_size: int, env: VecNormalize | None = None
+    ) -> MultiAgentReplayBufferSamples:
+        """
+        SB3's uniform sampling, typed: the samples are the joint transitions of :meth:`_get_samples`.
+
+        :param batch_size: the number of transitions
+        :param env: a ``VecNormalize`` to normalize the observations with
+        :return: the samples (unit weights)
+        """
+        return cast(MultiAgentReplayBufferSamples, super().sample(batch_size, env=env))
+
+    def _get_samples(  # type: ignore[override]
         self,
         batch_inds: np.ndarray,
         env: VecNormalize | None = None,
         env_indices: np.ndarray | None = None,
         weights: np.ndarray | None = None,
-    ) -> MultiAgentReplayBufferSamples:  # type: ignore[override]
+    ) -> MultiAgentReplayBufferSamples:
         if env_indices is None:
             env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
         if weights is None:
@@ -138,8 +151,12 @@ class MultiAgentReplayBuffer(ReplayBuffer):
             weights.astype(np.float32).reshape(-1, 1),
         )
         # The fancy indexing above already made fresh arrays: share their memory instead of copying again.
-        tensors = tuple(th.from_numpy(np.ascontiguousarray(array)).to(self.device) for array in data)
-        return MultiAgentReplayBufferSamples(*tensors, indices=batch_inds * self.n_envs + env_indices)
+        obs_t, actions_t, next_obs_t, dones_t, rewards_t, weights_t = (
+            th.from_numpy(np.ascontiguousarray(array)).to(self.device) for array in data
+        )
+        return MultiAgentReplayBufferSamples(
+            obs_t, actions_t, next_obs_t, dones_t, rewards_t, weights_t, indices=batch_inds * self.n_envs + env_indices
+        )
 
 
 class SumTree:
@@ -275,7 +292,9 @@ class PrioritizedMultiAgentReplayBuffer(MultiAgentReplayBuffer):
         super().add(obs, next_obs, action, reward, done, infos)
         self.tree.update(leaves, np.full(self.n_envs, self.max_priority**self.alpha))
 
-    def sample(self, batch_size: int, env: VecNormalize | None = None) -> MultiAgentReplayBufferSamples:
+    def sample(  # type: ignore[override]
+        self, batch_size: int, env: VecNormalize | None = None
+    ) -> MultiAgentReplayBufferSamples:
         """
         Sample joint transitions proportionally to their priorities (stratified over the batch).
 

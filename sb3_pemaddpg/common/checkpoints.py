@@ -6,10 +6,13 @@ import json
 import os
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import GymEnv
+
+if TYPE_CHECKING:
+    from sb3_pemaddpg.pemaddpg.pemaddpg import PEMADDPG
 
 #: The files of one checkpoint folder.
 MODEL_FILE, REPLAY_FILE, DEMONSTRATIONS_FILE, PROGRESS_FILE = (
@@ -95,7 +98,9 @@ def list_checkpoints(save_path: str | Path) -> list[Path]:
     return sorted(folders, key=lambda p: int(p.name[len(_PREFIX) :]))
 
 
-def load_checkpoint(algo_class: type, checkpoint: str | Path, env: GymEnv, **load_kwargs: Any) -> tuple[Any, int]:
+def load_checkpoint(
+    algo_class: type[PEMADDPG], checkpoint: str | Path, env: GymEnv, **load_kwargs: Any
+) -> tuple[PEMADDPG, int]:
     """
     Load a checkpoint written by :class:`ResumableCheckpointCallback` (unpickling trusts the files).
 

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
+from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_pemaddpg.common.buffers import MultiAgentReplayBuffer
@@ -83,19 +84,20 @@ def collect_demonstrations(
         raise ValueError(f"n_transitions must be >= 1, got {n_transitions}.")
     if not np.isfinite(noise_std) or noise_std < 0:
         raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std}.")
-    low, high = env.action_space.low, env.action_space.high
+    action_space = cast(spaces.Box, env.action_space)  # a stacked VecEnv: Box spaces, array observations
+    low, high = action_space.low, action_space.high
     rng = np.random.default_rng(seed)
     rounds = -(-n_transitions // env.num_envs)
     buffer = MultiAgentReplayBuffer(rounds, env.observation_space, env.action_space, device="cpu", n_envs=env.num_envs)
     if seed is not None:
         env.seed(seed)
-    obs = env.reset()
+    obs = cast(np.ndarray, env.reset())
     for _ in range(rounds):
-        actions = demonstrator_actions(demonstrator, obs, (env.num_envs, *env.action_space.shape))
+        actions = demonstrator_actions(demonstrator, obs, (env.num_envs, *action_space.shape))
         if noise_std > 0:
             noisy = scale_actions(actions, low, high) + rng.normal(0.0, noise_std, actions.shape)
             actions = unscale_actions(np.clip(noisy, -1.0, 1.0), low, high)
-        next_obs, rewards, dones, infos = env.step(actions)
+        next_obs, rewards, dones, infos = cast(tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]], env.step(actions))
         stored_next = next_obs.copy()
         for i, done in enumerate(dones):
             if done and infos[i].get("terminal_observation") is not None:
@@ -118,8 +120,9 @@ def dataset_to_buffer(dataset: Mapping[str, np.ndarray], env: VecEnv) -> MultiAg
     missing = [key for key in DATASET_KEYS if key not in dataset]
     if missing:
         raise ValueError(f"The demonstration dataset lacks {missing}; it needs {list(DATASET_KEYS)}.")
-    n_agents, obs_dim = env.observation_space.shape
-    act_dim = env.action_space.shape[1]
+    observation_space, action_space = cast(spaces.Box, env.observation_space), cast(spaces.Box, env.action_space)
+    n_agents, obs_dim = observation_space.shape
+    act_dim = action_space.shape[1]
     size = len(dataset["observations"])
     shapes = {
         "observations": (size, n_agents, obs_dim),
@@ -133,14 +136,14 @@ def dataset_to_buffer(dataset: Mapping[str, np.ndarray], env: VecEnv) -> MultiAg
             raise ValueError(f"dataset[{key!r}] has shape {np.shape(dataset[key])}, expected {shape}.")
     if size < 1:
         raise ValueError("The demonstration dataset is empty.")
-    low, high = env.action_space.low, env.action_space.high
+    low, high = action_space.low, action_space.high
     actions = np.asarray(dataset["actions"], dtype=np.float64)
     if not np.all(np.isfinite(actions)) or np.any(actions < low) or np.any(actions > high):
         raise ValueError("The dataset's actions must be finite and inside the env's action space.")
     buffer = MultiAgentReplayBuffer(size, env.observation_space, env.action_space, device="cpu", n_envs=1)
     timeouts = np.asarray(dataset.get("timeouts", np.zeros(size)), dtype=bool)
     for t in range(size):
-        info = {"agent_rewards": np.asarray(dataset["rewards"][t], dtype=np.float32)}
+        info: dict[str, Any] = {"agent_rewards": np.asarray(dataset["rewards"][t], dtype=np.float32)}
         if timeouts[t]:
             info["TimeLimit.truncated"] = True
         buffer.add(

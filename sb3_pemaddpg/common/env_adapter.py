@@ -18,7 +18,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo.utils.env import AECEnv, ParallelEnv
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 #: Attribute names under which PettingZoo envs commonly expose their episode length.
 _EPISODE_LENGTH_ATTRIBUTES = ("max_steps", "max_cycles", "max_episode_steps")
@@ -70,6 +70,8 @@ class ParallelEnvToGymEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["human", "rgb_array"]}
+    observation_space: spaces.Box
+    action_space: spaces.Box
 
     def __init__(self, env: ParallelEnv, pad_spaces: bool = False):
         check_parallel_env(env)
@@ -214,7 +216,7 @@ def make_stacked_vec_env(
     env_fn: Callable[[], ParallelEnv],
     n_envs: int = 1,
     seed: int | None = None,
-    vec_env_cls: type[VecEnv] | None = None,
+    vec_env_cls: type[DummyVecEnv] | type[SubprocVecEnv] | None = None,
     vec_env_kwargs: dict[str, Any] | None = None,
     monitor_dir: str | None = None,
     pad_spaces: bool = False,

@@ -83,7 +83,7 @@ class AdaptiveGaussianNoise:
             succeeded = bool(success)
         else:
             self._recent_successes.append(bool(success))
-            succeeded = np.mean(self._recent_successes) >= self.target_success_rate
+            succeeded = bool(np.mean(self._recent_successes) >= self.target_success_rate)
         step = -self.sigma_step if succeeded else self.sigma_step
         self.sigma = float(np.clip(self.sigma + step, self.sigma_min, self.sigma_max))
         return self.sigma

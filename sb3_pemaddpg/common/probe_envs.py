@@ -6,6 +6,7 @@ Each probe isolates one thing a learner must get right; a learner that does not 
 from __future__ import annotations
 
 import functools
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
@@ -30,7 +31,7 @@ class ProbeParallelEnv(ParallelEnv):
         self, n_agents: int = 2, obs_dim: int = 3, act_dim: int = 1, episode_length: int = 1, truncate: bool = False
     ):
         self.possible_agents = [f"agent_{i}" for i in range(n_agents)]
-        self.agents = []
+        self.agents: list[str] = []
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.episode_length = self.max_cycles = episode_length
         self.truncate = truncate
@@ -280,7 +281,7 @@ class CountingProbeEnv(ParallelEnv):
         truncations = {agent: truncated for agent in self.agents}
         if self.stagger and self.t == self.max_steps - 1:
             terminations[self.agents[0]] = True
-        infos = {agent: {"step": self.t} for agent in self.agents}
+        infos: dict[str, dict[str, Any]] = {agent: {"step": self.t} for agent in self.agents}
         if terminated or truncated:
             for info in infos.values():
                 info["is_success"] = terminated

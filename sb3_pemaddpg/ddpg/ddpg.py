@@ -6,6 +6,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 from pettingzoo.utils.env import ParallelEnv
 from stable_baselines3 import DDPG
 from stable_baselines3.common.noise import NormalActionNoise
@@ -41,6 +42,7 @@ def make_ddpg_baseline(
     :return: the DDPG model, ready to ``learn``
     """
     env = make_agents_vec_env(env_fn, n_copies=n_copies, seed=seed, agent_id=agent_id)
+    assert isinstance(env.action_space, spaces.Box)  # the agents' common action Box
     n_actions = env.action_space.shape[0]
     kwargs: dict[str, Any] = dict(
         policy="MlpPolicy",

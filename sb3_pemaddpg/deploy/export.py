@@ -16,7 +16,7 @@ import pathlib
 import pickle
 import warnings
 from collections.abc import Iterator
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch as th
@@ -56,6 +56,11 @@ class _ExportedActor(nn.Module):
     :param own_act_dim: that agent's own action width
     """
 
+    low: th.Tensor
+    high: th.Tensor
+    obs_mean: th.Tensor
+    obs_std: th.Tensor
+
     def __init__(
         self,
         actor: MultiAgentActor,
@@ -75,7 +80,8 @@ class _ExportedActor(nn.Module):
         self.own_act_dim = own_act_dim
         ensemble = actor.mu
         if not self.joint:
-            self.pad_obs = ensemble[0].in_features - int(own_obs_dim)  # type: ignore[arg-type]
+            assert own_obs_dim is not None  # given with `member`
+            self.pad_obs = cast(EnsembleLinear, ensemble[0]).in_features - int(own_obs_dim)
         # The pre-Tanh layers (MultiAgentActor.pre_activation), then Tanh as MultiAgentActor.forward applies it.
         self.steps: list[tuple[str, int]] = []
         activations = nn.ModuleList()
@@ -156,7 +162,7 @@ def _observation_normalization(
     if isinstance(vec_normalize.obs_rms, dict):
         raise ValueError("The VecNormalize normalizes dict observations; the actors take stacked Box observations.")
     shape = tuple(vec_normalize.obs_rms.mean.shape)
-    if shape != tuple(model.observation_space.shape):  # type: ignore[union-attr]
+    if shape != tuple(model.observation_space.shape):
         raise ValueError(
             f"The VecNormalize's observation statistics have shape {shape}, the model's observations "
             f"{model.observation_space.shape}: it normalized another env. Pass the VecNormalize saved with this model."
@@ -213,15 +219,16 @@ def export_onnx(
     path = pathlib.Path(path)
     path = path if path.suffix == ".onnx" else path.with_name(path.name + ".onnx")
 
-    n_agents, obs_dim = model.observation_space.shape  # type: ignore[misc, union-attr]
-    act_dim = model.action_space.shape[1]  # type: ignore[index]
-    low, high = model.action_space.low, model.action_space.high  # type: ignore[union-attr]
-    obs_low, obs_high = model.observation_space.low, model.observation_space.high  # type: ignore[union-attr]
+    n_agents, obs_dim = model.observation_space.shape
+    act_dim = model.action_space.shape[1]
+    low, high = model.action_space.low, model.action_space.high
+    obs_low, obs_high = model.observation_space.low, model.observation_space.high
     obs_sizes = {a: int(model.agent_observation_sizes.get(a, obs_dim)) for a in model.agent_ids}
     act_sizes = {a: int(model.agent_action_sizes.get(a, act_dim)) for a in model.agent_ids}
     mean = std = None
     clip_obs = 0.0
     if normalizer is not None:
+        assert not isinstance(normalizer.obs_rms, dict)  # refused by `_observation_normalization`
         mean, std = normalizer.obs_rms.mean, np.sqrt(normalizer.obs_rms.var + normalizer.epsilon)
         clip_obs = float(normalizer.clip_obs)
     if agent is None:
@@ -280,6 +287,7 @@ def export_onnx(
             external_data=False,
             verbose=False,
         )
+    assert program is not None  # `dynamo=True` always returns an ONNXProgram
     proto = _strip_exporter_annotations(program.model_proto)
     proto.doc_string = f"sb3-pemaddpg {info['algorithm']} actor of {agent or 'every agent'} ({model.agent_ids})"
     onnx.helper.set_model_props(

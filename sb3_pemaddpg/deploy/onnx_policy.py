@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import pathlib
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -154,4 +154,4 @@ class OnnxPolicy:
                 f"The observation dict has agents {sorted(observation)}; this file is agent {self.agent!r}'s actor."
             )
         actions, _ = self.predict(observation[self.agent])
-        return {self.agent: actions}  # type: ignore[dict-item]
+        return {self.agent: cast(np.ndarray, actions)}  # an array observation: array actions

@@ -14,7 +14,7 @@ bootstrapping.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import numpy as np
 import torch as th
@@ -24,7 +24,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_pemaddpg.common.agents_as_envs import make_agents_vec_env, unwrap_agents_vec_env
+from sb3_pemaddpg.common.agents_as_envs import AgentsVecEnv, make_agents_vec_env, unwrap_agents_vec_env
 from sb3_pemaddpg.common.env_adapter import check_parallel_env
 from sb3_pemaddpg.mappo.policies import MAPPOPolicy
 
@@ -93,12 +93,12 @@ class MAPPO(PPO):
         policy_kwargs = dict(policy_kwargs or {})
         if env is not None:
             env = self._agents_vec_env(env)
-            policy_kwargs.setdefault("actor_obs_dim", env.unwrapped.actor_obs_dim)
+            policy_kwargs.setdefault("actor_obs_dim", cast(AgentsVecEnv, env.unwrapped).actor_obs_dim)
             if batch_size is None:
                 batch_size = max(2, n_steps * env.num_envs // 2)
         super().__init__(
-            policy,
-            env,
+            cast("str | type[MAPPOPolicy]", policy),  # an env passed as `policy` was moved to `env` above
+            env,  # type: ignore[arg-type]  # None when loading: SB3's `load` passes it, PPO's annotation omits it
             learning_rate=learning_rate,
             n_steps=n_steps,
             batch_size=batch_size if batch_size is not None else 64,

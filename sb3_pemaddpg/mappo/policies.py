@@ -3,14 +3,14 @@ all of it, and the value normalizer of the MAPPO paper (``ValueNorm``)."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import FlattenExtractor, create_mlp
-from stable_baselines3.common.type_aliases import Schedule
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
 __all__ = ["MAPPOExtractor", "MAPPOPolicy", "ValueNormalizer"]
@@ -150,7 +150,7 @@ class MAPPOPolicy(ActorCriticPolicy):
                 "needs the default FlattenExtractor; remove `features_extractor_class` from policy_kwargs."
             )
         # Read by `_build_mlp_extractor`, which the parent's constructor calls.
-        obs_dim = int(np.prod(observation_space.shape))
+        obs_dim = int(np.prod(cast(tuple[int, ...], observation_space.shape)))
         self.actor_obs_dim = actor_obs_dim if actor_obs_dim is not None else obs_dim
         super().__init__(
             observation_space,
@@ -163,7 +163,8 @@ class MAPPOPolicy(ActorCriticPolicy):
         self.value_normalizer = ValueNormalizer()
 
     def _build_mlp_extractor(self) -> None:
-        self.mlp_extractor = MAPPOExtractor(
+        # SB3 types `mlp_extractor` as MlpExtractor, but takes any module with its latent dims and forward_actor/critic.
+        self.mlp_extractor = MAPPOExtractor(  # type: ignore[assignment]
             self.features_dim,
             actor_obs_dim=self.actor_obs_dim,
             net_arch=self.net_arch,
@@ -180,5 +181,5 @@ class MAPPOPolicy(ActorCriticPolicy):
         actions, values, log_prob = super().forward(obs, deterministic)
         return actions, self.value_normalizer.denormalize(values), log_prob
 
-    def predict_values(self, obs: th.Tensor) -> th.Tensor:
+    def predict_values(self, obs: PyTorchObs) -> th.Tensor:
         return self.value_normalizer.denormalize(super().predict_values(obs))

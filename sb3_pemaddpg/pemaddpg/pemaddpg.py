@@ -6,7 +6,7 @@ import io
 import pathlib
 import warnings
 from collections.abc import Mapping
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, TypeVar, cast
 
 import numpy as np
 import torch as th
@@ -42,7 +42,14 @@ from sb3_pemaddpg.common.runtime import (
     flush_denormals,
     warn_without_fast_bf16,
 )
-from sb3_pemaddpg.pemaddpg.policies import AttentionPolicy, MlpPolicy, MultiAgentPolicy
+from sb3_pemaddpg.pemaddpg.policies import (
+    AttentionCentralCritic,
+    AttentionPolicy,
+    MlpCentralCritic,
+    MlpPolicy,
+    MultiAgentActor,
+    MultiAgentPolicy,
+)
 
 SelfPEMADDPG = TypeVar("SelfPEMADDPG", bound="PEMADDPG")
 
@@ -141,6 +148,17 @@ class PEMADDPG(OffPolicyAlgorithm):
     }
     policy: MultiAgentPolicy
     default_policy: ClassVar[str] = "AttentionPolicy"
+    observation_space: spaces.Box
+    action_space: spaces.Box
+    replay_buffer: MultiAgentReplayBuffer
+    # The policy's networks, aliased by `_create_aliases` (as SB3's TD3 does).
+    actor: MultiAgentActor
+    actor_target: MultiAgentActor
+    critic: MlpCentralCritic | AttentionCentralCritic
+    critic_target: MlpCentralCritic | AttentionCentralCritic
+    critic_twin: MlpCentralCritic | AttentionCentralCritic | None
+    critic_twin_target: MlpCentralCritic | AttentionCentralCritic | None
+    anchor_decay_steps: int | None
 
     def __init__(
         self,
@@ -238,7 +256,7 @@ class PEMADDPG(OffPolicyAlgorithm):
                 replay_buffer_kwargs.setdefault(key, value)
         super().__init__(
             policy,
-            env,  # type: ignore[arg-type]
+            env,
             learning_rate,
             buffer_size=buffer_size,
             learning_starts=learning_starts,
@@ -312,6 +330,7 @@ class PEMADDPG(OffPolicyAlgorithm):
                 f"Box(n_agents, obs_dim) and action space Box(n_agents, act_dim); got {env.observation_space} and "
                 f"{env.action_space}. Build one with sb3_pemaddpg.make_stacked_vec_env(env_fn, n_envs)."
             )
+        assert isinstance(env.observation_space, spaces.Box) and isinstance(env.action_space, spaces.Box)
         if self._vec_normalize_env is not None and self._vec_normalize_env.norm_reward:
             raise ValueError(
                 "VecNormalize(norm_reward=True) is not supported: it would normalize only the team reward, not the "
@@ -332,7 +351,8 @@ class PEMADDPG(OffPolicyAlgorithm):
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         super().set_env(self._wrap_env(env, self.verbose), force_reset=force_reset)
-        self._check_env(self.env)  # type: ignore[arg-type]
+        assert self.env is not None  # set by `set_env` above
+        self._check_env(self.env)
 
     def _setup_model(self) -> None:
         self.critic_lr_schedule = FloatSchedule(self.critic_learning_rate)
@@ -352,7 +372,7 @@ class PEMADDPG(OffPolicyAlgorithm):
 
     @property
     def n_agents(self) -> int:
-        return self.action_space.shape[0]  # type: ignore[index]
+        return self.action_space.shape[0]
 
     def _critic_loss(self, data: MultiAgentReplayBufferSamples) -> tuple[th.Tensor, th.Tensor]:
         """
@@ -527,7 +547,7 @@ class PEMADDPG(OffPolicyAlgorithm):
         self.query_demonstrator = anchor_demonstrator is not None
         self.anchor_demonstrator = anchor_demonstrator
         if copy_to_replay:
-            copy_demonstrations(buffer, self.replay_buffer)  # type: ignore[arg-type]
+            copy_demonstrations(buffer, self.replay_buffer)
         self.policy.set_training_mode(True)
         self._clone_actors(buffer, bc_steps, bc_learning_rate)
         self._warm_up_critics(buffer, critic_warmup_steps)
@@ -565,7 +585,8 @@ class PEMADDPG(OffPolicyAlgorithm):
         :return: a batch whose ``observations`` and ``actions`` the anchor regresses the actors onto
         """
         if not self.query_demonstrator:
-            return self.demonstration_buffer.sample(batch_size)  # type: ignore[union-attr]
+            assert self.demonstration_buffer is not None  # the anchor is on: `_anchor_weight` > 0
+            return self.demonstration_buffer.sample(batch_size)
         if self.anchor_demonstrator is None:
             raise ValueError(
                 "This model was warm-started with an anchor_demonstrator, which is not saved with it: set "
@@ -573,7 +594,7 @@ class PEMADDPG(OffPolicyAlgorithm):
             )
         obs = data.observations.cpu().numpy()
         if self._vec_normalize_env is not None:  # the demonstrator reads raw observations
-            obs = self._vec_normalize_env.unnormalize_obs(obs)
+            obs = cast(np.ndarray, self._vec_normalize_env.unnormalize_obs(obs))  # array in, array out
         actions = demonstrator_actions(self.anchor_demonstrator, obs, tuple(data.actions.shape))
         # Scaled and clipped as recorded demonstrations are: a demonstrator may overshoot its bounds.
         labels = scale_actions(actions, self.action_space.low, self.action_space.high)
@@ -603,13 +624,13 @@ class PEMADDPG(OffPolicyAlgorithm):
         critic_lr = self.critic_lr_schedule(self._current_progress_remaining)
         update_learning_rate(self.critic.optimizer, critic_lr)
         self.logger.record("train/critic_learning_rate", critic_lr)
-        prioritized = isinstance(self.replay_buffer, PrioritizedMultiAgentReplayBuffer)
-        if prioritized:
-            self.replay_buffer.beta = self.per_beta + (1.0 - self.per_beta) * (1.0 - self._current_progress_remaining)
+        per_buffer = self.replay_buffer if isinstance(self.replay_buffer, PrioritizedMultiAgentReplayBuffer) else None
+        if per_buffer is not None:
+            per_buffer.beta = self.per_beta + (1.0 - self.per_beta) * (1.0 - self._current_progress_remaining)
         actor_params, critic_params = list(self.actor.parameters()), self.policy.critic_parameters()
         critic_losses, actor_losses = [], []
         for step in range(gradient_steps):
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             critic_loss, td_errors = self._critic_loss_fn(data)
             self._step(critic_loss, self.critic.optimizer, critic_params)
             # TD3's delayed updates count from 1, as SB3's TD3 does (policy_delay=1: every update).
@@ -624,8 +645,8 @@ class PEMADDPG(OffPolicyAlgorithm):
                 self._step(actor_loss, self.actor.optimizer, actor_params)
                 self.policy.soft_update_targets(self.tau)
                 actor_losses.append(actor_loss.item() / self.n_agents)
-            if prioritized:
-                self.replay_buffer.update_priorities(data.indices, td_errors)  # type: ignore[union-attr]
+            if per_buffer is not None:
+                per_buffer.update_priorities(data.indices, td_errors)
             critic_losses.append(critic_loss.item() / self.n_agents / self.policy.n_critics)
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
@@ -634,12 +655,12 @@ class PEMADDPG(OffPolicyAlgorithm):
             self.logger.record("train/actor_loss", float(np.mean(actor_losses)))
         if self.exploration_noise is not None:
             self.logger.record("train/noise_sigma", self.exploration_noise.sigma)
-        if prioritized:
-            self.logger.record("train/per_beta", self.replay_buffer.beta)  # type: ignore[union-attr]
+        if per_buffer is not None:
+            self.logger.record("train/per_beta", per_buffer.beta)
             self.logger.record("train/per_weight_mean", data.weights.mean().item())
             self.logger.record("train/per_weight_min", data.weights.min().item())
-            self.logger.record("train/per_priority_max", self.replay_buffer.max_priority)  # type: ignore[union-attr]
-            self.logger.record("train/per_priority_total", self.replay_buffer.tree.total)  # type: ignore[union-attr]
+            self.logger.record("train/per_priority_max", per_buffer.max_priority)
+            self.logger.record("train/per_priority_total", per_buffer.tree.total)
 
     def _sample_action(
         self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
@@ -682,7 +703,7 @@ class PEMADDPG(OffPolicyAlgorithm):
                 continue
             self.exploration_noise.update(bool(success))
 
-    def predict(
+    def predict(  # type: ignore[override]
         self,
         observation: np.ndarray | dict[str, np.ndarray],
         state: tuple[np.ndarray, ...] | None = None,
@@ -714,7 +735,7 @@ class PEMADDPG(OffPolicyAlgorithm):
     def _padded_observation(self, agent: str, observation: np.ndarray) -> np.ndarray:
         """One agent's observation ``(..., own_dim)`` zero-padded to the stacked width, as SuperSuit pads it."""
         observation = np.asarray(observation)
-        width = self.observation_space.shape[-1]  # type: ignore[index]
+        width = self.observation_space.shape[-1]
         own = getattr(self, "agent_observation_sizes", {}).get(agent, width)
         if observation.shape[-1:] not in ((own,), (width,)):
             raise ValueError(

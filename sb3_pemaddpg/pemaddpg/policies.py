@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import Any
+from typing import Any, cast
 
 import torch as th
 from gymnasium import spaces
@@ -141,6 +141,9 @@ class MultiAgentActor(nn.Module):
     :param weights_init_std: see :class:`EnsembleLinear`
     """
 
+    #: Set by :class:`MultiAgentPolicy` (SB3's TD3 keeps its actor optimizer on the actor too).
+    optimizer: th.optim.Optimizer
+
     def __init__(
         self,
         n_agents: int,
@@ -189,6 +192,10 @@ class MlpCentralCritic(nn.Module):
     :param weights_init_std: see :class:`EnsembleLinear`
     """
 
+    #: Set by :class:`MultiAgentPolicy` (one optimizer for both critics with ``n_critics=2``).
+    optimizer: th.optim.Optimizer
+    agent_ids: th.Tensor
+
     def __init__(
         self,
         n_agents: int,
@@ -203,7 +210,7 @@ class MlpCentralCritic(nn.Module):
         self.n_agents, self.share_heads = n_agents, share_heads
         in_dim = n_agents * (obs_dim + action_dim) + (n_agents if share_heads else 0)
         self.q = EnsembleMLP(1 if share_heads else n_agents, in_dim, net_arch, 1, activation_fn, None, weights_init_std)
-        self.q[-1].full_precision = True
+        cast(EnsembleLinear, self.q[-1]).full_precision = True
         self.register_buffer("agent_ids", th.eye(n_agents), persistent=False)
 
     def _q_values(self, obs: th.Tensor, joint_actions: th.Tensor) -> th.Tensor:
@@ -264,6 +271,10 @@ class AttentionCentralCritic(nn.Module):
         projections keep PyTorch's default init
     """
 
+    #: Set by :class:`MultiAgentPolicy` (one optimizer for both critics with ``n_critics=2``).
+    optimizer: th.optim.Optimizer
+    others_mask: th.Tensor
+
     def __init__(
         self,
         n_agents: int,
@@ -287,7 +298,7 @@ class AttentionCentralCritic(nn.Module):
         self.heads = EnsembleMLP(
             1 if share_heads else n_agents, 2 * embed_dim, net_arch, 1, activation_fn, None, weights_init_std
         )
-        self.heads[-1].full_precision = True
+        cast(EnsembleLinear, self.heads[-1]).full_precision = True
         # True where agent i may attend to agent j: everyone but itself.
         self.register_buffer("others_mask", ~th.eye(n_agents, dtype=th.bool), persistent=False)
 
@@ -462,10 +473,16 @@ class MultiAgentPolicy(BasePolicy):
             if target is not None:
                 target.requires_grad_(False)
                 target.train(False)
-        self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+        self.actor.optimizer = self.optimizer_class(
+            self.actor.parameters(),
+            lr=lr_schedule(1),  # type: ignore[call-arg]
+            **self.optimizer_kwargs,
+        )
         # One optimizer for both critics (their losses are summed), kept on `critic` as SB3's TD3 does.
         self.critic.optimizer = self.optimizer_class(
-            self.critic_parameters(), lr=self.critic_lr_schedule(1), **self.optimizer_kwargs
+            self.critic_parameters(),
+            lr=self.critic_lr_schedule(1),  # type: ignore[call-arg]
+            **self.optimizer_kwargs,
         )
 
     def _make_critic(self, net_arch: list[int]) -> MlpCentralCritic | AttentionCentralCritic:
@@ -525,7 +542,7 @@ class MultiAgentPolicy(BasePolicy):
         :param deterministic: unused: the actors are deterministic (exploration noise is the algorithm's)
         :return: actions in ``[-1, 1]``, shape ``(n_envs, n_agents, act_dim)``
         """
-        return self.actor(observation.float())  # type: ignore[union-attr]
+        return self.actor(cast(th.Tensor, observation).float())  # a Box space: always a tensor
 
     def critic_target_parameters(self) -> list[nn.Parameter]:
         """The target critic's parameters and, with ``n_critics=2``, its twin's (matching :meth:`critic_parameters`)."""
@@ -550,7 +567,8 @@ class MultiAgentPolicy(BasePolicy):
         if not critics_only:
             targets += list(self.actor_target.parameters())
             online += list(self.actor.parameters())
-        th._foreach_lerp_(targets, online, tau)
+        # The stub wants list[Tensor] (invariant); a list of Parameters is one.
+        th._foreach_lerp_(cast(list[th.Tensor], targets), cast(list[th.Tensor], online), tau)
 
     def set_training_mode(self, mode: bool) -> None:
         self.actor.train(mode)
