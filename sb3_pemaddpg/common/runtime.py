@@ -1,4 +1,5 @@
-"""Process settings that keep long CPU trainings fast: denormals flushed, bf16 and compiler checks."""
+"""Process settings that keep long CPU trainings fast: one intra-op thread, denormals flushed, bf16 and
+compiler checks."""
 
 from __future__ import annotations
 
@@ -14,27 +15,116 @@ import torch as th
 PRECISIONS = ("fp32", "bf16")
 
 
+#: torch's intra-op thread count when this module was first imported. ``learn()`` keeps a different count
+#: found later: the user chose it with ``torch.set_num_threads``.
+_TORCH_STARTUP_THREADS = th.get_num_threads()
+
+
+def denormals_flushed() -> bool:
+    """
+    :return: whether denormal floats are flushed to zero on the calling thread. Torch has no getter for
+        the mode: a subnormal float times one is zero exactly when it is on
+    """
+    return bool((th.full((1,), 1e-40, dtype=th.float32) * 1.0).item() == 0.0)
+
+
 @contextlib.contextmanager
 def flush_denormals(enabled: bool = True) -> Iterator[None]:
     """
     Flush denormal (subnormal) floats to zero on the CPU for the duration of the block.
 
     Adam's moments of weights whose gradient is exactly zero decay into the subnormal range after
-    ~800 updates, where every CPU operation on them is ~5x slower (the critic's Adam step went from
-    0.66 ms to 4 ms). Torch has no getter for the mode, so the block restores the default (off) when it
-    ends. The mode belongs to the calling thread (its floating-point control register): NumPy code in
-    the same thread inside the block also flushes denormals to zero.
+    ~800 updates, where every CPU operation on them is several times slower. The mode belongs to the
+    calling thread (its floating-point control register): NumPy code in the same thread inside the block
+    also flushes denormals to zero, and torch's intra-op worker threads keep their own mode (torch cannot
+    set it there), which is one reason :func:`training_threads` runs the work on one thread. The
+    caller's mode is restored when the block ends.
 
     :param enabled: ``False`` leaves the mode untouched
     """
     if not enabled:
         yield
         return
+    was_flushed = denormals_flushed()
     th.set_flush_denormal(True)
     try:
         yield
     finally:
-        th.set_flush_denormal(False)
+        th.set_flush_denormal(was_flushed)
+
+
+def check_num_threads(num_threads: int | None) -> None:
+    """
+    Refuse a thread count that ``torch.set_num_threads`` cannot take.
+
+    :param num_threads: an int >= 1, or ``None``
+    """
+    if num_threads is not None and (
+        isinstance(num_threads, bool) or not isinstance(num_threads, int) or num_threads < 1
+    ):
+        raise ValueError(
+            f"num_threads must be an int >= 1, or None for one thread unless torch.set_num_threads chose another "
+            f"count, got {num_threads!r}."
+        )
+
+
+def resolve_num_threads(num_threads: int | None) -> int:
+    """
+    The intra-op thread count of a CPU training.
+
+    :param num_threads: a count (>= 1), or ``None``: one thread, unless the user chose a count before
+        (``torch.set_num_threads`` to a count other than torch's own default, or ``OMP_NUM_THREADS``),
+        which is kept
+    :return: the thread count to train with
+    """
+    check_num_threads(num_threads)
+    if num_threads is not None:
+        return num_threads
+    current = th.get_num_threads()
+    if current != _TORCH_STARTUP_THREADS or os.environ.get("OMP_NUM_THREADS"):
+        return current
+    return 1
+
+
+@contextlib.contextmanager
+def training_threads(device: th.device, num_threads: int | None = None) -> Iterator[None]:
+    """
+    Run the block with the intra-op thread count that small networks need on the CPU, then restore the
+    caller's count.
+
+    An update of these networks is a chain of small matmuls: torch's default (one thread per core)
+    spends more time waking and joining its workers than it saves, takes twice the CPU time, and fights
+    other processes for the cores (a loaded 2-core machine trained many times slower than with one
+    thread). On other devices the count is left as it is.
+
+    :param device: the training device
+    :param num_threads: see :func:`resolve_num_threads`
+    """
+    if device.type != "cpu":
+        yield
+        return
+    previous = th.get_num_threads()
+    th.set_num_threads(resolve_num_threads(num_threads))
+    try:
+        yield
+    finally:
+        th.set_num_threads(previous)
+
+
+@contextlib.contextmanager
+def cpu_training_settings(
+    device: th.device, num_threads: int | None = None, flush_denormal: bool = True
+) -> Iterator[None]:
+    """
+    What ``learn()`` runs under: :func:`training_threads` and :func:`flush_denormals`; the caller's
+    settings come back when the block ends.
+
+    :param device: the training device
+    :param num_threads: see :func:`resolve_num_threads`
+    :param flush_denormal: see :func:`flush_denormals`
+    """
+    with training_threads(device, num_threads), flush_denormals(flush_denormal):
+        yield
 
 
 def has_fast_bf16(device: th.device) -> bool:

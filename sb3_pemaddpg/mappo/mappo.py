@@ -14,19 +14,22 @@ bootstrapping.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, cast
+from typing import Any, ClassVar, TypeVar, cast
 
 import numpy as np
 import torch as th
 from pettingzoo.utils.env import AECEnv, ParallelEnv
 from stable_baselines3 import PPO
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, Schedule
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_pemaddpg.common.agents_as_envs import AgentsVecEnv, make_agents_vec_env, unwrap_agents_vec_env
 from sb3_pemaddpg.common.env_adapter import check_parallel_env
+from sb3_pemaddpg.common.runtime import check_num_threads, cpu_training_settings
 from sb3_pemaddpg.mappo.policies import MAPPOPolicy
+
+SelfMAPPO = TypeVar("SelfMAPPO", bound="MAPPO")
 
 
 class MAPPO(PPO):
@@ -60,6 +63,10 @@ class MAPPO(PPO):
     :param vf_coef: value loss coefficient
     :param max_grad_norm: the maximum norm of the gradient
     :param normalize_value: train the critic on returns normalized by running statistics
+    :param num_threads: torch's intra-op threads during ``learn()`` on the CPU; ``None``: one, unless the
+        caller chose a count (see :class:`~sb3_pemaddpg.PEMADDPG`'s ``num_threads``)
+    :param flush_denormal: flush denormal floats to zero during ``learn()``
+        (:func:`~sb3_pemaddpg.common.runtime.flush_denormals`)
     :param kwargs: the other keyword arguments of SB3's ``PPO``
     """
 
@@ -82,6 +89,8 @@ class MAPPO(PPO):
         vf_coef: float = 1.0,
         max_grad_norm: float = 10.0,
         normalize_value: bool = True,
+        num_threads: int | None = None,
+        flush_denormal: bool = True,
         policy_kwargs: dict[str, Any] | None = None,
         _init_setup_model: bool = True,
         **kwargs: Any,
@@ -90,6 +99,7 @@ class MAPPO(PPO):
             policy, env = "MlpPolicy", policy
         if env is None and _init_setup_model:
             raise ValueError("MAPPO needs an env: a PettingZoo ParallelEnv or an agents-as-envs VecEnv.")
+        check_num_threads(num_threads)
         policy_kwargs = dict(policy_kwargs or {})
         if env is not None:
             env = self._agents_vec_env(env)
@@ -115,8 +125,29 @@ class MAPPO(PPO):
             **kwargs,
         )
         self.normalize_value = normalize_value
+        self.num_threads, self.flush_denormal = num_threads, flush_denormal
         if _init_setup_model:
             self._setup_model()
+
+    def learn(
+        self: SelfMAPPO,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1,
+        tb_log_name: str = "PPO",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfMAPPO:
+        """PPO's ``learn``, on one CPU thread with denormals flushed (``num_threads``, ``flush_denormal``)."""
+        with cpu_training_settings(self.device, self.num_threads, self.flush_denormal):
+            return super().learn(
+                total_timesteps=total_timesteps,
+                callback=callback,
+                log_interval=log_interval,
+                tb_log_name=tb_log_name,
+                reset_num_timesteps=reset_num_timesteps,
+                progress_bar=progress_bar,
+            )
 
     @staticmethod
     def _agents_vec_env(env: Any) -> VecEnv:

@@ -39,7 +39,8 @@ from sb3_pemaddpg.common.noise import AdaptiveGaussianNoise
 from sb3_pemaddpg.common.runtime import (
     PRECISIONS,
     check_compiler,
-    flush_denormals,
+    check_num_threads,
+    cpu_training_settings,
     warn_without_fast_bf16,
 )
 from sb3_pemaddpg.pemaddpg.policies import (
@@ -125,7 +126,12 @@ class PEMADDPG(OffPolicyAlgorithm):
     :param target_noise_clip: the smoothing noise is clipped to ``[-target_noise_clip, target_noise_clip]``
     :param flush_denormal: flush denormal floats to zero during ``learn()`` (see
         :func:`~sb3_pemaddpg.common.runtime.flush_denormals`: Adam's moments of weights with zero gradients decay
-        into the slow subnormal range)
+        into the slow subnormal range); the caller's mode is restored afterwards
+    :param num_threads: torch's intra-op threads during ``learn()`` on the CPU, the caller's count restored
+        afterwards. ``None``: one thread, the fastest for these small networks and the only one that is
+        not slowed down many times by other processes on the cores, unless the caller chose a count with
+        ``torch.set_num_threads`` (or ``OMP_NUM_THREADS``), which is kept (see
+        :func:`~sb3_pemaddpg.common.runtime.resolve_num_threads`). Not used on a GPU
     :param precision: ``"fp32"``, or ``"bf16"`` for bf16 autocast of the update (each critic head's last
         layer, the TD targets and errors, the priorities, IS weights, losses' reductions, optimizer state
         and soft updates stay fp32); warns where the device has no fast bf16 path
@@ -196,6 +202,7 @@ class PEMADDPG(OffPolicyAlgorithm):
         target_policy_noise: float = 0.0,
         target_noise_clip: float = 0.5,
         flush_denormal: bool = True,
+        num_threads: int | None = None,
         precision: str = "fp32",
         compile_losses: bool = False,
         n_episodes: int = 500,
@@ -241,6 +248,7 @@ class PEMADDPG(OffPolicyAlgorithm):
                 f"target_policy_noise must be >= 0 and target_noise_clip > 0, got {target_policy_noise} and "
                 f"{target_noise_clip}."
             )
+        check_num_threads(num_threads)
         if precision not in PRECISIONS:
             raise ValueError(f"Unknown precision {precision!r}; choose one of {PRECISIONS}.")
         if replay_buffer_class is None:
@@ -288,6 +296,7 @@ class PEMADDPG(OffPolicyAlgorithm):
         self.policy_delay = policy_delay
         self.target_policy_noise, self.target_noise_clip = target_policy_noise, target_noise_clip
         self.flush_denormal = flush_denormal
+        self.num_threads = num_threads
         self.precision, self.compile_losses = precision, compile_losses
         self.adaptive_noise = adaptive_noise
         self.exploration_noise: AdaptiveGaussianNoise | None = None
@@ -799,7 +808,7 @@ class PEMADDPG(OffPolicyAlgorithm):
                 callback = CallbackList(
                     [callback if isinstance(callback, BaseCallback) else ConvertCallback(callback), stop]
                 )
-        with flush_denormals(self.flush_denormal):
+        with cpu_training_settings(self.device, self.num_threads, self.flush_denormal):
             return super().learn(
                 total_timesteps=total_timesteps,
                 callback=callback,
