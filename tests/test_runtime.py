@@ -41,6 +41,7 @@ def torch_default_threads(monkeypatch):
     """torch at its own default of 2 threads, as a fresh process on a 2-core machine starts."""
     monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
     monkeypatch.setattr(runtime, "_TORCH_STARTUP_THREADS", 2)
+    monkeypatch.setattr(runtime, "_chosen_threads", None)
     th.set_num_threads(2)
 
 
@@ -87,6 +88,14 @@ def test_learn_takes_the_count_and_the_denormal_mode_it_is_given(algo, torch_def
     assert th.get_num_threads() == 2
 
 
+@pytest.mark.parametrize("algo", ["PEMADDPG", "MAPPO"])
+def test_learn_keeps_a_count_set_through_the_runtime_even_if_it_is_torchs_default(algo, torch_default_threads):
+    runtime.set_num_threads(2)  # torch's default here, as the zoo's --num-threads 0 sets it
+    record = RecordSettings()
+    learn(algo, record)
+    assert record.threads == {2}
+
+
 def test_omp_num_threads_counts_as_a_choice(torch_default_threads, monkeypatch):
     monkeypatch.setenv("OMP_NUM_THREADS", "2")
     assert runtime.resolve_num_threads(None) == 2
@@ -106,3 +115,12 @@ def test_a_bad_thread_count_is_refused_at_construction(bad):
         PEMADDPG(TargetActionProbe(n_agents=2, obs_dim=3), num_threads=bad, **FAST)
     with pytest.raises(ValueError, match="num_threads must be an int >= 1"):
         MAPPO(TargetProbeEnv(), num_threads=bad)
+
+
+def test_the_zoos_thread_flag_is_a_choice_that_learn_keeps(torch_default_threads):
+    from pemaddpg_zoo import commandline
+
+    commandline.set_num_threads(0)  # --num-threads 0: torch's default count
+    assert runtime.resolve_num_threads(None) == 2
+    commandline.set_num_threads(1)
+    assert runtime.resolve_num_threads(None) == 1

@@ -18,6 +18,8 @@ PRECISIONS = ("fp32", "bf16")
 #: torch's intra-op thread count when this module was first imported. ``learn()`` keeps a different count
 #: found later: the user chose it with ``torch.set_num_threads``.
 _TORCH_STARTUP_THREADS = th.get_num_threads()
+#: The count last set by :func:`set_num_threads`: a choice even where it equals torch's default.
+_chosen_threads: int | None = None
 
 
 def denormals_flushed() -> bool:
@@ -68,20 +70,34 @@ def check_num_threads(num_threads: int | None) -> None:
         )
 
 
+def set_num_threads(num_threads: int) -> None:
+    """
+    ``torch.set_num_threads``, recorded as the caller's choice, which ``learn()`` then keeps with
+    ``num_threads=None`` even where it equals torch's default count (which plain ``torch.set_num_threads``
+    cannot tell apart from no choice).
+
+    :param num_threads: the intra-op thread count (>= 1)
+    """
+    global _chosen_threads
+    check_num_threads(num_threads)
+    th.set_num_threads(num_threads)
+    _chosen_threads = num_threads
+
+
 def resolve_num_threads(num_threads: int | None) -> int:
     """
     The intra-op thread count of a CPU training.
 
     :param num_threads: a count (>= 1), or ``None``: one thread, unless the user chose a count before
-        (``torch.set_num_threads`` to a count other than torch's own default, or ``OMP_NUM_THREADS``),
-        which is kept
+        (:func:`set_num_threads`, ``torch.set_num_threads`` to a count other than torch's own default, or
+        ``OMP_NUM_THREADS``), which is kept
     :return: the thread count to train with
     """
     check_num_threads(num_threads)
     if num_threads is not None:
         return num_threads
     current = th.get_num_threads()
-    if current != _TORCH_STARTUP_THREADS or os.environ.get("OMP_NUM_THREADS"):
+    if current != _TORCH_STARTUP_THREADS or current == _chosen_threads or os.environ.get("OMP_NUM_THREADS"):
         return current
     return 1
 

@@ -114,7 +114,11 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, default=0, help="steps between learning-curve points (0: none)")
     parser.add_argument("--eval-episodes", type=int, default=10)
     args = parser.parse_args()
-    th.set_num_threads(args.threads)
+    try:  # a choice that learn() keeps (an older checkout has no runtime.set_num_threads: torch's is its setting)
+        from sb3_pemaddpg.common.runtime import set_num_threads
+    except ImportError:
+        set_num_threads = th.set_num_threads
+    set_num_threads(args.threads)
     kwargs = {}
     if args.precision is not None:
         kwargs["precision"] = args.precision

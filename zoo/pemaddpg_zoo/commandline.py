@@ -48,12 +48,16 @@ def add_num_threads_argument(parser: argparse.ArgumentParser) -> None:
 
 def set_num_threads(num_threads: int) -> None:
     """
-    :param num_threads: torch threads (``<= 0``: leave torch's default, one per core)
-    """
-    if num_threads > 0:
-        import torch as th
+    Set torch's threads as a choice that the models' ``learn()`` keeps
+    (:func:`sb3_pemaddpg.common.runtime.set_num_threads`; without one it trains on one thread).
 
-        th.set_num_threads(num_threads)
+    :param num_threads: torch threads (``<= 0``: torch's default, one per core)
+    """
+    import torch as th
+
+    from sb3_pemaddpg.common import runtime
+
+    runtime.set_num_threads(num_threads if num_threads > 0 else th.get_num_threads())
 
 
 #: ``scheme://user:password@`` in a URL; the password runs to the last ``@`` before a space, so that one
