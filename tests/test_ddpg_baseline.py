@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import torch as th
 from _simple_spread import simple_spread
 from stable_baselines3 import DDPG
@@ -21,6 +22,7 @@ def test_ddpg_baseline_defaults_and_overrides():
     assert model.learning_rate == 3e-4 and model.observation_space.shape == (2 + 2,)
 
 
+@pytest.mark.slow
 def test_ddpg_learns_the_agent_id_probe():
     # One policy shared by both agents: it must read the id in the observation to hit -0.5 and 0.5.
     model = make_ddpg_baseline(TargetProbeEnv, seed=0)

@@ -87,6 +87,7 @@ class HeterogeneousProbe(TargetActionProbe):
         return self._observations(), rewards, done, dict.fromkeys(rewards, False), infos
 
 
+@pytest.mark.slow
 def test_a_padded_model_acts_on_the_raw_envs_own_observations():
     env = HeterogeneousProbe(n_agents=2)
     policy_kwargs = dict(net_arch=[32, 32], weights_init_std=None)

@@ -13,6 +13,7 @@ from urban_uav import (
 )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "task, settings",
     [
@@ -75,6 +76,7 @@ def test_planner_depends_only_on_observations():
     assert all(np.array_equal(before[a], after[a]) for a in before)
 
 
+@pytest.mark.slow
 def test_planner_flies_the_same_paths_with_the_speed_command():
     # Its speed law (an acceleration of (goal - v) / 2 within the bound) is what SpeedHold's gain 0.5 does with
     # the goal as the command; only the float32 rounding of the actions differs.

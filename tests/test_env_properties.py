@@ -1,6 +1,7 @@
 """Property test: observations and rewards stay finite and in their spaces under random actions."""
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -9,6 +10,7 @@ from urban_uav import urban_inspection_v0
 ENV = urban_inspection_v0.parallel_env(n_followers=3)
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**31 - 1), action_seed=st.integers(0, 2**31 - 1), extreme=st.booleans())
 def test_no_nan_or_inf_under_random_actions(seed, action_seed, extreme):

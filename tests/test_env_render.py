@@ -26,6 +26,7 @@ def test_rgb_array_frame(finished_env):
     assert urban_inspection_v0.parallel_env().render() is None  # no render mode: nothing
 
 
+@pytest.mark.slow
 def test_trajectory_png_and_gif(finished_env, tmp_path):
     from PIL import Image
 

@@ -133,6 +133,7 @@ def test_every_constant_corner_action_stays_inside_floor_and_ceiling(a):
             assert settled.all(), (a, seed, env._pos[:, 2], env._speed)
 
 
+@pytest.mark.slow
 def test_untrained_actor_with_noise_stays_inside_floor_and_ceiling():
     # A random tanh MLP per seed (weights N(0, 1/fan_in), output bias N(0, 0.5): an untrained actor is
     # nearly state-independent and biased), plus N(0, 0.2) noise, clipped: whole episodes.
@@ -199,6 +200,7 @@ def _crash(env, obs, t):
     return np.stack((np.ones_like(yaw), yaw, -np.ones_like(yaw)), axis=1)
 
 
+@pytest.mark.slow
 def test_crash_is_worse_than_hovering_which_is_worse_than_the_planner():
     env = urban_inspection_v1.parallel_env()
     planner = ScriptedPlanner(env)

@@ -77,6 +77,7 @@ def mpe2_mlp(tmp_path_factory):
     return model, export_onnx(model, folder / "joint.onnx"), export_onnx(model, folder / "agent_2.onnx", "agent_2")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ["urban_attention", "mpe2_mlp"])
 def test_exported_actions_equal_the_torch_models(case, request):
     model, joint_path, agent_path = request.getfixturevalue(case)
@@ -103,6 +104,7 @@ def test_exported_actions_equal_the_torch_models(case, request):
     assert_actions_close(alone.predict({alone.agent: obs[3, i]})[0][alone.agent], expected[3, i], low[i], high[i])
 
 
+@pytest.mark.slow
 def test_mpe2_bounds_are_baked_into_the_files(mpe2_mlp):
     model, joint_path, agent_path = mpe2_mlp
     actions, _ = OnnxPolicy(joint_path).predict(random_observations(model))
@@ -118,6 +120,7 @@ def test_mpe2_bounds_are_baked_into_the_files(mpe2_mlp):
     assert set(info["observation_space"]["low"]) == {"-inf"} and set(info["observation_space"]["high"]) == {"inf"}
 
 
+@pytest.mark.slow
 def test_the_files_are_valid_onnx_with_a_dynamic_batch_and_metadata(urban_attention):
     model, joint_path, agent_path = urban_attention
     for path, kind, shape in ((joint_path, "joint", [3, 105]), (agent_path, "agent", [105])):
@@ -167,6 +170,7 @@ class MismatchedSpacesProbe(TargetActionProbe):
         return np.zeros(2), False
 
 
+@pytest.mark.slow
 def test_padded_shared_actor_with_observation_normalization_baked_in(tmp_path):
     env = VecNormalize(make_stacked_vec_env(MismatchedSpacesProbe, pad_spaces=True), norm_reward=False)
     rng = np.random.default_rng(0)
@@ -223,6 +227,7 @@ def run_python(code: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
 
 
+@pytest.mark.slow
 def test_the_runtime_runs_with_torch_unimportable(urban_attention):
     model, joint_path, agent_path = urban_attention
     obs = random_observations(model, n=4)
@@ -297,6 +302,7 @@ def test_clear_errors(urban_attention, tmp_path):
         export.main(["--algo", "mappo", "-f", str(tmp_path), "-o", str(tmp_path / "x.onnx")])
 
 
+@pytest.mark.slow
 def test_zoo_export_and_evaluate_onnx_without_a_torch_model(urban_attention, tmp_path, monkeypatch, capsys):
     model = urban_attention[0]
     # A run folder as zoo/train.py lays it out (see pemaddpg_zoo.runs): the final model and its config.

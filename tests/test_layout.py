@@ -80,6 +80,7 @@ def test_the_scripts_are_entry_points_only():
         assert not code, f"{script.name} holds code; put it in pemaddpg_zoo.{script.stem}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("script", SCRIPTS, ids=[s.name for s in SCRIPTS])
 def test_every_zoo_script_prints_its_help(script):
     result = subprocess.run(

@@ -23,6 +23,7 @@ def saturate(model, pre_activation=-10.0):
     model.actor_target.load_state_dict(model.actor.state_dict())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("penalty", [1e-3, 0.0])
 def test_a_saturated_actor_comes_back_from_the_bound_only_with_the_penalty(penalty):
     env = ConstantTargetProbe(target=0.5, n_agents=2, obs_dim=3)
@@ -102,6 +103,7 @@ class Snapshot(BaseCallback):
         return True
 
 
+@pytest.mark.slow
 def test_a_checkpoint_resumes_where_the_run_stood(tmp_path):
     # One update per 10 steps keeps 2 x 4000 steps cheap; the schedules still advance every step.
     kwargs = {**FAST, "seed": 0, "learning_rate": lambda progress: 1e-3 * progress, "train_freq": 10}
@@ -148,6 +150,7 @@ def planner_for(env):
     return lambda obs: np.stack([env.targets(o) for o in obs])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", [PEMADDPG, MADDPG])
 def test_a_warm_start_clones_the_demonstrator_and_keeps_its_transitions(algo):
     probe = TargetActionProbe(n_agents=2, obs_dim=3)

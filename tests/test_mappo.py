@@ -68,6 +68,7 @@ def test_train_normalizes_the_value_targets():
     assert abs(normalized_returns.mean()) < 1e-4 and abs(normalized_returns.std() - 1) < 1e-3
 
 
+@pytest.mark.slow
 def test_value_normalization_lets_the_critic_reach_the_return_scale():
     env = _counting_env(seed=0)
     model = MAPPO(env, n_steps=100, n_epochs=10, seed=0)
@@ -93,6 +94,7 @@ def test_value_normalization_lets_the_critic_reach_the_return_scale():
     assert np.abs(plain_values - true_values).max() > 2 * np.abs(values - true_values).max()
 
 
+@pytest.mark.slow
 def test_mappo_learns_the_agent_id_probe():
     # Only a policy that reads the agent id can put each agent on its own target (-0.5, 0.5).
     model = MAPPO(TargetProbeEnv(), n_steps=100, n_epochs=10, seed=0, policy_kwargs=dict(log_std_init=-1.0))

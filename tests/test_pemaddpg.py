@@ -38,6 +38,7 @@ def random_inputs(env, n=256, seed=0):
     return obs, actions
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", [PEMADDPG, MADDPG])
 def test_probe_critic_learns_known_values_and_actors_learn_the_optimum(algo):
     env = TargetActionProbe(n_agents=2, obs_dim=3)
@@ -52,6 +53,7 @@ def test_probe_critic_learns_known_values_and_actors_learn_the_optimum(algo):
     assert np.abs(best - targets).mean() < 0.1, np.abs(best - targets).mean()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("policy", ["AttentionPolicy", "MlpPolicy"])
 def test_cooperative_probe_needs_the_other_agents_action(policy):
     env = CooperativeProbe(obs_dim=2)
@@ -66,6 +68,7 @@ def test_cooperative_probe_needs_the_other_agents_action(policy):
     assert np.abs(best[:, :, 0].sum(1) - 0.5).mean() < 0.1
 
 
+@pytest.mark.slow
 def test_discount_probe_bootstraps_through_non_terminal_steps():
     env = DiscountProbe(n_agents=2, obs_dim=2)
     model = PEMADDPG(env, seed=0, gamma=0.9, **FAST).learn(2000)
@@ -87,6 +90,7 @@ def test_timeouts_are_not_treated_as_terminal():
     assert th.all(buffer.sample(32).dones == 0)
 
 
+@pytest.mark.slow
 def test_third_party_mpe2_env_trains_with_rescaled_actions():
     from mpe2 import simple_spread_v4
 
@@ -121,6 +125,7 @@ def test_predict_takes_dicts_and_stacked_arrays():
         model.predict({"agent_0": obs["agent_0"]})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", [PEMADDPG, MADDPG])
 def test_save_load_round_trip_gives_identical_actions_and_state(algo, tmp_path):
     env = TargetActionProbe(n_agents=2, obs_dim=3)
@@ -149,6 +154,7 @@ def test_save_load_round_trip_gives_identical_actions_and_state(algo, tmp_path):
     assert loaded.num_timesteps == 500
 
 
+@pytest.mark.slow
 def test_same_seed_gives_identical_weights():
     def train(seed):
         model = PEMADDPG(TargetActionProbe(n_agents=2, obs_dim=3), seed=seed, **{**FAST, "learning_starts": 64})
@@ -160,6 +166,7 @@ def test_same_seed_gives_identical_weights():
     assert not th.equal(first, other)
 
 
+@pytest.mark.slow
 def test_priorities_move_during_training_and_beta_reaches_one():
     model = PEMADDPG(TargetActionProbe(n_agents=2, obs_dim=3), seed=0, **{**FAST, "learning_starts": 64})
     model.learn(600)
@@ -230,6 +237,7 @@ def test_learn_without_budget_runs_the_episode_protocol_over_all_copies():
     assert model._total_timesteps == 8 * 5  # n_episodes x max_steps, rounded up to whole rounds of 2 copies
 
 
+@pytest.mark.slow
 def test_sb3_surface_callbacks_logger_progress_bar_evaluate(tmp_path):
     env = TargetActionProbe(n_agents=2, obs_dim=3)
     model = PEMADDPG(env, seed=0, **{**FAST, "learning_starts": 32})
@@ -356,6 +364,7 @@ def test_subprocess_env_copies_train():
         env.close()
 
 
+@pytest.mark.slow
 def test_trains_on_the_urban_task_and_reports_its_outcomes():
     from urban_uav import urban_inspection_v0
 

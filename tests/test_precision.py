@@ -105,6 +105,7 @@ def test_compile_without_a_cpp_compiler_fails_early(monkeypatch):
         PEMADDPG(TargetActionProbe(), compile_losses=True, device="cpu")
 
 
+@pytest.mark.slow
 def test_compiled_losses_give_the_eager_update():
     eager, compiled = make_model(MADDPG, batch_size=BATCH), make_model(MADDPG, batch_size=BATCH, compile_losses=True)
     data = large_return_batch(eager)

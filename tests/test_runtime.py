@@ -80,6 +80,7 @@ def test_learn_keeps_a_count_the_user_chose(algo, torch_default_threads):
     assert th.get_num_threads() == 3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["PEMADDPG", "MAPPO"])
 def test_learn_takes_the_count_and_the_denormal_mode_it_is_given(algo, torch_default_threads):
     record = RecordSettings()

@@ -272,6 +272,7 @@ def test_unreadable_eval_file_is_named(tmp_path):
 # ------------------------------------------------------------------------------------------ end to end
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(
     not (ZOO_DIR / "train.py").is_file() or not (ZOO_DIR / "evaluate.py").is_file(),
     reason="needs zoo/train.py and zoo/evaluate.py",
@@ -314,6 +315,7 @@ def ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stop", ["ctrl-c", "sigterm-in-background"])
 def test_a_real_interrupt_cancels_queued_runs_stops_live_ones_and_a_rerun_resumes(tmp_path, wait_until, stop):
     # A budget no run finishes: the interrupt is what ends it. Seed 2 is complete already, seed 1 queued.
@@ -466,6 +468,7 @@ class EpisodeRunner(FakeRunner):
         return rc
 
 
+@pytest.mark.slow
 def test_reports_show_end_causes_paired_differences_and_learning_curves(tmp_path):
     argv = _argv(tmp_path, "--algos", "maddpg", "pemaddpg", "--seeds", "0", "1", "--scripted")
     assert main(argv, runner=EpisodeRunner()) == 0

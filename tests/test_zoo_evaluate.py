@@ -49,6 +49,7 @@ def check_outputs(out: str, output_dir, n_episodes: int) -> dict:
     return result
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["pemaddpg", "mappo"])  # a stacked and an agents-as-envs model
 def test_saved_run(algo, tmp_path, capsys):
     run = train.main(["--algo", algo, "-f", str(tmp_path), *TINY, "-params", *PARAMS[algo]])

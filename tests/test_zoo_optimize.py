@@ -119,6 +119,7 @@ def test_mcr_without_pruning_only_warns(tmp_path):
     optuna_objective.check_metric("mcr", "median", optuna_objective.MIN_MCR_EPISODES)  # enough episodes: no error
 
 
+@pytest.mark.slow
 def test_continuing_a_study_with_other_settings_is_refused(tmp_path):
     train.main(search_argv(tmp_path, "--study-name", "s", "--n-trials", "1", "--pruner", "none"))
     with pytest.raises(ValueError, match="n_timesteps: study has 200, this run 300"):
@@ -126,6 +127,7 @@ def test_continuing_a_study_with_other_settings_is_refused(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------ search
+@pytest.mark.slow
 def test_tiny_search_with_pruning_finishes_in_sqlite_and_a_rerun_continues(tmp_path):
     # Few gradient steps (learning starts late): the sampled networks can be large.
     argv = search_argv(
@@ -216,6 +218,7 @@ def test_tiny_search_with_pruning_finishes_in_sqlite_and_a_rerun_continues(tmp_p
     assert result.model.tau == pytest.approx(best.params["tau"])
 
 
+@pytest.mark.slow
 def test_a_trial_that_raises_is_fail_and_the_next_one_runs(tmp_path, monkeypatch):
     sampler = hyperparams_opt.HYPERPARAMS_SAMPLER["maddpg"]
 
@@ -231,6 +234,7 @@ def test_a_trial_that_raises_is_fail_and_the_next_one_runs(tmp_path, monkeypatch
     assert second.state == TrialState.COMPLETE
 
 
+@pytest.mark.slow
 def test_an_interrupted_search_writes_its_report_then_stops(tmp_path, monkeypatch):
     sampler = hyperparams_opt.HYPERPARAMS_SAMPLER["maddpg"]
 
@@ -255,11 +259,13 @@ class NanRewardProbe(TargetActionProbe):
         return np.full_like(rewards, np.nan), success
 
 
+@pytest.mark.slow
 def test_a_nan_metric_is_fail_not_pruned(tmp_path):
     train.main(search_argv(tmp_path, "--study-name", "nan", "--n-trials", "2", env=f"{__name__}:NanRewardProbe"))
     assert [t.state for t in load(tmp_path, "nan").trials] == [TrialState.FAIL, TrialState.FAIL]
 
 
+@pytest.mark.slow
 def test_grid_sampler_runs_its_grid_and_stops(tmp_path):
     train.main(
         search_argv(
@@ -287,6 +293,7 @@ def test_grid_sampler_runs_its_grid_and_stops(tmp_path):
     assert all(t.user_attrs["hyperparams"]["tau"] == t.params["tau"] for t in trials)
 
 
+@pytest.mark.slow
 def test_max_total_trials_counts_the_whole_study(tmp_path):
     argv = search_argv(tmp_path, "--study-name", "m", "--max-total-trials", "2", "--pruner", "none")
     train.main(argv)
@@ -373,6 +380,7 @@ def unique_numbers(study: optuna.Study) -> list[int]:
     return numbers
 
 
+@pytest.mark.slow
 def test_two_worker_processes_share_one_study(storage_url, tmp_path):
     name = f"two_{uuid.uuid4().hex[:8]}"
     workers = [worker(storage_url, name, tmp_path, total=6) for _ in range(2)]
@@ -392,6 +400,7 @@ def test_two_worker_processes_share_one_study(storage_url, tmp_path):
             optuna.delete_study(study_name=name, storage=storage_url)
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_trial_leaves_the_study_usable(storage_url, tmp_path, wait_until):
     name = f"kill_{uuid.uuid4().hex[:8]}"
     total = 5
@@ -461,6 +470,7 @@ def test_redaction_hides_every_url_password(monkeypatch):
     assert optuna_storage.storage_url("sqlite:///flag.db", "logs") == "sqlite:///flag.db"
 
 
+@pytest.mark.slow
 def test_the_storage_password_is_recorded_nowhere(storage_url, tmp_path, tmp_path_factory):
     """A search, a --trial-id run and a sensitivity study: no written file and no study attribute holds it."""
     if storage_url.startswith("postgresql"):

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import pytest
 import yaml
 
 from pemaddpg_zoo.hyperparams import HYPERPARAMS_DIR
@@ -35,6 +36,7 @@ def test_registered_envs_are_the_stacked_tasks():
     env.close()
 
 
+@pytest.mark.slow
 def test_rl_zoo3_trains_maddpg_and_saves_a_model_that_loads(tmp_path):
     command = [
         sys.executable,

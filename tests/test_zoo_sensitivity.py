@@ -89,6 +89,7 @@ def test_bad_values_fail_before_any_trial(tmp_path):
     assert not (tmp_path / "study.db").exists()
 
 
+@pytest.mark.slow
 def test_grid_runs_as_one_study_writes_its_outputs_and_a_rerun_adds_nothing(tmp_path):
     result = sensitivity.main(argv(tmp_path, "--importance-trials", "4"))
     study = load(tmp_path)
@@ -126,6 +127,7 @@ def test_grid_runs_as_one_study_writes_its_outputs_and_a_rerun_adds_nothing(tmp_
     assert len(load(tmp_path).trials) == 6 and len(load(tmp_path, "s_importance").trials) == 4
 
 
+@pytest.mark.slow
 def test_duplicate_cells_are_merged(tmp_path):
     sensitivity.main(argv(tmp_path))
     study = load(tmp_path)
@@ -150,6 +152,7 @@ def test_duplicate_cells_are_merged(tmp_path):
     assert last.state == TrialState.COMPLETE and last.user_attrs["duplicate_of"] == first.number
 
 
+@pytest.mark.slow
 def test_a_failed_cell_is_recorded_and_rerun_on_resume(tmp_path, monkeypatch):
     setup = sensitivity._grid_setup
 
@@ -176,6 +179,7 @@ def test_a_failed_cell_is_recorded_and_rerun_on_resume(tmp_path, monkeypatch):
     assert states.count(TrialState.FAIL) == 1 and states.count(TrialState.COMPLETE) == 6
 
 
+@pytest.mark.slow
 def test_an_interrupt_writes_the_report_of_the_cells_done_then_stops(tmp_path, monkeypatch):
     # Ctrl-C or SIGTERM (stop_on_sigterm) mid-grid: the report of the finished cells, then exit 130.
     setup = sensitivity._grid_setup
@@ -197,6 +201,7 @@ def test_an_interrupt_writes_the_report_of_the_cells_done_then_stops(tmp_path, m
     assert not (tmp_path / "out" / "importances.csv").exists()  # the importance search never started
 
 
+@pytest.mark.slow
 def test_grid_distribution_is_categorical_over_points(tmp_path):
     sensitivity.main(argv(tmp_path, "--seeds", "3"))
     trial = load(tmp_path).trials[0]

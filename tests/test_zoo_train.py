@@ -43,6 +43,7 @@ def read_csv(path):
         return list(csv.DictReader(file))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", sorted(registry.ALGOS))
 def test_each_algo_writes_the_run_folder(algo, tmp_path, capsys):
     result = train.main(tiny_args(algo, tmp_path, 200, "--save-freq", "100"))
@@ -83,6 +84,7 @@ def test_each_algo_writes_the_run_folder(algo, tmp_path, capsys):
     assert "BVR" in out and "end causes (episodes)" in out and "out_of_bounds" in out
 
 
+@pytest.mark.slow
 def test_resume_continues_the_step_counter_and_the_episodes(tmp_path):
     first = train.main(tiny_args("maddpg", tmp_path, 150, "--save-replay-buffer"))
     assert (first.run_dir / "replay_buffer.pkl").is_file()
@@ -99,6 +101,7 @@ def test_resume_continues_the_step_counter_and_the_episodes(tmp_path):
     assert int(after[-1]["timesteps"]) > 150
 
 
+@pytest.mark.slow
 def test_ctrl_c_saves_the_model_without_training_complete(tmp_path, monkeypatch):
     def interrupt(self):
         if self.num_timesteps >= 60:
@@ -130,6 +133,7 @@ def _group(pgid: int) -> list[int]:
     return members
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("vec_env", "target"),
     [("dummy", "group"), ("subproc", "group"), ("subproc", "parent"), ("dummy", "parent-sigterm")],
@@ -341,6 +345,7 @@ def _stop_at(monkeypatch, steps: int, error: type[BaseException]) -> None:
     monkeypatch.setattr(callbacks.EpisodeLogCallback, "_on_step", stop)
 
 
+@pytest.mark.slow
 def test_a_run_stopped_by_ctrl_c_resumes_in_its_folder_to_the_full_budget(tmp_path, monkeypatch):
     _stop_at(monkeypatch, 130, KeyboardInterrupt)
     stopped = train.main(tiny_args("maddpg", tmp_path, 300, "--checkpoint-freq", "100", "--save-freq", "100"))
@@ -375,6 +380,7 @@ def test_a_run_stopped_by_ctrl_c_resumes_in_its_folder_to_the_full_budget(tmp_pa
     assert config["save_freq"] == 100
 
 
+@pytest.mark.slow
 def test_a_crashed_run_resumes_from_its_last_checkpoint_dropping_the_later_logs(tmp_path, monkeypatch):
     _stop_at(monkeypatch, 170, RuntimeError)  # no Ctrl-C handler: only the periodic checkpoint survives
     with pytest.raises(RuntimeError):
@@ -412,6 +418,7 @@ def test_resume_refuses_a_finished_run_and_a_folder_without_checkpoints(tmp_path
 
 
 # ---------------------------------------------------------------------------------------- warm start
+@pytest.mark.slow
 def test_warm_start_from_the_planner_is_recorded_and_fills_the_demonstration_buffer(tmp_path):
     warm = [
         "--warm-start",
