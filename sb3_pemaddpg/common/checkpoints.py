@@ -4,33 +4,47 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
+import random
 import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import GymEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
 if TYPE_CHECKING:
     from sb3_pemaddpg.pemaddpg.pemaddpg import PEMADDPG
 
 #: The files of one checkpoint folder.
-MODEL_FILE, REPLAY_FILE, DEMONSTRATIONS_FILE, PROGRESS_FILE = (
+MODEL_FILE, REPLAY_FILE, DEMONSTRATIONS_FILE, RANDOM_STATE_FILE, PROGRESS_FILE = (
     "model.zip",
     "replay_buffer.pkl",
     "demonstration_buffer.pkl",
+    "random_state.pkl",
     "progress.json",
 )
 _PREFIX = "checkpoint_"
+#: Attributes of an env wrapper that are not its episode's state: the wrapped env, Monitor's open CSV writer
+#: and its wall-clock start.
+_WRAPPER_FIELDS_NOT_SAVED = frozenset({"env", "results_writer", "t_start"})
 
 
 class ResumableCheckpointCallback(BaseCallback):
     """
     At every multiple of ``save_freq`` env steps, write everything a training needs to continue: the model
-    (networks, optimizers, noise sigma, step and episode counters, PER beta), the replay buffer with its
-    sum-tree and max priority, the demonstration buffer of a warm start, and the total budget. Each checkpoint is
-    written to a temporary folder and renamed into place (atomic on one file system), so a stop while
-    writing leaves the previous checkpoints intact; the last ``keep`` are kept.
+    (networks, optimizers, noise sigma, step and episode counters, PER beta, the last observation), the replay
+    buffer with its sum-tree and max priority, the demonstration buffer of a warm start, the random streams
+    (see :func:`capture_random_state`) and the total budget. The checkpoint of step N is written once step N
+    is complete (its transition stored, its noise update and its gradient steps done), at the start of the
+    next rollout, so that a resumed run goes on exactly as the uninterrupted one. Each checkpoint is written
+    to a temporary folder and renamed into place (atomic on one file system), so a stop while writing leaves
+    the previous checkpoints intact; the last ``keep`` are kept.
 
     :param save_freq: env steps between checkpoints (over all env copies)
     :param save_path: the folder of the ``checkpoint_<steps>`` folders
@@ -46,28 +60,49 @@ class ResumableCheckpointCallback(BaseCallback):
             raise ValueError(f"keep must be >= 1, got {keep}.")
         self.save_freq, self.save_path, self.keep = save_freq, Path(save_path), keep
         self._last_saved = 0
+        self._due = False
 
     def _on_training_start(self) -> None:
         self._last_saved = self.num_timesteps
+        self._due = False
 
     def _on_step(self) -> bool:
         # At each multiple of save_freq, so that a run resumed from a stop between two checkpoints (the one a
-        # Ctrl-C writes) goes on checkpointing where the uninterrupted run would have.
+        # Ctrl-C writes) goes on checkpointing where the uninterrupted run would have. SB3 calls this before
+        # it stores the step's transition: the checkpoint is written when the step is complete.
         if self.num_timesteps // self.save_freq > self._last_saved // self.save_freq:
             self._last_saved = self.num_timesteps
-            path = save_checkpoint(self.model, self.save_path, self.keep)
-            if self.verbose:
-                print(f"Checkpoint at {self.num_timesteps} steps: {path}")
+            self._due = True
         return True
 
+    def _on_rollout_start(self) -> None:
+        if self._due:
+            self._save(random_state=True)
 
-def save_checkpoint(model: Any, save_path: str | Path, keep: int = 2) -> Path:
+    def _on_training_end(self) -> None:
+        # A training that ran its budget ended on a complete step; one stopped by a callback returned before
+        # storing its last transition, which the resume then replaces with a fresh episode.
+        if self._due:
+            self._save(random_state=self.model.num_timesteps >= self.model._total_timesteps)
+
+    def _save(self, random_state: bool) -> None:
+        self._due = False
+        path = save_checkpoint(self.model, self.save_path, self.keep, random_state=random_state)
+        if self.verbose:
+            print(f"Checkpoint at {self.num_timesteps} steps: {path}")
+
+
+def save_checkpoint(model: Any, save_path: str | Path, keep: int = 2, random_state: bool = True) -> Path:
     """
     Write one checkpoint of ``model`` atomically and delete all but the ``keep`` most recent.
 
-    :param model: a PEMADDPG or MADDPG model inside ``learn()``
+    :param model: an off-policy model (PEMADDPG, MADDPG, SB3's DDPG) between two steps of ``learn()``
     :param save_path: the folder of the checkpoints
     :param keep: how many checkpoints to keep
+    :param random_state: also save the random streams and the envs' episodes (:func:`capture_random_state`),
+        so that the resume continues exactly; ``False`` for a stop in the middle of a step (the env stepped,
+        its transition not stored), which the resume starts again from a reset with a fresh seed. Where the
+        envs' state cannot be read (SubprocVecEnv, the agents-as-envs VecEnv), it is not saved either
     :return: the new checkpoint's folder
     """
     save_path = Path(save_path)
@@ -80,6 +115,9 @@ def save_checkpoint(model: Any, save_path: str | Path, keep: int = 2) -> Path:
     model.save_replay_buffer(partial / REPLAY_FILE)
     if getattr(model, "demonstration_buffer", None) is not None:
         model.save_demonstration_buffer(partial / DEMONSTRATIONS_FILE)
+    if random_state and _dummy_vec_env(model.get_env()) is not None:
+        with open(partial / RANDOM_STATE_FILE, "wb") as file:
+            pickle.dump(capture_random_state(model), file)
     progress = {"num_timesteps": model.num_timesteps, "total_timesteps": model._total_timesteps}
     (partial / PROGRESS_FILE).write_text(json.dumps(progress))
     shutil.rmtree(final, ignore_errors=True)
@@ -104,15 +142,20 @@ def load_checkpoint(
     """
     Load a checkpoint written by :class:`ResumableCheckpointCallback` (unpickling trusts the files).
 
+    A checkpoint with its random streams (taken between two steps, on a DummyVecEnv) resumes exactly: the
+    envs' episodes in progress, the random generators and the last observation are restored, and a resumed
+    run ends with the parameters of the uninterrupted one (on the CPU, one thread). One without them (a stop
+    in the middle of a step, or a SubprocVecEnv whose workers' state cannot be read back) starts from a reset
+    of the envs, seeded with a fresh seed derived from the run's seed and step count
+    (:func:`resume_seed`), so that the resumed segment never replays the first one's episodes and noise.
+
     :param algo_class: ``PEMADDPG`` or ``MADDPG``
     :param checkpoint: a checkpoint folder, or the folder of checkpoints (then its latest is taken)
-    :param env: the env to continue in
+    :param env: the env to continue in, made like the run's own (the same number of copies)
     :param load_kwargs: passed to ``algo_class.load`` (e.g. ``device``)
     :return: the model, with its buffers, and the steps left of its budget. Continue with
         ``model.learn(steps_left, reset_num_timesteps=False)``: SB3 then adds the steps done to the budget,
-        so the learning-rate schedules and PER's beta go on from where they were. Resume is statistically,
-        not bitwise, equivalent: the interrupted episode restarts from a reset and the random streams
-        differ.
+        so the learning-rate schedules and PER's beta go on from where they were
     """
     checkpoint = Path(checkpoint)
     if not (checkpoint / PROGRESS_FILE).exists():
@@ -121,8 +164,104 @@ def load_checkpoint(
             raise FileNotFoundError(f"No complete checkpoint in {checkpoint}.")
         checkpoint = found[-1]
     progress = json.loads((checkpoint / PROGRESS_FILE).read_text())
-    model = algo_class.load(checkpoint / MODEL_FILE, env=env, **load_kwargs)
+    exact = (checkpoint / RANDOM_STATE_FILE).exists() and _dummy_vec_env(env) is not None  # type: ignore[arg-type]
+    model = algo_class.load(checkpoint / MODEL_FILE, env=env, force_reset=not exact, **load_kwargs)
     model.load_replay_buffer(checkpoint / REPLAY_FILE)
     if (checkpoint / DEMONSTRATIONS_FILE).exists():
         model.load_demonstration_buffer(checkpoint / DEMONSTRATIONS_FILE)
+    if exact:
+        with open(checkpoint / RANDOM_STATE_FILE, "rb") as file:
+            restore_random_state(model, pickle.load(file))
+    else:
+        model.set_random_seed(resume_seed(model.seed, model.num_timesteps))
     return model, int(progress["total_timesteps"]) - model.num_timesteps
+
+
+def resume_seed(seed: int | None, num_timesteps: int) -> int:
+    """
+    :param seed: the run's seed (``None``: 0)
+    :param num_timesteps: the steps done at the checkpoint
+    :return: the seed of a resume that cannot restore the random streams: a function of both, so that
+        each resume of a run gets its own episodes, and the same ones each time it is repeated
+    """
+    return int(np.random.SeedSequence([seed or 0, num_timesteps]).generate_state(1)[0])
+
+
+def _dummy_vec_env(env: VecEnv | None) -> DummyVecEnv | None:
+    """The DummyVecEnv under ``env``'s VecEnv wrappers, or ``None`` (another VecEnv, or no env)."""
+    while isinstance(env, VecEnvWrapper):
+        env = env.venv
+    return env if isinstance(env, DummyVecEnv) else None
+
+
+def _wrapper_chain(env: gym.Env) -> list[gym.Env]:
+    """``env``, the envs it wraps, down to the unwrapped one (the last)."""
+    chain = [env]
+    while isinstance(chain[-1], gym.Wrapper):
+        chain.append(chain[-1].env)
+    return chain
+
+
+def capture_random_state(model: BaseAlgorithm) -> dict[str, Any]:
+    """
+    Everything random that a training's next steps draw from, with the envs' episodes in progress: Python's,
+    NumPy's and torch's global generators (SB3's buffers and the exploration noise sample NumPy's), the
+    action space's generator (the random warm-up), and every env copy of the model's DummyVecEnv, pickled
+    (its own generators and its episode) with its wrappers' episode state (Monitor's rewards so far).
+
+    :param model: a model on a DummyVecEnv, between two steps of ``learn()``
+    :return: the state, for :func:`restore_random_state`
+    """
+    vec_env = _dummy_vec_env(model.get_env())
+    if vec_env is None:
+        raise ValueError("The random state of the envs can only be read from a DummyVecEnv.")
+    envs = []
+    for env in vec_env.envs:
+        chain = _wrapper_chain(env)
+        wrappers = [{k: v for k, v in vars(w).items() if k not in _WRAPPER_FIELDS_NOT_SAVED} for w in chain[:-1]]
+        envs.append({"unwrapped": chain[-1], "wrappers": wrappers})
+    return {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),
+        "torch": th.get_rng_state(),
+        "torch_cuda": th.cuda.get_rng_state_all() if th.cuda.is_available() else [],
+        "action_space": model.action_space.np_random.bit_generator.state,
+        "envs": envs,
+    }
+
+
+def restore_random_state(model: BaseAlgorithm, state: dict[str, Any]) -> None:
+    """
+    Put back what :func:`capture_random_state` saved, into ``model`` and its DummyVecEnv (made like the
+    saved one: the same wrappers and number of copies).
+
+    :param model: the loaded model, with its env
+    :param state: the saved state
+    """
+    vec_env = _dummy_vec_env(model.get_env())
+    if vec_env is None or len(vec_env.envs) != len(state["envs"]):
+        raise ValueError(
+            f"The checkpoint holds {len(state['envs'])} env copies of a DummyVecEnv; resume it on a DummyVecEnv "
+            "with as many copies (the run's own settings)."
+        )
+    for index, saved in enumerate(state["envs"]):
+        chain = _wrapper_chain(vec_env.envs[index])
+        if len(chain) - 1 != len(saved["wrappers"]):
+            raise ValueError(
+                f"Env copy {index} has {len(chain) - 1} wrappers, the checkpoint's had {len(saved['wrappers'])}: "
+                "resume on an env made like the run's own."
+            )
+        for wrapper, fields in zip(chain[:-1], saved["wrappers"]):
+            vars(wrapper).update(fields)
+        if len(chain) == 1:
+            vec_env.envs[index] = saved["unwrapped"]
+        else:
+            chain[-2].env = saved["unwrapped"]  # type: ignore[attr-defined]
+    # Seeds pending for the next reset(): the restored envs carry their own generators.
+    vec_env._seeds = [None] * vec_env.num_envs
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    th.set_rng_state(state["torch"])
+    if state["torch_cuda"] and th.cuda.is_available():
+        th.cuda.set_rng_state_all(state["torch_cuda"])
+    model.action_space.np_random.bit_generator.state = state["action_space"]

@@ -43,6 +43,7 @@ from pemaddpg_zoo.callbacks import CsvWriter, EpisodeLogCallback, MetricsEvalCal
 from pemaddpg_zoo.commandline import EXIT_INTERRUPTED, stop_on_sigterm
 from pemaddpg_zoo.hyperparams import StoreDict, create_model, resolve_hyperparams
 from pemaddpg_zoo.runs import MAX_TRAIN_SEED, VALIDATION_SEED
+from sb3_pemaddpg.common.checkpoints import resume_seed
 
 
 # -------------------------------------------------------------------------------------------- training
@@ -176,6 +177,8 @@ def train(args: argparse.Namespace) -> TrainResult:
         if args.verbose > 0:
             print(f"Loading the trained agent {args.trained_agent}")
         model = spec.cls.load(args.trained_agent, env=env, **load_kwargs)
+        # The run's seed would replay the first segment's episodes and noise from step 0: a fresh one.
+        model.set_random_seed(resume_seed(seed, model.num_timesteps))
         warm_start.reattach_demonstrator(model, trained_agent_config, env_fn)
         buffer_path = previous_dir / "replay_buffer.pkl"
         if buffer_path.is_file() and hasattr(model, "load_replay_buffer"):
@@ -318,8 +321,9 @@ def train(args: argparse.Namespace) -> TrainResult:
         if checkpoint_callback is not None and model.num_timesteps > start_timesteps:
             from sb3_pemaddpg.common.checkpoints import save_checkpoint
 
-            # The stop is a checkpoint too: --resume loses none of the steps done.
-            path = save_checkpoint(model, run_dir / runs.CHECKPOINT_DIR)
+            # The stop is a checkpoint too: --resume loses none of the steps stored. It came in the middle of
+            # a step, so the resume starts a fresh episode (with a fresh seed) instead of this one's state.
+            path = save_checkpoint(model, run_dir / runs.CHECKPOINT_DIR, random_state=False)
             print(f"Checkpoint {path}: continue with python zoo/train.py --resume {run_dir}", flush=True)
         if allow_sigint is not None:
             allow_sigint()
