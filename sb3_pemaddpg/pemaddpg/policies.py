@@ -528,7 +528,10 @@ class MultiAgentPolicy(BasePolicy):
                 share_critic_heads=self.share_critic_heads,
                 weights_init_std=self.weights_init_std,
                 n_critics=self.n_critics,
-                critic_lr_schedule=self.critic_lr_schedule,
+                # As SB3's own policies: the optimizers' schedules are not needed to load the policy alone
+                # (`policy.save()` / `Policy.load()`), and a lambda schedule would not pickle.
+                lr_schedule=self._dummy_schedule,
+                critic_lr_schedule=self._dummy_schedule,
             )
         )
         return data
