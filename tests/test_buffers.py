@@ -1,5 +1,7 @@
 """Prioritized multi-agent replay: the sum-tree, proportional sampling, IS weights, priority aggregation."""
 
+import pickle
+
 import numpy as np
 import pytest
 import torch as th
@@ -156,3 +158,33 @@ def test_prioritized_buffer_with_several_envs_keys_each_transition():
     data = buffer.sample(64)
     assert np.mean(data.indices == key) > 0.9
     assert th.all(data.observations[data.indices == key, 0, 0] == 3)
+
+
+def test_a_buffer_that_is_not_full_pickles_its_filled_rows_only():
+    obs_space = spaces.Box(-1, 1, (2, 3), np.float32)
+    act_space = spaces.Box(-1, 1, (2, 1), np.float32)
+    buffer = PrioritizedMultiAgentReplayBuffer(20_000, obs_space, act_space, device="cpu")
+    rng = np.random.default_rng(0)
+    for step in range(30):
+        obs = rng.uniform(-1, 1, (1, 2, 3)).astype(np.float32)
+        info = {"agent_rewards": rng.normal(size=2).astype(np.float32)}
+        buffer.add(obs, obs, rng.uniform(-1, 1, (1, 2, 1)), np.zeros(1), np.array([step % 7 == 6]), [info])
+    buffer.update_priorities(np.arange(10), np.linspace(0.1, 3, 20).reshape(10, 2))
+    rows = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+    full_bytes = sum(getattr(buffer, key).nbytes for key in rows)
+    pickled_rows = len(pickle.dumps(buffer)) - len(pickle.dumps(buffer.tree))
+    assert pickled_rows < 0.01 * full_bytes  # 30 of 20 000 rows written
+    loaded = pickle.loads(pickle.dumps(buffer))
+    assert loaded.pos == 30 and not loaded.full
+    for key in rows:
+        assert getattr(loaded, key).shape == getattr(buffer, key).shape
+        np.testing.assert_array_equal(getattr(loaded, key), getattr(buffer, key))
+    np.testing.assert_array_equal(loaded.tree.tree, buffer.tree.tree)
+    np.random.seed(1)
+    expected = buffer.sample(8)
+    np.random.seed(1)
+    got = loaded.sample(8)
+    np.testing.assert_array_equal(got.indices, expected.indices)
+    assert th.equal(got.observations, expected.observations) and th.equal(got.weights, expected.weights)
+    loaded.add(obs, obs, np.zeros((1, 2, 1)), np.zeros(1), np.array([False]), [info])  # room for the rest
+    assert loaded.pos == 31

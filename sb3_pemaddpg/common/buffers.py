@@ -85,6 +85,28 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         self.n_agents, self.agent_action_dim = action_space.shape
         self.rewards = np.zeros((self.buffer_size, self.n_envs, self.n_agents), dtype=np.float32)
 
+    def __getstate__(self) -> dict[str, Any]:
+        # A buffer that is not full pickles its filled rows only (save_replay_buffer, checkpoints): a
+        # 200 000-row buffer 2 000 steps into a run is 1 % of its size. Unpickling allocates the rest again.
+        state = self.__dict__.copy()
+        if not self.full:
+            trimmed = [
+                key
+                for key, value in state.items()
+                if isinstance(value, np.ndarray) and value.ndim > 0 and value.shape[0] == self.buffer_size
+            ]
+            for key in trimmed:
+                state[key] = state[key][: self.pos]
+            state["_trimmed_arrays"] = trimmed
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        for key in state.pop("_trimmed_arrays", []):
+            filled = state[key]
+            state[key] = np.zeros((state["buffer_size"], *filled.shape[1:]), dtype=filled.dtype)
+            state[key][: len(filled)] = filled
+        self.__dict__.update(state)
+
     def add(
         self,
         obs: np.ndarray,
