@@ -41,8 +41,8 @@ def check_outputs(out: str, output_dir, n_episodes: int) -> dict:
     assert {"aggregate", "episodes", "algo", "env", "n_episodes"} <= set(result)
     assert result["n_episodes"] == len(result["episodes"]) == n_episodes
     assert set(episodes.METRIC_KEYS) <= set(result["aggregate"])
-    # The fixed evaluation seeds, shared by every algorithm, disjoint from any training seed.
-    assert [e["seed"] for e in result["episodes"]] == runs.EVAL_SEEDS[:n_episodes]
+    # The fixed evaluation seeds (the dev block by default), shared by every algorithm, disjoint from any training seed.
+    assert [e["seed"] for e in result["episodes"]] == runs.EVAL_SEEDS[:n_episodes] and result["split"] == "dev"
     with open(output_dir / "eval_episodes.csv", newline="") as file:
         rows = list(csv.DictReader(file))
     assert len(rows) == n_episodes and {"team_reward", "end_cause", *episodes.METRIC_KEYS} <= set(rows[0])

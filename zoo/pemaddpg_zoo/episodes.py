@@ -75,7 +75,7 @@ def play_episodes(
     :param agent: anything with SB3's ``predict``: a stacked model (PE-MADDPG, MADDPG), an agents-as-envs
         model (DDPG, MAPPO: give its ``spec``) or ``urban_uav.ScriptedPlanner``
     :param env_fn: builds the PettingZoo parallel env
-    :param seeds: the episode seeds (e.g. :data:`EVAL_SEEDS`)
+    :param seeds: the episode seeds (e.g. a block of :data:`pemaddpg_zoo.seeds.SEED_SPLITS`)
     :param spec: the algorithm's registry entry (``None``: stacked observations, as the scripted planner reads)
     :param deterministic: deterministic actions
     :param on_episode_end: called as ``f(index, record, history)`` after each episode, ``history`` the env's

@@ -1,4 +1,4 @@
-"""Evaluate a trained run (or the scripted planner) on the fixed evaluation seeds, rl-zoo's ``enjoy`` for the
+"""Evaluate a trained run (or the scripted planner) on a fixed block of seeds, rl-zoo's ``enjoy`` for the
 paper's metrics.
 
 rl_zoo3's ``enjoy`` reports rewards of unseeded episodes only.
@@ -13,12 +13,17 @@ Usage::
     python zoo/evaluate.py --algo pemaddpg --env urban_inspection_v1 -f logs --paired-with planner
     python zoo/evaluate.py --model results/pemaddpg.zip          # a policy-only zip of zoo/export_policy.py
     python zoo/evaluate.py --onnx results/pemaddpg.onnx          # the joint ONNX file of zoo/export.py, no torch model
+    python zoo/evaluate.py --algo pemaddpg -f logs --split test --output-dir logs/test  # the final test, logged
 
-Every algorithm plays the same episodes: episode ``k`` resets a fresh env with ``runs.EVAL_SEEDS[k]``,
-and actions are deterministic. The env settings are the run's (its ``config.yml``), with ``--env-kwargs``
-merged over them. Writes ``eval_metrics.json`` ({"aggregate", "episodes", "algo", "env", "n_episodes", "model",
-"selected" (``--select-checkpoint``: the snapshot's steps and validation value), ...};
-NaN written as null) and ``eval_episodes.csv`` to the output dir, and PNG/GIF trajectories with ``--render``.
+Every algorithm plays the same episodes: episode ``k`` resets a fresh env with the ``k``-th seed of the
+``--split`` block (``seeds.py``): ``dev`` (default, the 100 seeds ``runs.EVAL_SEEDS`` that every result so far
+was read on), ``validation`` (the seeds of the learning curves and model selection) or ``test`` (kept for the
+final test: every use appends a line to ``test_split_uses.jsonl`` in the run folder, or in the output dir
+without one). Actions are deterministic. The env settings are the run's (its ``config.yml``), with
+``--env-kwargs`` merged over them. Writes ``eval_metrics.json`` ({"aggregate", "episodes", "algo", "env",
+"n_episodes", "model", "selected" (``--select-checkpoint``: the snapshot's steps and validation value), "split",
+"seeds", ...}; NaN written as null) and ``eval_episodes.csv`` (a ``split`` column first) to the output dir, and
+PNG/GIF trajectories with ``--render``.
 The summary shows the end causes and BVR beside OAR; ``--paired-with planner`` also flies the scripted
 planner on the same seeds and compares FT, FD and EP on the seeds where both succeeded (``"paired"`` in
 ``eval_metrics.json``). The model ``.zip`` is a pickle: evaluate only runs you trust.
@@ -29,20 +34,23 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from pemaddpg_zoo import commandline, episodes, registry, runs, snapshots
+from pemaddpg_zoo import commandline, episodes, registry, runs, seeds, snapshots
 from pemaddpg_zoo.episodes import aggregate, format_metrics
 from pemaddpg_zoo.hyperparams import StoreDict
 from pemaddpg_zoo.registry import env_name, get_algo, make_env_fn
 from pemaddpg_zoo.report import json_safe
-from pemaddpg_zoo.runs import EVAL_SEEDS
 from pemaddpg_zoo.study_results import paired_differences
 
 SCRIPTED = "scripted"
 #: ``--paired-with`` references: name -> how to build it from the env factory.
 PAIRED_REFERENCES = {"planner": registry.scripted_planner}
+#: Every evaluation on the test seeds appends a line here (:func:`log_test_use`), so that a reader can tell how
+#: often, on which model and code, the test set was looked at.
+TEST_USES_FILE = "test_split_uses.jsonl"
 
 
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
@@ -53,8 +61,10 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     :return: the contents of ``eval_metrics.json`` plus ``output_dir``
     """
     commandline.set_num_threads(args.num_threads)
-    if not 1 <= args.n_episodes <= len(EVAL_SEEDS):
-        raise ValueError(f"-n must be in [1, {len(EVAL_SEEDS)}] (the fixed evaluation seeds), got {args.n_episodes}.")
+    block = seeds.evaluation_block(args.split)
+    if not 1 <= args.n_episodes <= block.size:
+        raise ValueError(f"-n must be in [1, {block.size}] (the {block.describe()}), got {args.n_episodes}.")
+    episode_seeds = block.seeds(args.n_episodes)
     env_kwargs = dict(args.env_kwargs or {})
     run_dir, model_file, model_name, selected = None, None, None, None
     if args.onnx and args.model:
@@ -118,12 +128,15 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
 
     if model_file is not None:
         model_name = str(model_file)
-    seeds = EVAL_SEEDS[: args.n_episodes]
-    records = episodes.play_episodes(agent, env_fn, seeds, spec=spec, on_episode_end=render)
+    if block.name == "test":
+        # Logged before the episodes are played: a test evaluation cut short was still looked at.
+        model_path = model_file or (run_dir / str(model_name) if run_dir is not None else SCRIPTED)
+        log_test_use(run_dir or output_dir, args, str(model_path), output_dir, episode_seeds)
+    records = episodes.play_episodes(agent, env_fn, episode_seeds, spec=spec, on_episode_end=render)
     agg = aggregate(records)
     paired = None
     if args.paired_with:
-        reference = episodes.play_episodes(PAIRED_REFERENCES[args.paired_with](env_fn), env_fn, seeds)
+        reference = episodes.play_episodes(PAIRED_REFERENCES[args.paired_with](env_fn), env_fn, episode_seeds)
         paired = {
             "reference": args.paired_with,
             "reference_aggregate": aggregate(reference),
@@ -139,20 +152,56 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         "run_dir": None if run_dir is None else str(run_dir),
         "model": model_name,
         "selected": selected,
+        "split": block.name,
         "seeds": [r["seed"] for r in records],
         "paired": paired,
     }
     (output_dir / "eval_metrics.json").write_text(json.dumps(json_safe(result), indent=2) + "\n")
     with open(output_dir / "eval_episodes.csv", "w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=list(records[0]))
+        writer = csv.DictWriter(file, fieldnames=["split", *records[0]])
         writer.writeheader()
-        writer.writerows(records)
+        writer.writerows({"split": block.name, **record} for record in records)
     source = str(model_file or run_dir or "scripted planner")
-    print(f"{args.algo} on {args.env} ({source}), evaluation seeds {EVAL_SEEDS[0]}...: {format_metrics(agg)}")
+    used = f"{block.name} seeds {episode_seeds[0]}-{episode_seeds[-1]}"
+    print(f"{args.algo} on {args.env} ({source}), {used}: {format_metrics(agg)}")
     if paired is not None:
         print(episodes.format_paired(paired, f"the {args.paired_with}"))
     print(f"Wrote {output_dir / 'eval_metrics.json'} and eval_episodes.csv")
     return {**result, "output_dir": output_dir}
+
+
+def log_test_use(
+    log_dir: Path, args: argparse.Namespace, model: str, output_dir: Path, episode_seeds: list[int]
+) -> Path:
+    """
+    Append one JSON line to ``log_dir/test_split_uses.jsonl`` for an evaluation on the test seeds: when, what,
+    on which commit and with which command.
+
+    :param log_dir: the run folder (the output dir when there is none: a model file, the planner)
+    :param args: the parsed command line
+    :param model: the model file evaluated (or the planner)
+    :param output_dir: where the results are written
+    :param episode_seeds: the seeds played
+    :return: the log file
+    """
+    record = {
+        "time": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "split": "test",
+        "algo": args.algo,
+        "env": args.env,
+        "model": model,
+        "n_episodes": len(episode_seeds),
+        "seeds": [episode_seeds[0], episode_seeds[-1]],
+        "output_dir": str(output_dir),
+        **runs.git_commit(),
+        "command": commandline.command_line(),
+        # The flags themselves: evaluate.main(argv) called from Python has another process's command line.
+        "args": runs.plain_data(vars(args)),
+    }
+    path = Path(log_dir) / TEST_USES_FILE
+    with open(path, "a") as file:
+        file.write(json.dumps(record) + "\n")
+    return path
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -180,7 +229,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         choices=["", *PAIRED_REFERENCES],
         help="also fly this reference on the same seeds and compare FT, FD, EP where both succeed",
     )
-    parser.add_argument("-n", "--n-episodes", type=int, default=100, help="episodes (the first N evaluation seeds)")
+    parser.add_argument(
+        "--split",
+        type=str,
+        default=seeds.DEFAULT_EVALUATION_SPLIT,
+        choices=seeds.EVALUATION_SPLITS,
+        help="the seed block played (seeds.py): dev (default, the 100 seeds of every result so far), validation "
+        f"(learning curves, model selection) or test (the final test; each use logged in {TEST_USES_FILE})",
+    )
+    parser.add_argument("-n", "--n-episodes", type=int, default=100, help="episodes (the first N seeds of --split)")
     parser.add_argument("--env-kwargs", type=str, nargs="+", action=StoreDict, help="env settings over the run's")
     parser.add_argument(
         "--output-dir", type=str, default=None, help="default: the run folder (scripted: <folder>/scripted/<env>_eval)"

@@ -16,7 +16,7 @@ from typing import Any
 
 import optuna
 
-from pemaddpg_zoo import hyperparams_opt, optuna_objective, optuna_study, registry, runs
+from pemaddpg_zoo import hyperparams_opt, optuna_objective, optuna_study, registry, seeds
 from pemaddpg_zoo.commandline import redact_credentials, set_num_threads
 from pemaddpg_zoo.hyperparams import check_hyperparams, create_model, parse_kwargs, resolve_hyperparams
 from pemaddpg_zoo.optuna_storage import add_storage_arguments, storage_url
@@ -138,7 +138,8 @@ class ZooTask:
 
         def build(hyperparams: dict[str, Any], seed: int | None) -> optuna_objective.TrialModel:
             env = registry.make_vec_env_for(spec, env_fn, self.n_envs, seed=seed)
-            eval_env = registry.make_vec_env_for(spec, env_fn, 1, seed=runs.VALIDATION_SEED)
+            # Trials are scored on the validation block, as the learning curves: never on the dev or test seeds.
+            eval_env = registry.make_vec_env_for(spec, env_fn, 1, seed=seeds.VALIDATION_SEED)
             model = create_model(self.algo, env, hyperparams, seed, self.device, None, verbose=0)
             return optuna_objective.TrialModel(model, eval_env, registry.agents_per_step(spec, env))
 

@@ -1,6 +1,6 @@
-"""Seeds, run folders and models: where a training run's files go and how they are found and loaded. rl_zoo3's
-run numbering is reused (``get_latest_run_id``); its run folders have no checkpoints to resume from, no
-per-episode metrics and no policy-only models.
+"""Run folders and models: where a training run's files go and how they are found and loaded (the seed blocks
+are ``seeds.py``'s, re-exported here). rl_zoo3's run numbering is reused (``get_latest_run_id``); its run
+folders have no checkpoints to resume from, no per-episode metrics and no policy-only models.
 
 Run folder (``zoo/train.py`` writes it, ``zoo/evaluate.py`` and ``zoo/compare.py`` read it)::
 
@@ -58,6 +58,9 @@ from pemaddpg_zoo.model_files import (  # noqa: F401
 )
 from pemaddpg_zoo.registry import env_name
 
+# Re-exported: train.py, callbacks.py and the results' scripts read the seed blocks as runs.EVAL_SEEDS, ...
+from pemaddpg_zoo.seeds import EVAL_SEEDS, MAX_TRAIN_SEED, VALIDATION_SEED, validation_seeds  # noqa: F401
+
 #: The run folder's checkpoints (``--checkpoint-freq``), read by ``--resume`` and ``compare.py``.
 CHECKPOINT_DIR = "checkpoints"
 DEFAULT_CHECKPOINT_FREQ = 10_000
@@ -73,17 +76,6 @@ VERSIONED_PACKAGES = (
     "supersuit",
 )
 
-#: Final evaluations (``zoo/evaluate.py``) play one episode per seed of this list, the same for every
-#: algorithm. Each episode resets a fresh env with its seed, so it is the first draw of that seed's stream.
-EVAL_SEEDS: list[int] = list(range(1_000_000, 1_000_100))
-#: The evaluations during training (EvalCallback, best-model selection) reseed their env copies with
-#: ``VALIDATION_SEED + i`` before each evaluation, so that every evaluation plays the same episodes and
-#: model selection never sees the final evaluation's episodes.
-VALIDATION_SEED = 500_000
-#: Training env copy ``i`` gets ``seed + i`` (its episodes continue that seed's stream), and the training
-#: seed must stay below this bound, so training, validation and final evaluation never share a seed.
-MAX_TRAIN_SEED = 100_000
-
 
 def training_seed(seed: int, n_envs: int) -> int:
     """``--seed`` (``< 0``: a random one) checked: training seeds stay apart from the validation and evaluation ones."""
@@ -95,20 +87,6 @@ def training_seed(seed: int, n_envs: int) -> int:
             f"validation ({VALIDATION_SEED}...) and evaluation ({EVAL_SEEDS[0]}...) seeds."
         )
     return seed
-
-
-def validation_seeds(n_episodes: int) -> list[int]:
-    """
-    The seeds of an evaluation during training with ``n_episodes`` episodes: ``VALIDATION_SEED + i``, one
-    env copy and one episode each (the learning curve), disjoint from the training seeds and
-    :data:`EVAL_SEEDS`.
-
-    :param n_episodes: episodes per evaluation
-    :return: the seeds
-    """
-    if not 1 <= n_episodes <= EVAL_SEEDS[0] - VALIDATION_SEED:
-        raise ValueError(f"Evaluation episodes must be in [1, {EVAL_SEEDS[0] - VALIDATION_SEED}], got {n_episodes}.")
-    return list(range(VALIDATION_SEED, VALIDATION_SEED + n_episodes))
 
 
 def plain_data(value: Any) -> Any:
