@@ -355,6 +355,7 @@ def test_one_update_with_the_demonstration_anchor_matches_the_reference():
     fill(demonstrations, 20, seed=5)
     # As after warm_start(anchor_alpha=1.5, anchor_decay_steps=4) and one update since: w = 1 - 1/4.
     model.demonstration_buffer, model.anchor_alpha, model.anchor_decay_steps = demonstrations, 1.5, 4
+    model.anchor_active = True
     model._n_updates, model._warm_start_updates = 3, 2
     demo_batches = []
     sample = demonstrations.sample

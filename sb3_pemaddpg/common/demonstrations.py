@@ -7,7 +7,7 @@ from typing import Any, cast
 
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize, unwrap_vec_normalize
 
 from sb3_pemaddpg.common.buffers import MultiAgentReplayBuffer
 
@@ -89,22 +89,33 @@ def collect_demonstrations(
     rng = np.random.default_rng(seed)
     rounds = -(-n_transitions // env.num_envs)
     buffer = MultiAgentReplayBuffer(rounds, env.observation_space, env.action_space, device="cpu", n_envs=env.num_envs)
+    # Under VecNormalize the demonstrator sees, and the buffer stores, raw observations (as SB3's replay
+    # buffer stores them); the algorithm normalizes its samples with the current statistics.
+    vec_normalize = unwrap_vec_normalize(env)
     if seed is not None:
         env.seed(seed)
-    obs = cast(np.ndarray, env.reset())
+    obs = _raw(cast(np.ndarray, env.reset()), vec_normalize)
     for _ in range(rounds):
         actions = demonstrator_actions(demonstrator, obs, (env.num_envs, *action_space.shape))
         if noise_std > 0:
             noisy = scale_actions(actions, low, high) + rng.normal(0.0, noise_std, actions.shape)
             actions = unscale_actions(np.clip(noisy, -1.0, 1.0), low, high)
         next_obs, rewards, dones, infos = cast(tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]], env.step(actions))
+        next_obs = _raw(next_obs, vec_normalize)
         stored_next = next_obs.copy()
         for i, done in enumerate(dones):
             if done and infos[i].get("terminal_observation") is not None:
-                stored_next[i] = infos[i]["terminal_observation"]
+                terminal = infos[i]["terminal_observation"]
+                # VecNormalize normalizes the terminal observation in the info too.
+                stored_next[i] = terminal if vec_normalize is None else vec_normalize.unnormalize_obs(terminal)
         buffer.add(obs, stored_next, scale_actions(actions, low, high), rewards, dones, infos)
         obs = next_obs
     return buffer
+
+
+def _raw(obs: np.ndarray, vec_normalize: VecNormalize | None) -> np.ndarray:
+    """What the env returned, before any ``VecNormalize`` (its last original observations)."""
+    return obs if vec_normalize is None else cast(np.ndarray, vec_normalize.get_original_obs())
 
 
 def dataset_to_buffer(dataset: Mapping[str, np.ndarray], env: VecEnv) -> MultiAgentReplayBuffer:

@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import io
-import pathlib
 import warnings
-from collections.abc import Mapping
-from typing import Any, ClassVar, TypeVar, cast
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
@@ -15,7 +12,6 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Conve
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import FloatSchedule, update_learning_rate
 from stable_baselines3.common.vec_env import VecEnv
@@ -26,14 +22,6 @@ from sb3_pemaddpg.common.buffers import (
     PrioritizedMultiAgentReplayBuffer,
 )
 from sb3_pemaddpg.common.callbacks import StopTrainingOnTotalEpisodes
-from sb3_pemaddpg.common.demonstrations import (
-    Demonstrator,
-    collect_demonstrations,
-    copy_demonstrations,
-    dataset_to_buffer,
-    demonstrator_actions,
-    scale_actions,
-)
 from sb3_pemaddpg.common.env_adapter import is_stacked_vec_env, make_stacked_vec_env
 from sb3_pemaddpg.common.noise import AdaptiveGaussianNoise
 from sb3_pemaddpg.common.runtime import (
@@ -43,6 +31,7 @@ from sb3_pemaddpg.common.runtime import (
     cpu_training_settings,
     warn_without_fast_bf16,
 )
+from sb3_pemaddpg.common.warm_start import WarmStartMixin
 from sb3_pemaddpg.pemaddpg.policies import (
     AttentionCentralCritic,
     AttentionPolicy,
@@ -69,7 +58,7 @@ def _stack_if_parallel_env(env: Any, pad_spaces: bool = False) -> Any:
     return make_stacked_vec_env(lambda: env, pad_spaces=pad_spaces)
 
 
-class PEMADDPG(OffPolicyAlgorithm):
+class PEMADDPG(WarmStartMixin, OffPolicyAlgorithm):
     """
     PE-MADDPG (Zhang, Wang and Ma, Electronics 15(8):1632, 2026): MADDPG under centralized training and
     decentralized execution, with three modules that can each be switched off:
@@ -164,7 +153,6 @@ class PEMADDPG(OffPolicyAlgorithm):
     critic_target: MlpCentralCritic | AttentionCentralCritic
     critic_twin: MlpCentralCritic | AttentionCentralCritic | None
     critic_twin_target: MlpCentralCritic | AttentionCentralCritic | None
-    anchor_decay_steps: int | None
 
     def __init__(
         self,
@@ -311,13 +299,7 @@ class PEMADDPG(OffPolicyAlgorithm):
                 noise_target_success_rate,
             )
         self._warned_no_success = False
-        self.demonstration_buffer: MultiAgentReplayBuffer | None = None
-        self.anchor_alpha, self.anchor_decay_steps = 2.5, None
-        # With warm_start(anchor_demonstrator=...): it labels the anchor's replay batches.
-        # Not saved (any callable); after `load`, set it again before training.
-        self.query_demonstrator = False
-        self.anchor_demonstrator: Demonstrator | None = None
-        self._warm_start_updates = 0
+        self._init_warm_start()
         self.agent_ids: list[str] = []
         if self.env is not None:
             self._check_env(self.env)
@@ -456,158 +438,6 @@ class PEMADDPG(OffPolicyAlgorithm):
     def _autocast(self) -> th.autocast:
         """bf16 autocast of the update's matmuls with ``precision="bf16"``; a no-op context otherwise."""
         return th.autocast(self.device.type, dtype=th.bfloat16, enabled=self.precision == "bf16")
-
-    def _anchor_weight(self) -> float:
-        """The weight of the demonstration anchor now: 1, decayed linearly to 0 over ``anchor_decay_steps``."""
-        if self.demonstration_buffer is None:
-            return 0.0
-        if self.anchor_decay_steps is None:
-            return 1.0
-        return max(0.0, 1.0 - (self._n_updates - self._warm_start_updates) / self.anchor_decay_steps)
-
-    def warm_start(
-        self: SelfPEMADDPG,
-        demonstrations: Demonstrator | Mapping[str, np.ndarray] | MultiAgentReplayBuffer,
-        n_transitions: int = 10_000,
-        bc_steps: int = 5_000,
-        bc_learning_rate: float = 1e-3,
-        critic_warmup_steps: int = 5_000,
-        anchor_alpha: float = 2.5,
-        anchor_decay_steps: int | None = None,
-        copy_to_replay: bool = True,
-        anchor_demonstrator: Demonstrator | None = None,
-        seed: int | None = None,
-        demonstration_noise: float = 0.0,
-    ) -> SelfPEMADDPG:
-        """
-        Start from a demonstrator (beyond the paper; what a robotics user would do): record its joint
-        transitions into a demonstration buffer that is never overwritten, clone every actor from them, warm
-        the critics up on them (the actors fixed), then train with an anchor term per agent in the actor loss,
-        ``-lambda_i Q_i + w * mean (mu_i(o_i) - a_i)^2`` on a demonstration batch, ``lambda_i = alpha /
-        mean|Q_i|`` (TD3+BC). Without the critic warm-up, the untrained critic's gradient pulls a cloned
-        actor off within ~10 updates. Call it before ``learn()``; the random warm-up (``learning_starts``) is
-        then skipped, since the actors already act. MADDPG and PE-MADDPG warm-start identically.
-
-        :param demonstrations: a demonstrator (callable ``obs (n_envs, n_agents, obs_dim) -> actions`` in the
-            env's units, or an object with SB3's ``predict``) flown in this model's env; a dataset of joint
-            transitions (see :func:`~sb3_pemaddpg.common.demonstrations.dataset_to_buffer`); or a filled
-            :class:`~sb3_pemaddpg.common.buffers.MultiAgentReplayBuffer`
-        :param n_transitions: the transitions to record from a demonstrator
-        :param bc_steps: behaviour-cloning gradient steps of the actors (mean squared action error)
-        :param bc_learning_rate: their learning rate (a separate Adam; the actors' optimizer starts fresh)
-        :param critic_warmup_steps: TD steps of the critics on the demonstrations before any actor update
-        :param anchor_alpha: ``alpha`` of the anchor (TD3+BC's 2.5)
-        :param anchor_decay_steps: the anchor's weight ``w`` falls linearly from 1 to 0 over this many updates
-            after the warm start; ``None``: ``w`` stays 1
-        :param copy_to_replay: also add the demonstrations to the replay buffer (there they age out like any
-            transition; the demonstration buffer keeps them all). With ``n_envs`` env copies they fill whole
-            rows of ``n_envs`` transitions, the last row completed with the first demonstrations again
-        :param anchor_demonstrator: a demonstrator (as above) to query in the anchor: after the warm start its
-            batch is the update's replay batch labelled with this demonstrator's actions on those observations
-            (expert queries, as in DAgger) instead of recorded demonstrations, so the anchor also holds on the
-            states the learned actors reach, which recorded demonstrations do not cover (measured on the urban
-            task: a cloned leader that flew 15/20 missions drifted off them in closed loop and left the airspace
-            within 5 000 steps). ``None``: recorded demonstrations. It is not saved with the model: after
-            ``load``, set ``model.anchor_demonstrator`` again before training
-        :param seed: seed of the env's first reset while recording
-        :param demonstration_noise: std of the Gaussian noise on the demonstrator's normalized actions while
-            recording, the noisy actions executed and stored (DART); ``0``: its own actions. See
-            :func:`~sb3_pemaddpg.common.demonstrations.collect_demonstrations`
-        :return: the warm-started model
-        """
-        for name, value in (("bc_steps", bc_steps), ("critic_warmup_steps", critic_warmup_steps)):
-            if value < 0:
-                raise ValueError(f"{name} must be >= 0, got {value}.")
-        if anchor_alpha <= 0:
-            raise ValueError(f"anchor_alpha must be > 0, got {anchor_alpha}.")
-        if anchor_decay_steps is not None and anchor_decay_steps < 1:
-            raise ValueError(f"anchor_decay_steps must be >= 1 or None, got {anchor_decay_steps}.")
-        if self.env is None:
-            raise ValueError("warm_start needs the model's env; pass env when creating or loading the model.")
-        if anchor_demonstrator is not None and not (
-            callable(anchor_demonstrator) or hasattr(anchor_demonstrator, "predict")
-        ):
-            raise TypeError(
-                "anchor_demonstrator must be callable (obs -> joint actions) or have predict(obs); got "
-                f"{type(anchor_demonstrator)}."
-            )
-        recorded = isinstance(demonstrations, (MultiAgentReplayBuffer, Mapping))
-        if demonstration_noise and recorded:
-            raise ValueError(
-                "demonstration_noise perturbs a demonstrator while it is recorded; these demonstrations are "
-                "already recorded: pass demonstration_noise=0, or the demonstrator itself."
-            )
-        if isinstance(demonstrations, MultiAgentReplayBuffer):
-            buffer = demonstrations
-        elif isinstance(demonstrations, Mapping):
-            buffer = dataset_to_buffer(demonstrations, self.env)
-        else:
-            buffer = collect_demonstrations(
-                self.env, demonstrations, n_transitions, seed=seed, noise_std=demonstration_noise
-            )
-            self._last_obs = None  # the recording moved the env on: `learn` resets it
-        if buffer.observation_space.shape != self.observation_space.shape:
-            raise ValueError(
-                f"The demonstrations have observations {buffer.observation_space.shape}, the model "
-                f"{self.observation_space.shape}."
-            )
-        self.demonstration_buffer = buffer
-        self.anchor_alpha, self.anchor_decay_steps = anchor_alpha, anchor_decay_steps
-        self.query_demonstrator = anchor_demonstrator is not None
-        self.anchor_demonstrator = anchor_demonstrator
-        if copy_to_replay:
-            copy_demonstrations(buffer, self.replay_buffer)
-        self.policy.set_training_mode(True)
-        self._clone_actors(buffer, bc_steps, bc_learning_rate)
-        self._warm_up_critics(buffer, critic_warmup_steps)
-        self._warm_start_updates = self._n_updates
-        self.learning_starts = 0
-        return self
-
-    def _clone_actors(self, demonstrations: MultiAgentReplayBuffer, steps: int, learning_rate: float) -> None:
-        """Behaviour cloning: the actors regress onto the demonstrated actions; the targets are synced after."""
-        params = list(self.actor.parameters())
-        optimizer = th.optim.Adam(params, lr=learning_rate)
-        for _ in range(steps):
-            demo = demonstrations.sample(self.batch_size)
-            loss = (self.actor(demo.observations) - demo.actions).pow(2).mean(dim=(0, 2)).sum()
-            optimizer.zero_grad(set_to_none=False)
-            loss.backward(inputs=params)
-            optimizer.step()
-        self.actor_target.load_state_dict(self.actor.state_dict())
-
-    def _warm_up_critics(self, demonstrations: MultiAgentReplayBuffer, steps: int) -> None:
-        """TD steps of the critics alone on the demonstrations, targets following softly."""
-        params = self.policy.critic_parameters()
-        for _ in range(steps):
-            critic_loss, _ = self._critic_loss(demonstrations.sample(self.batch_size))
-            self._step(critic_loss, self.critic.optimizer, params)
-            self.policy.soft_update_targets(self.tau, critics_only=True)
-
-    def _anchor_batch(self, data: MultiAgentReplayBufferSamples, batch_size: int) -> MultiAgentReplayBufferSamples:
-        """
-        The anchor's batch: recorded demonstrations, or with ``query_demonstrator`` the replay batch ``data``
-        labelled with the demonstrator's actions (normalized to ``[-1, 1]``).
-
-        :param data: the replay batch of this update
-        :param batch_size: the size of a batch of recorded demonstrations
-        :return: a batch whose ``observations`` and ``actions`` the anchor regresses the actors onto
-        """
-        if not self.query_demonstrator:
-            assert self.demonstration_buffer is not None  # the anchor is on: `_anchor_weight` > 0
-            return self.demonstration_buffer.sample(batch_size)
-        if self.anchor_demonstrator is None:
-            raise ValueError(
-                "This model was warm-started with an anchor_demonstrator, which is not saved with it: set "
-                "model.anchor_demonstrator = <the demonstrator> after loading, before training."
-            )
-        obs = data.observations.cpu().numpy()
-        if self._vec_normalize_env is not None:  # the demonstrator reads raw observations
-            obs = cast(np.ndarray, self._vec_normalize_env.unnormalize_obs(obs))  # array in, array out
-        actions = demonstrator_actions(self.anchor_demonstrator, obs, tuple(data.actions.shape))
-        # Scaled and clipped as recorded demonstrations are: a demonstrator may overshoot its bounds.
-        labels = scale_actions(actions, self.action_space.low, self.action_space.high)
-        return data._replace(actions=th.as_tensor(labels, dtype=data.actions.dtype, device=self.device))
 
     def _step(self, loss: th.Tensor, optimizer: th.optim.Optimizer, params: list[th.nn.Parameter]) -> None:
         """
@@ -827,33 +657,9 @@ class PEMADDPG(OffPolicyAlgorithm):
             "critic_target",
             "critic_twin",
             "critic_twin_target",
-            "demonstration_buffer",
-            "anchor_demonstrator",
             "_critic_loss_fn",
             "_actor_loss_fn",
         ]
-
-    def save_demonstration_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
-        """
-        Save the demonstration buffer (a pickle, like SB3's replay buffer).
-
-        :param path: the file
-        """
-        if self.demonstration_buffer is None:
-            raise ValueError("This model has no demonstration buffer: it was not warm-started.")
-        save_to_pkl(path, self.demonstration_buffer, self.verbose)
-
-    def load_demonstration_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
-        """
-        Load a demonstration buffer saved by :meth:`save_demonstration_buffer` (unpickling trusts the file);
-        the anchor term then uses it.
-
-        :param path: the file
-        """
-        buffer = load_from_pkl(path, self.verbose)
-        if not isinstance(buffer, MultiAgentReplayBuffer):
-            raise TypeError(f"{path} holds a {type(buffer).__name__}, not a MultiAgentReplayBuffer.")
-        self.demonstration_buffer = buffer
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "actor.optimizer", "critic.optimizer"], []
