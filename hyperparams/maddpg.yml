@@ -19,13 +19,13 @@ urban_inspection_v0:
 # Task v1 (the learnable version): the paper's networks, learning rates, tau, batch and noise; changed to
 # learn at all on 1000-step episodes: gamma 0.99 (0.95^400 ~ 1e-9 hides the mission's end; v1's rewards
 # allow up to 0.9909), a 200 000-transition buffer and a 5 000-step random warm-up (20 000 and 128 hold
-# 20 and 0.1 episodes); and twin critics with delayed actor updates (MATD3: n_critics 2, policy_delay 2,
+# 20 and 0.1 episodes); and twin critics with delayed actor updates (MATD3, twin_critics: policy_delay 2,
 # target smoothing 0.2 clipped at 0.5): with one critic neither algorithm completed a mission in 100 000 steps
 # (MCR 1 % and 0 %), with two 61 % and 39 % (results/learning_v1/README.md).
 urban_inspection_v1: &urban_inspection_v1
   n_timesteps: 100000
   policy: MlpPolicy
-  policy_kwargs: "dict(net_arch=[256, 256], n_critics=2)"
+  policy_kwargs: "dict(net_arch=[256, 256])"
   n_envs: 1
   env_kwargs:
     max_steps: 1000
@@ -38,9 +38,7 @@ urban_inspection_v1: &urban_inspection_v1
   gamma: 0.99
   noise_sigma: 0.2
   actor_preactivation_penalty: 1.0e-3
-  policy_delay: 2
-  target_policy_noise: 0.2
-  target_noise_clip: 0.5
+  twin_critics: true
 
 # Task v2 (v1 with the speed command and the closing formation cost built in): v1's entry with the
 # from-scratch study's budget of 150 000 steps (results/learning_v1/README.md).

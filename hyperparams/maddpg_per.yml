@@ -20,7 +20,7 @@ urban_inspection_v0:
 urban_inspection_v1: &urban_inspection_v1
   n_timesteps: 100000
   policy: MlpPolicy
-  policy_kwargs: "dict(net_arch=[256, 256], n_critics=2)"
+  policy_kwargs: "dict(net_arch=[256, 256])"
   n_envs: 1
   env_kwargs:
     max_steps: 1000
@@ -33,9 +33,7 @@ urban_inspection_v1: &urban_inspection_v1
   gamma: 0.99
   noise_sigma: 0.2
   actor_preactivation_penalty: 1.0e-3
-  policy_delay: 2
-  target_policy_noise: 0.2
-  target_noise_clip: 0.5
+  twin_critics: true
 
 # Task v2 (v1 with the speed command and the closing formation cost built in): v1's entry with the
 # from-scratch study's budget of 150 000 steps (results/learning_v1/README.md).

@@ -384,8 +384,7 @@ def test_twin_critics_with_delayed_actor_updates_match_the_reference(policy):
     # MATD3: the first update trains the critics only, the second also the actors and all targets.
     model = make_model(
         policy,
-        policy_kwargs=dict(n_critics=2),
-        policy_delay=2,
+        twin_critics=True,
         target_policy_noise=0.4,
         target_noise_clip=0.3,
         learning_rate=0.05,
@@ -424,10 +423,17 @@ def test_twin_critic_settings_are_checked_and_saved(tmp_path):
         make_model(policy_delay=0)
     with pytest.raises(ValueError, match="target_noise_clip"):
         make_model(target_policy_noise=0.2, target_noise_clip=0.0)
-    model = make_model("AttentionPolicy", policy_kwargs=dict(n_critics=2), policy_delay=2, target_policy_noise=0.2)
+    with pytest.raises(ValueError, match="twin_critics=True"):
+        make_model(policy_kwargs=dict(n_critics=2))  # one setting, not a policy kwarg beside two algorithm ones
+    plain = make_model()
+    assert plain.critic_twin is None and plain.policy_delay == 1 and plain.target_policy_noise == 0.0
+    model = make_model("AttentionPolicy", twin_critics=True)  # MATD3's three changes from one setting
+    assert model.policy_delay == 2 and model.target_policy_noise == 0.2 and model.target_noise_clip == 0.5
+    assert make_model(twin_critics=True, policy_delay=3).policy_delay == 3  # each still tunable
     model.save(tmp_path / "matd3.zip")
     loaded = PEMADDPG.load(tmp_path / "matd3.zip", device="cpu")
     assert loaded.policy.n_critics == 2 and loaded.policy_delay == 2 and loaded.target_policy_noise == 0.2
+    assert loaded.twin_critics
     for key, value in snapshot(model).items():
         th.testing.assert_close(snapshot(loaded)[key], value, rtol=0, atol=0)
     # One optimizer steps both critics.

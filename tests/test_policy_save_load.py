@@ -17,7 +17,7 @@ def build(name: str):
     if name == "MADDPG":
         return MADDPG(TargetActionProbe(n_agents=2, obs_dim=3), policy_kwargs=SMALL)
     if name == "MADDPG-twin":
-        return MADDPG(TargetActionProbe(n_agents=2, obs_dim=3), policy_kwargs={**SMALL, "n_critics": 2})
+        return MADDPG(TargetActionProbe(n_agents=2, obs_dim=3), policy_kwargs=SMALL, twin_critics=True)
     if name == "MAPPO":
         return MAPPO(TargetProbeEnv(), n_steps=8, policy_kwargs=SMALL)
     return make_ddpg_baseline(TargetProbeEnv, policy_kwargs=SMALL)

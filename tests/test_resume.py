@@ -19,7 +19,7 @@ TOTAL, EVERY = 300, 100
 #: Noise of every kind drawn: the random warm-up, PER, the adaptive noise, twin critics' target smoothing.
 CONFIGS = {
     "PEMADDPG": (PEMADDPG, {}),
-    "MADDPG-twin": (MADDPG, dict(policy_kwargs=dict(net_arch=[16, 16], n_critics=2), target_policy_noise=0.2)),
+    "MADDPG-twin": (MADDPG, dict(policy_kwargs=dict(net_arch=[16, 16]), twin_critics=True)),
 }
 
 

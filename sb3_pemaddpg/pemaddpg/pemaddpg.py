@@ -42,6 +42,7 @@ from sb3_pemaddpg.pemaddpg.policies import (
 )
 
 SelfPEMADDPG = TypeVar("SelfPEMADDPG", bound="PEMADDPG")
+SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
 
 
 def _stack_if_parallel_env(env: Any, pad_spaces: bool = False) -> Any:
@@ -56,6 +57,48 @@ def _stack_if_parallel_env(env: Any, pad_spaces: bool = False) -> Any:
     if not hasattr(env, "possible_agents") or isinstance(env, VecEnv):
         return env
     return make_stacked_vec_env(lambda: env, pad_spaces=pad_spaces)
+
+
+#: The prioritized buffer's keyword arguments that PE-MADDPG's own parameters set, and those parameters.
+_PER_KWARGS = {"alpha": "per_alpha", "beta": "per_beta", "td_aggregation": "td_aggregation", "epsilon": "per_epsilon"}
+
+
+def _replay_buffer_settings(
+    prioritized_replay: bool,
+    replay_buffer_class: type[MultiAgentReplayBuffer] | None,
+    replay_buffer_kwargs: dict[str, Any] | None,
+    per_alpha: float,
+    per_beta: float,
+    td_aggregation: str,
+    per_epsilon: float,
+) -> tuple[type[MultiAgentReplayBuffer], dict[str, Any]]:
+    """
+    The replay buffer class and its keyword arguments, the prioritized replay's set from the ``per_*``
+    parameters; contradictions are refused rather than resolved one way silently.
+
+    :return: the class and a new dict of keyword arguments
+    """
+    if replay_buffer_class is None:
+        replay_buffer_class = PrioritizedMultiAgentReplayBuffer if prioritized_replay else MultiAgentReplayBuffer
+    prioritized_class = issubclass(replay_buffer_class, PrioritizedMultiAgentReplayBuffer)
+    if prioritized_class != prioritized_replay:
+        raise ValueError(
+            f"prioritized_replay={prioritized_replay} contradicts replay_buffer_class={replay_buffer_class.__name__}, "
+            f"which is {'' if prioritized_class else 'not '}prioritized: pass prioritized_replay={prioritized_class}, "
+            "or another buffer class."
+        )
+    kwargs = dict(replay_buffer_kwargs or {})
+    given = [key for key in _PER_KWARGS if key in kwargs]
+    if given and not prioritized_class:
+        raise ValueError(f"replay_buffer_kwargs {given} are prioritized replay's; this buffer is uniform.")
+    if prioritized_class:
+        for key, value in zip(_PER_KWARGS, (per_alpha, per_beta, td_aggregation, per_epsilon)):
+            if kwargs.setdefault(key, value) != value:
+                raise ValueError(
+                    f"replay_buffer_kwargs {key}={kwargs[key]!r} contradicts {_PER_KWARGS[key]}={value!r}: set it "
+                    f"with the model's {_PER_KWARGS[key]} only."
+                )
+    return replay_buffer_class, kwargs
 
 
 class PEMADDPG(WarmStartMixin, OffPolicyAlgorithm):
@@ -107,11 +150,14 @@ class PEMADDPG(WarmStartMixin, OffPolicyAlgorithm):
         off the bound of its action range. 0 turns it off
     :param max_grad_norm: clip the critics' and the actors' gradient norms (each network as a whole) to
         this value; ``None``: no clipping
-    :param policy_delay: update the actors and the target networks once every ``policy_delay`` critic updates
-        (TD3's delayed policy updates; MATD3: 2 with ``policy_kwargs=dict(n_critics=2)``)
+    :param twin_critics: TD3's three changes, made multi-agent (MATD3, Ackermann et al. 2019): twin critics per
+        agent (the TD target takes the smaller value), delayed actor updates (``policy_delay`` 2) and target
+        policy smoothing (``target_policy_noise`` 0.2)
+    :param policy_delay: update the actors and the target networks once every ``policy_delay`` critic updates;
+        ``None``: 2 with ``twin_critics``, else 1 (every update)
     :param target_policy_noise: the std of TD3's target policy smoothing: Gaussian noise added to every
-        agent's target action (in the normalized action space, clipped to ``[-1, 1]`` after), 0 turns it off
-        (MATD3: 0.2)
+        agent's target action (in the normalized action space, clipped to ``[-1, 1]`` after), 0 turns it off;
+        ``None``: 0.2 with ``twin_critics``, else 0
     :param target_noise_clip: the smoothing noise is clipped to ``[-target_noise_clip, target_noise_clip]``
     :param flush_denormal: flush denormal floats to zero during ``learn()`` (see
         :func:`~sb3_pemaddpg.common.runtime.flush_denormals`: Adam's moments of weights with zero gradients decay
@@ -186,8 +232,9 @@ class PEMADDPG(WarmStartMixin, OffPolicyAlgorithm):
         pad_spaces: bool = False,
         actor_preactivation_penalty: float = 1e-3,
         max_grad_norm: float | None = None,
-        policy_delay: int = 1,
-        target_policy_noise: float = 0.0,
+        twin_critics: bool = False,
+        policy_delay: int | None = None,
+        target_policy_noise: float | None = None,
         target_noise_clip: float = 0.5,
         flush_denormal: bool = True,
         num_threads: int | None = None,
@@ -212,6 +259,16 @@ class PEMADDPG(WarmStartMixin, OffPolicyAlgorithm):
         env = _stack_if_parallel_env(env, pad_spaces)
         # A copy: the critic's schedule is added to it in `_setup_model`, the caller's dict stays as it was.
         policy_kwargs = dict(policy_kwargs or {})
+        n_critics = 2 if twin_critics else 1
+        if policy_kwargs.setdefault("n_critics", n_critics) != n_critics:
+            raise ValueError(
+                f"policy_kwargs n_critics={policy_kwargs['n_critics']} contradicts twin_critics={twin_critics}: twin "
+                "critics are one setting; pass twin_critics=True (or False) and drop n_critics from policy_kwargs."
+            )
+        if policy_delay is None:
+            policy_delay = 2 if twin_critics else 1
+        if target_policy_noise is None:
+            target_policy_noise = 0.2 if twin_critics else 0.0
         if prioritized_replay and optimize_memory_usage:
             raise ValueError(
                 "optimize_memory_usage=True cannot be combined with prioritized_replay=True (the memory-efficient "
@@ -239,17 +296,15 @@ class PEMADDPG(WarmStartMixin, OffPolicyAlgorithm):
         check_num_threads(num_threads)
         if precision not in PRECISIONS:
             raise ValueError(f"Unknown precision {precision!r}; choose one of {PRECISIONS}.")
-        if replay_buffer_class is None:
-            replay_buffer_class = PrioritizedMultiAgentReplayBuffer if prioritized_replay else MultiAgentReplayBuffer
-        replay_buffer_kwargs = dict(replay_buffer_kwargs or {})
-        if issubclass(replay_buffer_class, PrioritizedMultiAgentReplayBuffer):
-            for key, value in (
-                ("alpha", per_alpha),
-                ("beta", per_beta),
-                ("td_aggregation", td_aggregation),
-                ("epsilon", per_epsilon),
-            ):
-                replay_buffer_kwargs.setdefault(key, value)
+        replay_buffer_class, replay_buffer_kwargs = _replay_buffer_settings(
+            prioritized_replay,
+            replay_buffer_class,
+            replay_buffer_kwargs,
+            per_alpha,
+            per_beta,
+            td_aggregation,
+            per_epsilon,
+        )
         super().__init__(
             policy,
             env,
@@ -277,6 +332,7 @@ class PEMADDPG(WarmStartMixin, OffPolicyAlgorithm):
         )
         self.critic_learning_rate = critic_learning_rate
         self.prioritized_replay = prioritized_replay
+        self.twin_critics = twin_critics
         self.per_beta = per_beta
         self.n_episodes = n_episodes
         self.actor_preactivation_penalty = actor_preactivation_penalty
@@ -671,12 +727,123 @@ class MADDPG(PEMADDPG):
     replay, fixed Gaussian noise of scale ``noise_sigma`` = 0.2, ``MlpPolicy`` critics on the joint
     observations and actions). Each module can be switched back on for the ablation variants, e.g.
     ``MADDPG(env, prioritized_replay=True)`` (+PER) or ``MADDPG("AttentionPolicy", env)`` (+attention).
-    Takes the same parameters as :class:`PEMADDPG`.
+    Takes the same parameters as :class:`PEMADDPG` (only these two defaults and the policy's differ).
     """
 
     default_policy: ClassVar[str] = "MlpPolicy"
 
-    def __init__(self, policy: Any = None, env: Any = None, **kwargs: Any):
-        kwargs.setdefault("prioritized_replay", False)
-        kwargs.setdefault("adaptive_noise", False)
-        super().__init__(policy, env, **kwargs)
+    def __init__(
+        self,
+        policy: str | type[MultiAgentPolicy] | GymEnv | Any = None,
+        env: GymEnv | Any = None,
+        learning_rate: float | Schedule = 1e-4,
+        critic_learning_rate: float | Schedule = 2e-4,
+        buffer_size: int = 20_000,
+        learning_starts: int = 128,
+        batch_size: int = 128,
+        tau: float = 0.005,
+        gamma: float = 0.95,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        prioritized_replay: bool = False,
+        per_alpha: float = 0.6,
+        per_beta: float = 0.4,
+        td_aggregation: str = "mean",
+        per_epsilon: float = 1e-6,
+        adaptive_noise: bool = False,
+        noise_sigma: float = 0.2,
+        noise_sigma_min: float = 0.02,
+        noise_sigma_max: float = 0.5,
+        noise_sigma_step: float = 0.02,
+        noise_success_window: int | None = None,
+        noise_target_success_rate: float = 0.5,
+        action_noise: ActionNoise | None = None,
+        replay_buffer_class: type[MultiAgentReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        pad_spaces: bool = False,
+        actor_preactivation_penalty: float = 1e-3,
+        max_grad_norm: float | None = None,
+        twin_critics: bool = False,
+        policy_delay: int | None = None,
+        target_policy_noise: float | None = None,
+        target_noise_clip: float = 0.5,
+        flush_denormal: bool = True,
+        num_threads: int | None = None,
+        precision: str = "fp32",
+        compile_losses: bool = False,
+        n_episodes: int = 500,
+        policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        super().__init__(
+            policy=policy,
+            env=env,
+            learning_rate=learning_rate,
+            critic_learning_rate=critic_learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            prioritized_replay=prioritized_replay,
+            per_alpha=per_alpha,
+            per_beta=per_beta,
+            td_aggregation=td_aggregation,
+            per_epsilon=per_epsilon,
+            adaptive_noise=adaptive_noise,
+            noise_sigma=noise_sigma,
+            noise_sigma_min=noise_sigma_min,
+            noise_sigma_max=noise_sigma_max,
+            noise_sigma_step=noise_sigma_step,
+            noise_success_window=noise_success_window,
+            noise_target_success_rate=noise_target_success_rate,
+            action_noise=action_noise,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            pad_spaces=pad_spaces,
+            actor_preactivation_penalty=actor_preactivation_penalty,
+            max_grad_norm=max_grad_norm,
+            twin_critics=twin_critics,
+            policy_delay=policy_delay,
+            target_policy_noise=target_policy_noise,
+            target_noise_clip=target_noise_clip,
+            flush_denormal=flush_denormal,
+            num_threads=num_threads,
+            precision=precision,
+            compile_losses=compile_losses,
+            n_episodes=n_episodes,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=_init_setup_model,
+        )
+
+    def learn(
+        self: SelfMADDPG,
+        total_timesteps: int | None = None,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "MADDPG",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfMADDPG:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
