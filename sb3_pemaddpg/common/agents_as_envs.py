@@ -252,6 +252,19 @@ def unwrap_agents_vec_env(env: VecEnv) -> AgentsVecEnv | None:
     return unwrapped if isinstance(unwrapped, AgentsVecEnv) else None
 
 
+def agents_per_step(env: VecEnv | None) -> int:
+    """
+    How many SB3 timesteps one environment step of ``env`` is: SB3 counts one per sub-env, and the sub-envs
+    of an :class:`AgentsVecEnv` are agents, so that a run's files (checkpoints, snapshots, logs) divide SB3's
+    counter by this to name their steps in environment steps.
+
+    :param env: a VecEnv, possibly wrapped (``None``: a model without env)
+    :return: ``n_agents`` for an :class:`AgentsVecEnv` under the wrappers, else 1
+    """
+    agents_env = None if env is None else unwrap_agents_vec_env(env)
+    return 1 if agents_env is None else agents_env.n_agents
+
+
 def make_agents_vec_env(
     env_fn: Callable[[], ParallelEnv],
     n_copies: int = 1,

@@ -7,6 +7,7 @@ not rank snapshots on validation metrics.
 from __future__ import annotations
 
 import csv
+import re
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,23 @@ def snapshot_steps(run_dir: str | Path) -> list[int]:
     :return: the environment steps of its model snapshots (``rl_model_<steps>_steps.zip``), ascending
     """
     return sorted(int(p.name.split("_")[2]) for p in Path(run_dir).glob("rl_model_*_steps.zip"))
+
+
+#: A snapshot's files, as SB3's ``CheckpointCallback`` names them: ``rl_model_<steps>_steps.zip`` and, with
+#: ``--save-replay-buffer`` or a ``VecNormalize``, ``rl_model_replay_buffer_<steps>_steps.pkl`` and
+#: ``rl_model_vecnormalize_<steps>_steps.pkl``.
+_SNAPSHOT_FILE = re.compile(r"rl_model_(?:[a-z_]+_)?(\d+)_steps\.\w+")
+
+
+def snapshot_files_after(run_dir: str | Path, steps: int) -> list[Path]:
+    """
+    :param run_dir: the run folder
+    :param steps: environment steps
+    :return: the files of its model snapshots after ``steps`` (those of a branch that a resume at ``steps``
+        abandons)
+    """
+    found = [(_SNAPSHOT_FILE.fullmatch(p.name), p) for p in Path(run_dir).glob("rl_model_*_steps.*")]
+    return sorted(p for match, p in found if match is not None and int(match.group(1)) > steps)
 
 
 #: The validation metrics ``--select-checkpoint`` ranks a run's snapshots on (``eval_metrics.csv`` columns;

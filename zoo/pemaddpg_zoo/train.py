@@ -38,7 +38,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, ProgressBarCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from pemaddpg_zoo import commandline, episodes, optimize, registry, runs, warm_start
+from pemaddpg_zoo import commandline, episodes, optimize, registry, runs, snapshots, warm_start
 from pemaddpg_zoo.callbacks import CsvWriter, EpisodeLogCallback, MetricsEvalCallback, SnapshotCallback
 from pemaddpg_zoo.commandline import EXIT_INTERRUPTED, stop_on_sigterm
 from pemaddpg_zoo.hyperparams import StoreDict, create_model, resolve_hyperparams
@@ -81,6 +81,14 @@ def train(args: argparse.Namespace) -> TrainResult:
             raise ValueError(
                 "--resume continues a run with its own settings: drop -i, -params, --env-kwargs, --trial-id."
             )
+        named = (
+            runs.find_run_dir(args.log_folder, args.algo, args.env, int(args.resume))
+            if args.resume.isdigit()
+            else Path(args.resume)
+        )
+        if (named / "training_complete.json").is_file():
+            # Said before looking for checkpoints: a finished run has none left without --keep-checkpoints.
+            raise ValueError(f"--resume {args.resume!r}: {named} finished its training; train on with -i and -n.")
         resume_dir, checkpoint = runs.resume_target(args.resume, args.log_folder, args.algo, args.env)
         previous_config = runs.read_config(resume_dir / "config.yml")
         # The run's own algorithm, task, seed, budget and evaluations.
@@ -93,6 +101,7 @@ def train(args: argparse.Namespace) -> TrainResult:
             args.checkpoint_freq = previous_config.get("checkpoint_freq")
         if args.save_freq < 0:
             args.save_freq = previous_config.get("save_freq", -1)
+        args.keep_checkpoints = args.keep_checkpoints or previous_config.get("keep_checkpoints", False)
     spec: registry.AlgoSpec = registry.get_algo(args.algo)
     registry.get_env_factory(args.env)  # an unknown env id fails before anything is written
     warm_start.check_warm_start(args, spec)
@@ -139,10 +148,10 @@ def train(args: argparse.Namespace) -> TrainResult:
         print(f"Hyperparameters from {source}:\n{yaml.safe_dump(runs.plain_data(recorded), sort_keys=True)}")
 
     if resume_dir is not None:
-        from sb3_pemaddpg.common.checkpoints import PROGRESS_FILE
+        from sb3_pemaddpg.common.checkpoints import checkpoint_steps
 
         run_dir = resume_dir
-        runs.move_monitor_files(run_dir, json.loads((checkpoint / PROGRESS_FILE).read_text())["num_timesteps"])
+        runs.move_monitor_files(run_dir, checkpoint_steps(checkpoint))
     else:
         run_dir = runs.new_run_dir(args.log_folder, args.algo, args.env)
     vec_env_cls = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}[args.vec_env]
@@ -165,6 +174,7 @@ def train(args: argparse.Namespace) -> TrainResult:
         if args.verbose > 0:
             print(f"Resuming {run_dir} from {checkpoint}")
         model, budget = load_checkpoint(spec.cls, checkpoint, env, **load_kwargs)
+        _set_aside_abandoned_branch(run_dir, model.num_timesteps // per_step)
         warm_start.reattach_demonstrator(model, previous_config, env_fn)
         first_episode, wall_offset = runs.copy_previous_episodes(run_dir, run_dir, model.num_timesteps // per_step)
         runs.keep_rows_up_to(
@@ -194,6 +204,7 @@ def train(args: argparse.Namespace) -> TrainResult:
     if previous_config is not None:
         config = previous_config
         config["save_freq"] = args.save_freq  # a snapshot frequency given to the resume holds for the next one
+        config["keep_checkpoints"] = args.keep_checkpoints
         config.setdefault("resumes", []).append(
             {
                 "checkpoint": checkpoint.name,
@@ -223,6 +234,7 @@ def train(args: argparse.Namespace) -> TrainResult:
             "warm_start": warm_start_record,
             "checkpoint_freq": checkpoint_freq,
             "save_freq": args.save_freq,
+            "keep_checkpoints": args.keep_checkpoints,
             "trained_agent": args.trained_agent or None,
             "initial_num_timesteps": model.num_timesteps // per_step,
             "versions": runs.package_versions(),
@@ -255,8 +267,9 @@ def train(args: argparse.Namespace) -> TrainResult:
     if checkpoint_freq > 0:
         from sb3_pemaddpg.common.checkpoints import ResumableCheckpointCallback
 
+        # In env steps, as it names its checkpoints: it divides SB3's agent steps of agents-as-envs itself.
         checkpoint_callback = ResumableCheckpointCallback(
-            checkpoint_freq * per_step, run_dir / runs.CHECKPOINT_DIR, verbose=args.verbose
+            checkpoint_freq, run_dir / runs.CHECKPOINT_DIR, verbose=args.verbose
         )
         callbacks.append(checkpoint_callback)
     if args.save_freq > 0:
@@ -348,9 +361,37 @@ def train(args: argparse.Namespace) -> TrainResult:
         "seed": seed,
     }
     (run_dir / "training_complete.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if not args.keep_checkpoints:
+        from sb3_pemaddpg.common.checkpoints import remove_checkpoints
+
+        # The budget is done: nothing left to resume, and each checkpoint holds a replay buffer.
+        removed = remove_checkpoints(run_dir / runs.CHECKPOINT_DIR)
+        if removed and args.verbose > 0:
+            names = ", ".join(p.name for p in removed)
+            print(f"Removed the checkpoints of the finished run ({names}; keep them with --keep-checkpoints)")
     print(f"Trained {steps} env steps in {wall_time:.1f} s ({summary['steps_per_second']:.1f} steps/s).")
     print(f"Evaluation at {int(metrics['timesteps'])} steps: {episodes.format_metrics(metrics)}")
     return TrainResult(run_dir, model, True, metrics)
+
+
+def _set_aside_abandoned_branch(run_dir: Path, steps: int) -> None:
+    """
+    A run resumed at ``steps`` abandons what its first segment wrote after them: its newer checkpoints and model
+    snapshots go to ``checkpoints/abandoned_at_<steps>/`` (never deleted), and the move is said.
+
+    :param run_dir: the run folder
+    :param steps: the environment steps of the checkpoint resumed from
+    """
+    from sb3_pemaddpg.common.checkpoints import set_aside_newer_checkpoints
+
+    later_snapshots = snapshots.snapshot_files_after(run_dir, steps)
+    moved = set_aside_newer_checkpoints(run_dir / runs.CHECKPOINT_DIR, steps, also=later_snapshots)
+    if moved is not None:
+        print(
+            f"Resuming at step {steps}: the abandoned branch's later checkpoints and snapshots moved to {moved}: "
+            f"{', '.join(sorted(p.name for p in moved.iterdir()))}",
+            flush=True,
+        )
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -424,6 +465,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help=f"resumable checkpoint (model, replay and demonstration buffers, budget; the last two "
         f"kept, in {runs.CHECKPOINT_DIR}/) every N environment steps; 0: off (default "
         f"{runs.DEFAULT_CHECKPOINT_FREQ:,} for off-policy algorithms, off for MAPPO)",
+    )
+    parser.add_argument(
+        "--keep-checkpoints",
+        action="store_true",
+        help=f"keep the resumable checkpoints ({runs.CHECKPOINT_DIR}/) of a run that finished its budget; by "
+        "default they are removed at its end (each holds a replay buffer). A stopped or crashed run always keeps "
+        "them for --resume, which keeps this setting of the run; branches abandoned by a resume from an older "
+        "checkpoint (checkpoints/abandoned_at_<steps>/) are never removed",
     )
     parser.add_argument(
         "--resume",
