@@ -198,6 +198,9 @@ def test_padded_shared_actor_with_observation_normalization_baked_in(tmp_path):
     # agent_0's own file: 3 observations in (padded in the graph), 1 action out.
     assert alone.observation_shape == (3,) and alone.action_low.shape == (1,)
     assert_actions_close(alone.predict(raw[:, 0, :3])[0], expected[:, 0, :1], low[0, :1], high[0, :1])
+    # agent_1's own file bakes in agent_1's normalization, not agent 0's.
+    other = OnnxPolicy(export_onnx(model, tmp_path / "agent_1.onnx", "agent_1", tmp_path / "vecnormalize.pkl"))
+    assert_actions_close(other.predict(raw[:, 1])[0], expected[:, 1], low[1], high[1])
     with pytest.raises(ValueError, match="another env"):
         export_onnx(model, tmp_path / "x.onnx", vec_normalize=VecNormalize(make_stacked_vec_env(TargetActionProbe)))
 

@@ -58,7 +58,7 @@ def test_denormals_are_flushed_inside_learn_only():
 @pytest.mark.parametrize("algo", [MADDPG, PEMADDPG])
 def test_training_leaves_the_target_networks_plain_leaves(algo):
     # Targets that record autograd history (an in-place update in grad mode) grow memory every update.
-    twin = {**FAST, "policy_kwargs": {**FAST["policy_kwargs"], "n_critics": 2}}
+    twin = {**FAST, "twin_critics": True}
     model = algo(TargetActionProbe(n_agents=2, obs_dim=3), seed=0, **twin)
     before = [p.clone() for p in model.policy.critic_target_parameters()]
     model.learn(FAST["learning_starts"] + 20)

@@ -348,7 +348,9 @@ def _stop_at(monkeypatch, steps: int, error: type[BaseException]) -> None:
 @pytest.mark.slow
 def test_a_run_stopped_by_ctrl_c_resumes_in_its_folder_to_the_full_budget(tmp_path, monkeypatch):
     _stop_at(monkeypatch, 130, KeyboardInterrupt)
-    stopped = train.main(tiny_args("maddpg", tmp_path, 300, "--checkpoint-freq", "100", "--save-freq", "100"))
+    stopped = train.main(
+        tiny_args("maddpg", tmp_path, 300, "--checkpoint-freq", "100", "--save-freq", "100", "--keep-checkpoints")
+    )
     assert not stopped.completed
     # The periodic checkpoint and the one written on Ctrl-C; the budget is recorded in them.
     checkpoints = stopped.run_dir / runs.CHECKPOINT_DIR
@@ -586,3 +588,21 @@ def test_a_csv_started_with_other_columns_keeps_its_header(tmp_path):
     fresh.write({"a": 1, "b": 2})
     fresh.close()
     assert (tmp_path / "new.csv").read_text().splitlines() == ["a,b", "1,2"]
+
+
+def test_training_on_a_warm_started_model_with_i_keeps_its_anchor(tmp_path):
+    warm = ["--warm-start", "planner", "--demo-transitions", "60", "--bc-steps", "2", "--critic-warmup-steps", "2"]
+    first = train.main(tiny_args("maddpg", tmp_path, 20, "--env", "urban_inspection_v1", *warm, "--eval-freq", "-1"))
+    model_file = first.run_dir / "urban_inspection_v1.zip"
+    assert (first.run_dir / "demonstration_buffer.pkl").is_file()  # saved beside the model
+    again = tiny_args(
+        "maddpg", tmp_path, 10, "--env", "urban_inspection_v1", "--eval-freq", "-1", "-i", str(model_file)
+    )
+    more = train.main(again)
+    assert more.model.anchor_active and more.model._anchor_weight() == 1.0
+    np.testing.assert_array_equal(
+        more.model.demonstration_buffer.actions, first.model.demonstration_buffer.actions
+    )  # the same demonstrations
+    (first.run_dir / "demonstration_buffer.pkl").unlink()
+    with pytest.raises(FileNotFoundError, match="anchor is still on"):
+        train.main(again)

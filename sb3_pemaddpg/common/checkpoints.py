@@ -25,7 +25,8 @@ from sb3_pemaddpg.common.agents_as_envs import agents_per_step
 if TYPE_CHECKING:
     from sb3_pemaddpg.pemaddpg.pemaddpg import PEMADDPG
 
-#: The files of one checkpoint folder (``vecnormalize.pkl``: SB3's ``VecNormalize.save``, as rl-zoo's).
+#: The files of one checkpoint folder (``vecnormalize.pkl``: SB3's ``VecNormalize.save``, as rl-zoo's; a warm
+#: start's demonstrations are in ``replay_buffer_demonstrations.pkl``, ``demonstration_buffer.pkl`` before 0.2).
 MODEL_FILE, REPLAY_FILE, DEMONSTRATIONS_FILE, RANDOM_STATE_FILE, PROGRESS_FILE, VEC_NORMALIZE_FILE = (
     "model.zip",
     "replay_buffer.pkl",
@@ -150,9 +151,7 @@ def save_checkpoint(model: Any, save_path: str | Path, keep: int = 2, random_sta
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir()
     model.save(partial / MODEL_FILE)
-    model.save_replay_buffer(partial / REPLAY_FILE)
-    if getattr(model, "demonstration_buffer", None) is not None:
-        model.save_demonstration_buffer(partial / DEMONSTRATIONS_FILE)
+    model.save_replay_buffer(partial / REPLAY_FILE)  # a warm start's demonstrations beside it
     vec_normalize = model.get_vec_normalize_env()
     if vec_normalize is not None:
         vec_normalize.save(partial / VEC_NORMALIZE_FILE)
@@ -273,8 +272,8 @@ def load_checkpoint(
     exact = (checkpoint / RANDOM_STATE_FILE).exists() and _dummy_vec_env(env) is not None  # type: ignore[arg-type]
     model = algo_class.load(checkpoint / MODEL_FILE, env=env, force_reset=not exact, **load_kwargs)
     _restore_vec_normalize(model, checkpoint)
-    model.load_replay_buffer(checkpoint / REPLAY_FILE)
-    if (checkpoint / DEMONSTRATIONS_FILE).exists():
+    model.load_replay_buffer(checkpoint / REPLAY_FILE)  # and the demonstrations saved beside it
+    if (checkpoint / DEMONSTRATIONS_FILE).exists():  # where checkpoints before 0.2 kept them
         model.load_demonstration_buffer(checkpoint / DEMONSTRATIONS_FILE)
     if exact:
         with open(checkpoint / RANDOM_STATE_FILE, "rb") as file:

@@ -365,15 +365,42 @@ def resume_target(resume: str, log_folder: str, algo: str, env_id: str) -> tuple
     path = find_run_dir(log_folder, algo, env_id, int(resume)) if resume.isdigit() else Path(resume)
     if (path / PROGRESS_FILE).is_file():
         return path.parent.parent, path
+    # Said before looking for checkpoints: a finished run has none left without --keep-checkpoints.
+    if (path / "training_complete.json").is_file():
+        raise ValueError(f"--resume {resume!r}: {path} finished its training; train on with -i and -n.")
     found = list_checkpoints(path / CHECKPOINT_DIR)
     if not (path / "config.yml").is_file() or not found:
         raise FileNotFoundError(
             f"--resume {resume!r}: {path} is not a run folder with checkpoints ({CHECKPOINT_DIR}/checkpoint_*, written "
             "with --checkpoint-freq) nor one of its checkpoints."
         )
-    if (path / "training_complete.json").is_file():
-        raise ValueError(f"--resume {resume!r}: {path} finished its training; train on with -i and -n.")
     return path, found[-1]
+
+
+#: A warm-started run's demonstration buffer, saved beside its model (without ``--save-replay-buffer``).
+DEMONSTRATIONS_FILE = "demonstration_buffer.pkl"
+
+
+def save_model_files(model: BaseAlgorithm, run_dir: Path, env_id: str, save_replay_buffer: bool, verbose: int) -> None:
+    """
+    The end of a training: ``<env>.zip``, and the replay buffer (``--save-replay-buffer``) or a warm start's
+    demonstrations, which ``-i`` needs to keep the anchor.
+
+    :param model: the trained model
+    :param run_dir: the run folder
+    :param env_id: the env id (its name, without a ``module:`` prefix, names the file)
+    :param save_replay_buffer: also save the replay buffer (the demonstrations are saved beside it)
+    :param verbose: 1 says where the model went
+    """
+    # An explicit suffix: SB3 adds none to names with a dot (module:factory env ids).
+    path = run_dir / f"{env_name(env_id)}.zip"
+    model.save(path)
+    if save_replay_buffer and hasattr(model, "save_replay_buffer"):
+        model.save_replay_buffer(run_dir / "replay_buffer.pkl")
+    elif getattr(model, "demonstration_buffer", None) is not None:
+        model.save_demonstration_buffer(run_dir / DEMONSTRATIONS_FILE)  # type: ignore[attr-defined]
+    if verbose > 0:
+        print(f"Saved the model to {path}", flush=True)
 
 
 def move_monitor_files(run_dir: Path, steps: int) -> None:

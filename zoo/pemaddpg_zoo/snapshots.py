@@ -109,3 +109,40 @@ def select_checkpoint(run_dir: str | Path, metric: str) -> SelectedCheckpoint:
         )
     _, mean_reward, steps, value = max(ranked)
     return SelectedCheckpoint(steps, metric, value, mean_reward, len(ranked))
+
+
+def set_aside_abandoned_branch(run_dir: Path, checkpoint_dir: str, steps: int) -> None:
+    """
+    A run resumed at ``steps`` abandons what its first segment wrote after them: its newer checkpoints and model
+    snapshots go to ``<checkpoint_dir>/abandoned_at_<steps>/`` (never deleted), and the move is said.
+
+    :param run_dir: the run folder
+    :param checkpoint_dir: the name of its checkpoints' folder
+    :param steps: the environment steps of the checkpoint resumed from
+    """
+    from sb3_pemaddpg.common.checkpoints import set_aside_newer_checkpoints
+
+    later_snapshots = snapshot_files_after(run_dir, steps)
+    moved = set_aside_newer_checkpoints(run_dir / checkpoint_dir, steps, also=later_snapshots)
+    if moved is not None:
+        print(
+            f"Resuming at step {steps}: the abandoned branch's later checkpoints and snapshots moved to {moved}: "
+            f"{', '.join(sorted(p.name for p in moved.iterdir()))}",
+            flush=True,
+        )
+
+
+def remove_finished_checkpoints(checkpoint_dir: Path, verbose: int = 0) -> None:
+    """
+    Remove the resumable checkpoints of a run that finished its budget (``train.py`` without
+    ``--keep-checkpoints``); abandoned branches stay.
+
+    :param checkpoint_dir: the run's checkpoints folder
+    :param verbose: 1 says what was removed
+    """
+    from sb3_pemaddpg.common.checkpoints import remove_checkpoints
+
+    removed = remove_checkpoints(checkpoint_dir)
+    if removed and verbose > 0:
+        names = ", ".join(p.name for p in removed)
+        print(f"Removed the checkpoints of the finished run ({names}; keep them with --keep-checkpoints)")

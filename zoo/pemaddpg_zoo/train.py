@@ -81,14 +81,6 @@ def train(args: argparse.Namespace) -> TrainResult:
             raise ValueError(
                 "--resume continues a run with its own settings: drop -i, -params, --env-kwargs, --trial-id."
             )
-        named = (
-            runs.find_run_dir(args.log_folder, args.algo, args.env, int(args.resume))
-            if args.resume.isdigit()
-            else Path(args.resume)
-        )
-        if (named / "training_complete.json").is_file():
-            # Said before looking for checkpoints: a finished run has none left without --keep-checkpoints.
-            raise ValueError(f"--resume {args.resume!r}: {named} finished its training; train on with -i and -n.")
         resume_dir, checkpoint = runs.resume_target(args.resume, args.log_folder, args.algo, args.env)
         previous_config = runs.read_config(resume_dir / "config.yml")
         # The run's own algorithm, task, seed, budget and evaluations.
@@ -174,7 +166,7 @@ def train(args: argparse.Namespace) -> TrainResult:
         if args.verbose > 0:
             print(f"Resuming {run_dir} from {checkpoint}")
         model, budget = load_checkpoint(spec.cls, checkpoint, env, **load_kwargs)
-        _set_aside_abandoned_branch(run_dir, model.num_timesteps // per_step)
+        snapshots.set_aside_abandoned_branch(run_dir, runs.CHECKPOINT_DIR, model.num_timesteps // per_step)
         warm_start.reattach_demonstrator(model, previous_config, env_fn)
         first_episode, wall_offset = runs.copy_previous_episodes(run_dir, run_dir, model.num_timesteps // per_step)
         runs.keep_rows_up_to(
@@ -195,6 +187,7 @@ def train(args: argparse.Namespace) -> TrainResult:
             if args.verbose > 0:
                 print(f"Loading the replay buffer {buffer_path}")
             model.load_replay_buffer(buffer_path)
+        warm_start.restore_demonstrations(model, previous_dir, args.verbose)
         first_episode, wall_offset = runs.copy_previous_episodes(previous_dir, run_dir, model.num_timesteps // per_step)
     else:
         model = create_model(args.algo, env, hyperparams, seed, args.device, tensorboard_log, args.verbose)
@@ -324,12 +317,7 @@ def train(args: argparse.Namespace) -> TrainResult:
         registry.close_vec_env(env)
         registry.close_vec_env(eval_callback.eval_env if eval_callback else None)
 
-    # An explicit suffix: SB3 adds none to names with a dot (module:factory env ids).
-    model.save(run_dir / f"{registry.env_name(args.env)}.zip")
-    if args.save_replay_buffer and hasattr(model, "save_replay_buffer"):
-        model.save_replay_buffer(run_dir / "replay_buffer.pkl")
-    if args.verbose > 0:
-        print(f"Saved the model to {run_dir / registry.env_name(args.env)}.zip", flush=True)
+    runs.save_model_files(model, run_dir, args.env, args.save_replay_buffer, args.verbose)
     if not completed:
         if checkpoint_callback is not None and model.num_timesteps > start_timesteps:
             from sb3_pemaddpg.common.checkpoints import save_checkpoint
@@ -361,37 +349,11 @@ def train(args: argparse.Namespace) -> TrainResult:
         "seed": seed,
     }
     (run_dir / "training_complete.json").write_text(json.dumps(summary, indent=2) + "\n")
-    if not args.keep_checkpoints:
-        from sb3_pemaddpg.common.checkpoints import remove_checkpoints
-
-        # The budget is done: nothing left to resume, and each checkpoint holds a replay buffer.
-        removed = remove_checkpoints(run_dir / runs.CHECKPOINT_DIR)
-        if removed and args.verbose > 0:
-            names = ", ".join(p.name for p in removed)
-            print(f"Removed the checkpoints of the finished run ({names}; keep them with --keep-checkpoints)")
+    if not args.keep_checkpoints:  # the budget is done: nothing left to resume, and each holds a replay buffer
+        snapshots.remove_finished_checkpoints(run_dir / runs.CHECKPOINT_DIR, args.verbose)
     print(f"Trained {steps} env steps in {wall_time:.1f} s ({summary['steps_per_second']:.1f} steps/s).")
     print(f"Evaluation at {int(metrics['timesteps'])} steps: {episodes.format_metrics(metrics)}")
     return TrainResult(run_dir, model, True, metrics)
-
-
-def _set_aside_abandoned_branch(run_dir: Path, steps: int) -> None:
-    """
-    A run resumed at ``steps`` abandons what its first segment wrote after them: its newer checkpoints and model
-    snapshots go to ``checkpoints/abandoned_at_<steps>/`` (never deleted), and the move is said.
-
-    :param run_dir: the run folder
-    :param steps: the environment steps of the checkpoint resumed from
-    """
-    from sb3_pemaddpg.common.checkpoints import set_aside_newer_checkpoints
-
-    later_snapshots = snapshots.snapshot_files_after(run_dir, steps)
-    moved = set_aside_newer_checkpoints(run_dir / runs.CHECKPOINT_DIR, steps, also=later_snapshots)
-    if moved is not None:
-        print(
-            f"Resuming at step {steps}: the abandoned branch's later checkpoints and snapshots moved to {moved}: "
-            f"{', '.join(sorted(p.name for p in moved.iterdir()))}",
-            flush=True,
-        )
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

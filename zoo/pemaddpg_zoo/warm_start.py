@@ -9,11 +9,12 @@ from __future__ import annotations
 import argparse
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from pemaddpg_zoo import registry
+from pemaddpg_zoo import registry, runs
 
 
 def warm_start(
@@ -91,6 +92,32 @@ def reattach_demonstrator(model: BaseAlgorithm, config: dict[str, Any] | None, e
             f"none this zoo knows ({name!r}; known: {sorted(registry.DEMONSTRATORS)})."
         )
     model.anchor_demonstrator = registry.DEMONSTRATORS[name](env_fn)
+
+
+def restore_demonstrations(model: BaseAlgorithm, run_dir: Path, verbose: int = 0) -> None:
+    """
+    ``-i`` of a warm-started model whose anchor is on: load the demonstrations its run saved (beside the model,
+    or beside its replay buffer, which ``load_replay_buffer`` read already).
+
+    :param model: the loaded model
+    :param run_dir: the folder of the trained agent's model file
+    :param verbose: 1 says what was loaded
+    :raises FileNotFoundError: the anchor needs demonstrations that the run folder does not hold
+    """
+    if not getattr(model, "anchor_active", False) or getattr(model, "query_demonstrator", False):
+        return
+    if model.demonstration_buffer is not None:  # type: ignore[attr-defined]
+        return
+    path = run_dir / runs.DEMONSTRATIONS_FILE
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"-i: the trained agent was warm-started and its anchor is still on, but {run_dir} holds no "
+            f"{runs.DEMONSTRATIONS_FILE} (nor replay_buffer_demonstrations.pkl): copy it beside the model, or start "
+            "a new --warm-start run."
+        )
+    if verbose > 0:
+        print(f"Loading the demonstrations of the anchor {path}")
+    model.load_demonstration_buffer(path)  # type: ignore[attr-defined]
 
 
 def add_warm_start_arguments(parser: argparse.ArgumentParser) -> None:
