@@ -851,3 +851,15 @@ def test_add_without_agent_rewards_fails_clearly():
         "The infos have no 'agent_rewards': the multi-agent buffer needs the stacked env adapter "
         "(sb3_pemaddpg.make_stacked_vec_env), which reports each agent's reward."
     )
+
+
+def test_the_delayed_actor_update_counts_across_train_calls():
+    # SB3 calls train(gradient_steps=1) once per env step: the delay must count updates, not steps of one call.
+    model = make_model(twin_critics=True)
+    updates = []
+    for _ in range(4):
+        before = {k: v.clone() for k, v in snapshot(model).items() if k.startswith("actor.")}
+        model.train(gradient_steps=1, batch_size=BATCH)
+        after = {k: v for k, v in snapshot(model).items() if k.startswith("actor.")}
+        updates.append(any(not th.equal(before[k], after[k]) for k in before))
+    assert updates == [False, True, False, True]
