@@ -170,7 +170,7 @@ class MismatchedSpacesProbe(TargetActionProbe):
         return np.zeros(2), False
 
 
-@pytest.mark.slow
+# In the fast tier: it kills the mutant that bakes agent 0's normalization into another agent's file.
 def test_padded_shared_actor_with_observation_normalization_baked_in(tmp_path):
     env = VecNormalize(make_stacked_vec_env(MismatchedSpacesProbe, pad_spaces=True), norm_reward=False)
     rng = np.random.default_rng(0)
