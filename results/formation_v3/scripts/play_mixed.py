@@ -9,7 +9,8 @@ observation; the team flies the leader's action from one source and the follower
     planner_all   leader planner, followers planner   (condition d; once, it has no policy)
 
 Deterministic policies, task v2 (max_steps 1000), the first N VALIDATION seeds (500 000...; never the dev or
-test blocks). Writes per condition an episodes CSV and a per-step NPZ (positions-derived quantities, reward
+test blocks). ``obs_ref`` is each agent's observed ``ref`` block (columns 7-17: leader vector, distance,
+formation-slot vector, slot distance, relative velocity; squashed v / (|v| + 100 m)) before the step. Writes per condition an episodes CSV and a per-step NPZ (positions-derived quantities, reward
 terms, both action sources) under results/formation_v3/data/ for analyze.py.
 
     python results/formation_v3/scripts/play_mixed.py --episodes 50 [--policies pemaddpg maddpg]
@@ -53,7 +54,7 @@ def play(env, planner, model, source: tuple[str, str], seeds: list[int]) -> tupl
     n = cfg.n_agents
     d_form = cfg.formation_distance
     rows, steps = [], {k: [] for k in ("episode", "t", "speed", "dist", "slot_err", "building", "uav", "wall",
-                                           "terms", "act_learned", "act_planner", "act_flown")}  # fmt: skip
+                                           "terms", "act_learned", "act_planner", "act_flown", "obs_ref", "pos", "heading")}  # fmt: skip
     slots = env._slots
     for ep, seed in enumerate(seeds):
         obs_d, _ = env.reset(seed=seed)
@@ -65,6 +66,7 @@ def play(env, planner, model, source: tuple[str, str], seeds: list[int]) -> tupl
             flown = np.empty((n, 3))
             flown[0] = a_learn[0] if source[0] == "learned" else a_plan[0]
             flown[1:] = a_learn[1:] if source[1] == "learned" else a_plan[1:]
+            steps["obs_ref"].append(obs[:, 7:18].copy())  # the ref block the actions were computed from
             obs_d, _, _, _, infos = env.step(dict(zip(env.possible_agents, flown)))
             t += 1
             pos = env._pos
@@ -77,6 +79,8 @@ def play(env, planner, model, source: tuple[str, str], seeds: list[int]) -> tupl
             steps["episode"].append(ep)
             steps["t"].append(t)
             steps["speed"].append(env._speed.copy())
+            steps["pos"].append(pos.astype(np.float32))
+            steps["heading"].append(env._heading.astype(np.float32))
             steps["dist"].append(np.linalg.norm(rel, axis=1))
             steps["slot_err"].append(np.linalg.norm(np.c_[slot_world - pos[1:, :2], rel[:, 2]], axis=1))
             steps["building"].append(box_d.min(axis=1) if box_d.shape[1] else np.full(n, np.inf))
