@@ -3,7 +3,7 @@
     python results/formation_v3/scripts/analyze.py
 
 Writes results/formation_v3/{t1_conditions,t2_follower_terms,t2_counterfactual,t2_risk_vs_error,
-t3_response,t3_gap}.csv and fig_conditions.png, fig_risk_response.png; prints every table as markdown.
+t2_return_scale,t2_follower_travel,t2_noise_risk,t3_response,t3_gap}.csv and fig_conditions.png, fig_risk_response.png; prints every table as markdown.
 """
 
 from __future__ import annotations
@@ -98,6 +98,14 @@ def table1(data) -> list[dict]:
         ends = Counter((e["end_detail"] or e["end_cause"]) for e in eps)
         who = Counter(a for e in eps for a in e["end_agents"].split())
         succ = [float(e["FT"]) for e in eps if float(e["MCR"]) > 0.5]
+        first_exit, early_speed = [], []  # every episode starts in formation: when does each follower leave it?
+        for e in np.unique(z["episode"]):
+            m = z["episode"] == e
+            out = np.abs(d[m] - dform) > 0.1 * dform
+            for i in range(out.shape[1]):
+                k = np.flatnonzero(out[:, i])
+                first_exit.append(k[0] + 1 if len(k) else m.sum())
+            early_speed.append(z["act_flown"][m][:20, 1:, 0].mean())
         rows.append(dict(
             policy=algo, condition=cond,
             MCR=100 * np.mean([float(e["MCR"]) for e in eps]), OAR=100 * np.mean([float(e["OAR"]) for e in eps]),
@@ -107,6 +115,7 @@ def table1(data) -> list[dict]:
             in_tol=100 * float((np.abs(err) <= 0.1).mean()), too_far=100 * float((err > 0.1).mean()),
             too_close=100 * float((err < -0.1).mean()), beyond_2dform=100 * float((err > 1.0).mean()),
             median_abs_err=100 * float(np.median(np.abs(err))),
+            first_exit_median=float(np.median(first_exit)), follower_speed_action_first20=float(np.mean(early_speed)),
             ends=", ".join(f"{k} {v}" for k, v in ends.most_common()),
             failed=", ".join(f"{k} {v}" for k, v in sorted(who.items())) or "-",
         ))  # fmt: skip
@@ -194,6 +203,71 @@ def table2_risk(data) -> tuple[list[dict], dict]:
     return rows, curves
 
 
+def table2_noise(data_noise) -> list[dict]:
+    """Followers flown with exploration noise on their actions: does following cost the followers crashes?"""
+    rows = []
+    for tag, z_eps in data_noise.items():
+        eps, z = z_eps
+        err = (z["dist"] - float(z["d_form"])) / float(z["d_form"])
+        fol_fail = sum(a.startswith("follower") for e in eps for a in e["end_agents"].split())
+        lead_fail = sum(a == "leader" for e in eps for a in e["end_agents"].split())
+        rows.append(dict(run=tag, MCR=100 * np.mean([float(e["MCR"]) for e in eps]),
+                         FKR=100 * np.mean([float(e["FKR"]) for e in eps]), in_tol=100 * float((np.abs(err) <= 0.1).mean()),
+                         follower_speed=float(z["speed"][:, 1:].mean()),
+                         follower_near_building_30m=100 * float((z["building"][:, 1:] < D_SAFE).mean()),
+                         follower_failures=fol_fail, follower_failures_per_100_follower_episodes=100 * fol_fail / (2 * len(eps)),
+                         leader_failures=lead_fail))  # fmt: skip
+    return rows
+
+
+def return_to_go(z, gamma: float = GAMMA) -> np.ndarray:
+    """(T, N, terms) discounted return-to-go of every term from each step to the episode's end."""
+    ep, terms = z["episode"], z["terms"]
+    out = np.zeros_like(terms)
+    acc = np.zeros(terms.shape[1:])
+    for k in range(len(ep) - 1, -1, -1):
+        if k == len(ep) - 1 or ep[k + 1] != ep[k]:
+            acc = np.zeros(terms.shape[1:])
+        acc = terms[k] + gamma * acc
+        out[k] = acc
+    return out
+
+
+def table2_scale(data) -> list[dict]:
+    """Scale of the follower's own terms against the shared ones in its critic's target: the spread (std over
+    follower-steps) of each group's discounted return-to-go, and the own terms' gain from following."""
+    own = [TERM_NAMES.index(k) for k in ("formation", "velocity", "obstacle", "boundary")]
+    shared = [TERM_NAMES.index(k) for k in ("time", "team", "success", "failure")]
+    rows = []
+    for tag, algo, cond in TAGS:
+        _, z = data[tag]
+        g = return_to_go(z)[:, 1:, :]  # followers
+        go, gs, gf = g[..., own].sum(-1).ravel(), g[..., shared].sum(-1).ravel(), g[..., 4].ravel()
+        rows.append(dict(policy=algo, condition=cond, own_mean=float(go.mean()), own_std=float(go.std()),
+                         formation_mean=float(gf.mean()), formation_std=float(gf.std()),
+                         shared_mean=float(gs.mean()), shared_std=float(gs.std()),
+                         share_of_variance_own=float(go.var() / (go.var() + gs.var()))))  # fmt: skip
+    return rows
+
+
+def follower_travel(data) -> list[dict]:
+    """How far the followers fly: path length against the leader's, and the share of their steps inside the
+    building-free start zone (start_keepout = d_form + 2 d_safe = 360 m around the leader's start)."""
+    rows = []
+    for tag, algo, cond in TAGS:
+        _, z = data[tag]
+        pos, ep = z["pos"].astype(float), z["episode"]
+        path, inside = [], []
+        for e in np.unique(ep):
+            p = pos[ep == e]
+            steps = np.linalg.norm(np.diff(p, axis=0), axis=2).sum(axis=0)  # (N,)
+            path.append(steps[1:].mean() / max(steps[0], 1e-9))
+            inside.append((np.linalg.norm(p[:, 1:, :2] - p[0, 0, :2], axis=2) < 360.0).mean())
+        rows.append(dict(policy=algo, condition=cond, follower_path_over_leader_path=float(np.mean(path)),
+                         follower_steps_in_start_zone=100 * float(np.mean(inside))))  # fmt: skip
+    return rows
+
+
 def expand(u: np.ndarray, length: float = 100.0) -> np.ndarray:
     """Squashed relative vectors (..., 3) back to metres (ObservationLayout.expand_relative)."""
     n = np.linalg.norm(u, axis=-1, keepdims=True)
@@ -239,6 +313,24 @@ def table3(data) -> tuple[list[dict], list[dict], dict]:
                         offset_needed=float((need - a_f)[far].mean()),
                         at_plus1=100 * float((a_f[far] > 0.95).mean())))  # fmt: skip
     return resp, gap, curves
+
+
+def table3_obs(data) -> list[dict]:
+    """How the observed slot error resolves distance: v / (|v| + 100 m) per component, |s| / (|s| + 100 m) as the
+    slot distance (observation columns 11-14), at the slot errors the followers fly at."""
+    rows = []
+    for tag, algo, cond in TAGS:
+        if not tag.endswith("learned_all") and tag != "planner_all":
+            continue
+        _, z = data[tag]
+        s_obs = z["obs_ref"][:, 1:, 7].astype(float).ravel()  # observed (squashed) slot distance
+        s_m = 100.0 * s_obs / np.maximum(1.0 - s_obs, 1e-9)
+        med = float(np.median(s_m))
+        rows.append(dict(policy=algo, slot_error_median_m=med, slot_obs_median=float(np.median(s_obs)),
+                         obs_change_per_100m_at_median=float(100.0 * 100.0 / (med + 100.0) ** 2),
+                         share_slot_error_over_300m=100 * float((s_m > 300).mean()),
+                         share_in_slot_30m=100 * float((s_m <= 30).mean())))  # fmt: skip
+    return rows
 
 
 def figures(t1, risk_curves, resp_curves, data) -> None:
@@ -320,11 +412,27 @@ def main() -> None:
     risk, curves = table2_risk(data)
     write("t2_risk_vs_error", risk)
     print("## Table 2c\n" + md(risk, list(risk[0])))
+    t2s = table2_scale(data)
+    write("t2_return_scale", t2s)
+    print("## Table 2d\n" + md(t2s, list(t2s[0])))
+    trav = follower_travel(data)
+    write("t2_follower_travel", trav)
+    print("## Table 2e\n" + md(trav, list(trav[0])))
+    noise_tags = sorted(p.name[: -len(".episodes.csv")] for p in DATA.glob("*_noise*.episodes.csv"))
+    data_noise = {tag: load(tag) for tag in noise_tags}
+    data_noise = {**{t: data[t] for t in ("planner_all", "pemaddpg_learned_all", "pemaddpg_lead_learned",
+                                         "maddpg_learned_all", "maddpg_lead_learned")}, **data_noise}  # fmt: skip
+    t2n = table2_noise(data_noise)
+    write("t2_noise_risk", t2n)
+    print("## Table 2f\n" + md(t2n, list(t2n[0])))
     resp, gap, rcurves = table3(data)
     write("t3_response", resp)
     write("t3_gap", gap)
     print("## Table 3a\n" + md(resp, list(resp[0])))
     print("## Table 3b\n" + md(gap, list(gap[0])))
+    t3o = table3_obs(data)
+    write("t3_observation", t3o)
+    print("## Table 3c\n" + md(t3o, list(t3o[0])))
     figures(t1, curves, rcurves, data)
     print("uptime:", subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip())
 

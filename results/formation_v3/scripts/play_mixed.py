@@ -14,6 +14,8 @@ formation-slot vector, slot distance, relative velocity; squashed v / (|v| + 100
 terms, both action sources) under results/formation_v3/data/ for analyze.py.
 
     python results/formation_v3/scripts/play_mixed.py --episodes 50 [--policies pemaddpg maddpg]
+    python results/formation_v3/scripts/play_mixed.py --episodes 50 --follower-noise 0.2 \
+        --conditions planner_all learned_all lead_learned
 """
 
 from __future__ import annotations
@@ -48,8 +50,10 @@ def learned_actions(model, obs: np.ndarray) -> np.ndarray:
     return np.clip(model.policy.unscale_action(scaled), -1.0, 1.0)
 
 
-def play(env, planner, model, source: tuple[str, str], seeds: list[int]) -> tuple[list[dict], dict]:
-    """Play one episode per seed; source = (leader's, followers') action source, each "learned" or "planner"."""
+def play(env, planner, model, source: tuple[str, str], seeds: list[int], noise: float = 0.0) -> tuple[list[dict], dict]:
+    """Play one episode per seed; source = (leader's, followers') action source, each "learned" or "planner";
+    ``noise`` > 0 adds i.i.d. Gaussian noise of that scale to the followers' flown actions (clipped to [-1, 1]),
+    as the training's exploration does, from a generator seeded with the episode's seed."""
     cfg = env.config
     n = cfg.n_agents
     d_form = cfg.formation_distance
@@ -58,6 +62,7 @@ def play(env, planner, model, source: tuple[str, str], seeds: list[int]) -> tupl
     slots = env._slots
     for ep, seed in enumerate(seeds):
         obs_d, _ = env.reset(seed=seed)
+        rng = np.random.default_rng(seed)
         t, t0 = 0, time.perf_counter()
         while env.agents:
             obs = np.stack([obs_d[a] for a in env.possible_agents]).astype(np.float32)
@@ -66,6 +71,8 @@ def play(env, planner, model, source: tuple[str, str], seeds: list[int]) -> tupl
             flown = np.empty((n, 3))
             flown[0] = a_learn[0] if source[0] == "learned" else a_plan[0]
             flown[1:] = a_learn[1:] if source[1] == "learned" else a_plan[1:]
+            if noise > 0.0:
+                flown[1:] = np.clip(flown[1:] + rng.normal(0.0, noise, flown[1:].shape), -1.0, 1.0)
             steps["obs_ref"].append(obs[:, 7:18].copy())  # the ref block the actions were computed from
             obs_d, _, _, _, infos = env.step(dict(zip(env.possible_agents, flown)))
             t += 1
@@ -103,6 +110,9 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--policies", nargs="+", default=list(POLICIES))
     parser.add_argument("--out", default=str(ROOT / "data"))
+    parser.add_argument("--conditions", nargs="+", default=["planner_all", "learned_all", "lead_learned", "lead_planner"])
+    parser.add_argument("--follower-noise", type=float, default=0.0,
+                        help="Gaussian noise on the followers' actions (tags get a _noise<sigma> suffix)")
     args = parser.parse_args()
     th.set_num_threads(1)
     seeds = SEED_SPLITS.seeds("validation", args.episodes)  # 500 000 ... : validation block only
@@ -111,17 +121,20 @@ def main() -> None:
     print("uptime:", subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip(), flush=True)
     env = urban_inspection_v2.parallel_env(max_steps=1000)
     planner = ScriptedPlanner(env)
-    runs_todo = [("planner", None, ("planner", "planner"), "planner_all")]
+    runs_todo = [("planner", None, ("planner", "planner"), "planner_all")] if "planner_all" in args.conditions else []
     for name in args.policies:
         model, _, info = runs.load_policy_zip(POLICIES[name], device="cpu")
         assert info["env_kwargs"].get("max_steps", 1000) == 1000
         for cond, src in (("learned_all", ("learned", "learned")), ("lead_learned", ("learned", "planner")),
                           ("lead_planner", ("planner", "learned"))):  # fmt: skip
-            runs_todo.append((name, model, src, cond))
+            if cond in args.conditions:
+                runs_todo.append((name, model, src, cond))
     for name, model, src, cond in runs_todo:
         t0 = time.perf_counter()
-        rows, arrays = play(env, planner, model, src, seeds)
+        rows, arrays = play(env, planner, model, src, seeds, args.follower_noise)
         tag = f"{name}_{cond}" if name != "planner" else cond
+        if args.follower_noise > 0.0:
+            tag += f"_noise{args.follower_noise:g}"
         with open(out / f"{tag}.episodes.csv", "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=list(rows[0]))
             writer.writeheader()
