@@ -148,7 +148,7 @@ def table2(data) -> tuple[list[dict], list[dict]]:
             if name in ("formation", "velocity", "obstacle", "team", "success", "failure"):
                 r[f"{name} sum"] = float(undiscounted[k])
         for k, name in enumerate(TERM_NAMES):
-            if name in ("formation", "velocity", "obstacle", "success", "failure"):
+            if name in ("formation", "velocity", "obstacle", "team", "success", "failure"):
                 r[f"{name} G0.99"] = float(disc[k])
         r["follower return G0.99"] = float(disc.sum())
         rows.append(r)
