@@ -11,7 +11,7 @@ Usage::
     python zoo/evaluate.py --algo pemaddpg -f logs --select-checkpoint MCR --output-dir logs/best_mcr  # --save-freq
     python zoo/evaluate.py --algo scripted --env urban_inspection_v0 -f logs
     python zoo/evaluate.py --algo pemaddpg --env urban_inspection_v1 -f logs --paired-with planner
-    python zoo/evaluate.py --model results/pemaddpg.zip          # a policy-only zip of zoo/export_policy.py
+    python zoo/evaluate.py --model results/pemaddpg.policy.zip   # a policy file of zoo/export_policy.py
     python zoo/evaluate.py --onnx results/pemaddpg.onnx          # the joint ONNX file of zoo/export.py, no torch model
     python zoo/evaluate.py --algo pemaddpg -f logs --split test --output-dir logs/test  # the final test, logged
 
@@ -38,7 +38,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from pemaddpg_zoo import commandline, episodes, registry, runs, seeds, snapshots
+from pemaddpg_zoo import commandline, episodes, model_files, registry, runs, seeds, snapshots
 from pemaddpg_zoo.episodes import aggregate, format_metrics
 from pemaddpg_zoo.hyperparams import StoreDict
 from pemaddpg_zoo.registry import env_name, get_algo, make_env_fn
@@ -91,8 +91,9 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
             raise ValueError(f"{args.onnx} was exported for agents {agent.agent_ids}; {args.env} has {env_agents}.")
         output_dir = Path(args.output_dir or model_file.with_suffix(""))
     elif args.model:
-        info = runs.read_policy_only_info(args.model) or {}
-        # A policy-only zip knows its algo, task and settings; the flags name them for a plain SB3 zip.
+        info = model_files.read_model_file_info(args.model) or {}
+        # A policy file (or older policy-only zip) knows its algo, task and settings; the flags name them for a
+        # plain SB3 zip.
         args.algo = info.get("algo", args.algo)
         runs.settle_env(args, info.get("env"), args.model)
         env_kwargs = {**info.get("env_kwargs", {}), **env_kwargs}
@@ -212,8 +213,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--model",
         type=str,
         default=None,
-        help="a model .zip itself, e.g. a policy-only zip of zoo/export_policy.py (its algo, env and "
-        "env settings are recorded in it); default output dir: the zip's name without .zip",
+        help="a model file itself: a policy file of zoo/export_policy.py or an older policy-only zip (their algo, "
+        "env and env settings are recorded in them), or a full SB3 zip; default output dir: its name without .zip",
     )
     parser.add_argument(
         "--onnx",

@@ -1,19 +1,22 @@
-"""Write a run's model as a small policy-only zip: the networks, without the optimizers' state or any buffer, for
-committing a trained model and evaluating it without training.
+"""Write a run's trained actors as a policy file (``sb3_pemaddpg.common.policy_files``): the actors alone (about
+1 MB for ``net_arch=[256, 256]``) and a JSON record of what they are, for committing a trained policy and
+evaluating it without training.
 
 rl_zoo3 saves full models only.
 
 Usage::
 
-    python zoo/export_policy.py --algo pemaddpg --env urban_inspection_v1 -f logs --exp-id 1 -o results/pemaddpg.zip
-    python zoo/evaluate.py --model results/pemaddpg.zip -n 100          # algo, env and env settings from the zip
+    python zoo/export_policy.py --algo pemaddpg -f logs --exp-id 1 -o results/pemaddpg.policy.zip
+    python zoo/evaluate.py --model results/pemaddpg.policy.zip -n 100     # algo, env and env settings from the file
 
-The zip is SB3's format (``model.save``) less the optimizers' ``.pth`` entries and the target networks' weights
-(``*_target``, read only by training; loading copies the online networks into them), plus ``zoo_policy_only.json``
-(algo, env, env kwargs, the run it came from). SB3's ``load`` refuses it (it expects every network and the
-optimizers' state); ``runs.load_model_file`` (used by ``evaluate.py``) loads it: same actions as the full model, no
-training.
-Like every model zip it is a pickle: load only files you trust.
+The record holds the algo, the task (a v1 run with task v2's settings is recorded as ``urban_inspection_v2``:
+:func:`pemaddpg_zoo.model_files.canonical_task`), the env settings, seed, environment steps, the run's commit, the
+run it came from and a run's ``vecnormalize.pkl`` statistics, if any. ``runs.load_model_file`` (used by
+``evaluate.py``) loads it: the trained model's actions bit for bit, no training. A policy file holds tensors
+and JSON only (no pickle).
+
+:func:`export_policy` writes the older policy-only zip (SB3's zip less the optimizers' state and the target
+networks, ~4.7 MB; the committed results before policy files), which ``zoo/export.py --model`` still reads.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import pickle
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -28,14 +32,16 @@ from typing import Any
 import torch as th
 
 from pemaddpg_zoo import registry, runs, snapshots
-from pemaddpg_zoo.model_files import network_name, target_network_names
+from pemaddpg_zoo.export import _vec_normalize_file
+from pemaddpg_zoo.model_files import canonical_task, network_name, target_network_names
 from pemaddpg_zoo.registry import get_algo
 from pemaddpg_zoo.runs import POLICY_ONLY_ENTRY
+from sb3_pemaddpg.common.policy_files import save_policy_file
 
 
 def export_policy(model: Any, path: str | Path, info: dict[str, Any]) -> Path:
     """
-    Write ``model`` as a policy-only zip.
+    Write ``model`` as an older policy-only zip (``main`` writes policy files; ``zoo/export.py --model`` reads these).
 
     :param model: a trained SB3 model
     :param path: the zip to write (``.zip`` added when missing)
@@ -68,29 +74,58 @@ def export_policy(model: Any, path: str | Path, info: dict[str, Any]) -> Path:
     return path
 
 
+def export_policy_file(trained: runs.TrainedRun, algo: str, env_id: str, output: str | Path, label: str = "") -> Path:
+    """
+    Write a run's model as a policy file.
+
+    :param trained: the run and its loaded model (:func:`runs.load_trained_run`)
+    :param algo: the ``--algo`` that trained it
+    :param env_id: the env id the run trained on
+    :param output: the file to write (``.zip`` added when missing)
+    :param label: recorded, e.g. ``"best of 3 seeds"``
+    :return: the file written
+    """
+    model, config = trained.model, trained.config
+    env, env_kwargs = canonical_task(env_id, config.get("env_kwargs"))
+    steps = int(model.num_timesteps)
+    if get_algo(algo).env_kind == "agents":  # SB3 counts agent transitions there; every run file counts env steps
+        probe = registry.make_env_fn(env, env_kwargs)()
+        steps //= len(probe.possible_agents)
+        probe.close()
+    vec_normalize = None
+    statistics = _vec_normalize_file(trained.run_dir, env_id)
+    if statistics is not None:
+        with open(statistics, "rb") as file:  # SB3's VecNormalize.save (a pickle: the run's own file)
+            vec_normalize = pickle.load(file)
+    record: dict[str, Any] = {
+        "algo": algo,
+        "env": env,
+        "env_kwargs": env_kwargs,
+        "seed": config.get("seed"),
+        "steps": steps,
+        "label": label,
+        "source": {
+            "run_dir": str(trained.run_dir),
+            "model": trained.model_name,
+            "selected": snapshots.selection_record(trained.selected),
+            "trained_as": {"env": env_id, "env_kwargs": config.get("env_kwargs") or {}},
+        },
+    }
+    if config.get("git_commit"):  # the code that trained it (else save_policy_file records HEAD)
+        record["commit"] = config["git_commit"]
+    return save_policy_file(model, output, record, vec_normalize=vec_normalize)
+
+
 def main(argv: list[str] | None = None) -> Path:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(registry.ALGOS)}")
     runs.add_run_arguments(parser, default_env=registry.DEFAULT_ENV)
-    parser.add_argument("-o", "--output", type=str, required=True, help="the policy-only zip to write")
-    parser.add_argument("--label", type=str, default="", help="recorded in the zip, e.g. 'best of 3 seeds'")
+    parser.add_argument("-o", "--output", type=str, required=True, help="the policy file to write (.policy.zip)")
+    parser.add_argument("--label", type=str, default="", help="recorded in the file, e.g. 'best of 3 seeds'")
     args = parser.parse_args(argv)
     get_algo(args.algo)
     trained = runs.load_trained_run(args, "cpu")
-    run_dir, model, config = trained.run_dir, trained.model, trained.config
-    info = {
-        "algo": args.algo,
-        "env": args.env,
-        "env_kwargs": config.get("env_kwargs") or {},
-        "run_dir": str(run_dir),
-        "model": trained.model_name,
-        "selected": snapshots.selection_record(trained.selected),
-        "num_timesteps": int(model.num_timesteps),
-        "seed": config.get("seed"),
-        "git_commit": config.get("git_commit"),
-        "label": args.label,
-    }
-    path = export_policy(model, args.output, info)
-    full_size = (run_dir / info["model"]).stat().st_size
+    path = export_policy_file(trained, args.algo, args.env, args.output, args.label)
+    full_size = (trained.run_dir / trained.model_name).stat().st_size
     print(f"Wrote {path} ({path.stat().st_size / 1e6:.2f} MB; the full model {full_size / 1e6:.2f} MB)")
     return path
