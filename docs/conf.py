@@ -2,21 +2,18 @@
 
 from __future__ import annotations
 
-import os
-import sys
-from importlib import metadata
+import pathlib
 
-# The package is installed (pip install -e ".[docs]"); the zoo's code is importable as pemaddpg_zoo with it.
-ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
+import tomllib
+
+# Autodoc imports the installed package (pip install -e ".[docs]" in the same environment); the version is the
+# one pyproject.toml gives (an editable install's metadata keeps the version it was installed with).
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 project = "sb3-pemaddpg"
 author = "sb3-pemaddpg developers"
 copyright = "2026, sb3-pemaddpg developers"
-try:
-    release = metadata.version("sb3-pemaddpg")
-except metadata.PackageNotFoundError:  # not installed: autodoc would fail anyway
-    sys.path.insert(0, ROOT)
-    release = "unknown"
+release = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
 version = ".".join(release.split(".")[:2])
 
 extensions = [
@@ -49,8 +46,11 @@ html_static_path: list[str] = []
 nitpicky = True
 nitpick_ignore_regex = [
     # third-party packages and the standard library (no intersphinx offline)
-    (r"py:.*", r"(th|torch|nn|np|numpy|gym|gymnasium|spaces|stable_baselines3|sb3|pettingzoo|optuna|onnx|onnxruntime"
-     r"|supersuit|pathlib|io|collections|typing|importlib)(\..*)?"),
+    (
+        r"py:.*",
+        r"(th|torch|nn|np|numpy|gym|gymnasium|spaces|stable_baselines3|sb3|pettingzoo|optuna|onnx|onnxruntime"
+        r"|supersuit|pathlib|io|collections|typing|importlib)(\..*)?",
+    ),
     # their names as the signatures abbreviate them
     (r"py:class", r"Path|Module|Schedule|GymEnv|ParallelEnv|ActionNoise|VecEnv|VecNormalize|BaseCallback"),
     # type variables of the signatures (Self types of SB3's style)

@@ -53,3 +53,40 @@ def test_ci_runs_the_readme_commands():
     assert len(install_and_test) == 1, commands
     for command in install_and_test[0].split(" && "):
         assert command in ci, f".ci/run does not run the README's {command!r}"
+
+
+def readme_paths(markdown: str) -> set[str]:
+    """The repository paths a Markdown text links to or names in a command: links, ``results/...`` and ``docs/...``."""
+    links = re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", markdown)
+    named = re.findall(r"(?<![\w/.])((?:results|docs)/[\w./-]+\.\w+)", markdown)
+    return {path for path in links + named if "://" not in path}
+
+
+def test_the_readme_paths_exist():
+    """Every file the README links to or names (the committed policy, the docs pages, LICENSE, ...) is there."""
+    example = "[a](docs/x.md#h) `results/p/m.zip` [b](https://e.org/y.md)"
+    assert readme_paths(example) == {"docs/x.md", "results/p/m.zip"}
+    paths = readme_paths(README)
+    assert "docs/index.md" in paths and any(path.startswith("results/") for path in paths)
+    missing = sorted(path for path in paths if not (ROOT / path).exists())
+    assert not missing, f"the README names files that do not exist: {missing}"
+
+
+@pytest.mark.slow
+def test_the_quick_start_flies_the_committed_policy(tmp_path):
+    """The quick start's ``zoo/evaluate.py --model ...`` line, as written, in an empty folder: metrics and a GIF."""
+    import shlex
+    import subprocess
+    import sys
+
+    lines = [line for line in README.splitlines() if line.startswith("python zoo/evaluate.py --model ")]
+    assert len(lines) == 1, lines
+    argv = shlex.split(lines[0])
+    assert argv[-2] == "--output-dir", argv
+    argv[1] = str(ROOT / argv[1])
+    argv[argv.index("--model") + 1] = str(ROOT / argv[argv.index("--model") + 1])
+    done = subprocess.run([sys.executable, *argv[1:]], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "MCR (mission completion rate, %)" in done.stdout
+    out = tmp_path / argv[-1]
+    assert (out / "eval_metrics.json").is_file() and list(out.glob("*.gif")), sorted(out.iterdir())
