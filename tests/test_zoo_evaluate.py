@@ -162,11 +162,11 @@ def test_select_checkpoint_evaluates_the_snapshot_at_the_best_validation_mcr(tmp
 
 
 @pytest.mark.parametrize("algo", ["pemaddpg", "mappo"])
-def test_a_policy_only_zip_reproduces_the_full_model(algo, tmp_path, capsys):
+def test_an_older_policy_only_zip_still_reproduces_the_full_model(algo, tmp_path, capsys):
+    # The format before policy files (tests/test_policy_files.py): committed zips of it must keep loading.
     run = train.main(["--algo", algo, "-f", str(tmp_path), *TINY, "-params", *PARAMS[algo]])
-    path = export_policy.main(
-        ["--algo", algo, "-f", str(tmp_path), "-o", str(tmp_path / "policy.zip"), "--label", "best of 3 seeds"]
-    )
+    info = {"algo": algo, "env": registry.DEFAULT_ENV, "env_kwargs": {"max_steps": 40}, "label": "best of 3 seeds"}
+    path = export_policy.export_policy(run.model, tmp_path / "policy.zip", info)
     full_zip = run.run_dir / f"{registry.DEFAULT_ENV}.zip"
     with zipfile.ZipFile(path) as archive:
         names = archive.namelist()
