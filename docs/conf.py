@@ -52,7 +52,7 @@ nitpick_ignore_regex = [
         r"|supersuit|pathlib|io|collections|typing|importlib)(\..*)?",
     ),
     # their names as the signatures abbreviate them
-    (r"py:class", r"Path|Module|Schedule|GymEnv|ParallelEnv|ActionNoise|VecEnv|VecNormalize|BaseCallback"),
+    (r"py:class", r"Path|Module|Schedule|GymEnv|ParallelEnv|ActionNoise|VecEnv|VecNormalize|BaseCallback|BasePolicy"),
     # type variables of the signatures (Self types of SB3's style)
     (r"py:class", r".*\.(Self\w+|SettingsT)"),
     # private helpers that docstrings name
