@@ -8,6 +8,7 @@ from test_learning_aids import planner_for
 from test_pemaddpg import FAST
 
 from sb3_pemaddpg import MADDPG, PEMADDPG
+from sb3_pemaddpg.common.buffers import MultiAgentReplayBuffer
 from sb3_pemaddpg.common.env_adapter import make_stacked_vec_env
 from sb3_pemaddpg.common.probe_envs import TargetActionProbe
 from sb3_pemaddpg.common.warm_start import demonstrations_path
@@ -109,7 +110,14 @@ def test_warm_start_under_vec_normalize_stores_raw_and_samples_normalized(query)
     planner, seen = offset_planner(probe)
     model = MADDPG(env, seed=0, **SMALL)
     warm = {**WARM, "n_transitions": 200, "bc_steps": 300}
-    model.warm_start(planner, anchor_demonstrator=planner if query else None, **warm)
+    normalizers = []  # every batch of demonstrations (cloning, critic warm-up) is sampled through VecNormalize
+    record = MultiAgentReplayBuffer.sample
+    MultiAgentReplayBuffer.sample = lambda self, n, env=None: normalizers.append(env) or record(self, n, env)
+    try:
+        model.warm_start(planner, anchor_demonstrator=planner if query else None, **warm)
+    finally:
+        MultiAgentReplayBuffer.sample = record
+    assert len(normalizers) == 300 + WARM["critic_warmup_steps"] and all(e is env for e in normalizers)
     demo = model.demonstration_buffer
     # The demonstrator saw raw observations, and the buffer stores them with its own (in-bound) actions.
     assert np.concatenate(seen).mean() == pytest.approx(10.0, abs=0.2)
@@ -147,3 +155,42 @@ def test_the_warm_start_syncs_the_target_actors_warms_the_critics_softly_and_rec
     moved = [p.detach() for p in model.critic_target.parameters()]
     assert any(not th.equal(before, after) for before, after in zip(critic_target, moved))
     assert any(not th.equal(c, t) for c, t in zip(model.critic.parameters(), model.critic_target.parameters()))
+
+
+def test_warm_start_settings_are_checked_at_their_bounds():
+    probe = TargetActionProbe(n_agents=2, obs_dim=3)
+    planner = planner_for(probe)
+    model = MADDPG(probe, seed=0, **SMALL)
+    for bad, match in (
+        (dict(bc_steps=-1), "bc_steps must be >= 0"),
+        (dict(critic_warmup_steps=-1), "critic_warmup_steps must be >= 0"),
+        (dict(anchor_alpha=0.0), "anchor_alpha must be > 0"),
+        (dict(anchor_decay_steps=0), "anchor_decay_steps must be >= 1"),
+        (dict(anchor_demonstrator=42), "anchor_demonstrator must be callable"),
+    ):
+        with pytest.raises((ValueError, TypeError), match=match):
+            model.warm_start(planner, **{**WARM, **bad})
+    # The bounds themselves are allowed: no cloning, no warm-up, an anchor that decays in one update.
+    model.warm_start(planner, **{**WARM, "bc_steps": 0, "critic_warmup_steps": 0, "anchor_decay_steps": 1})
+    assert model.anchor_decay_steps == 1 and model._last_obs is None  # `learn` resets the env the recording moved
+
+
+def test_the_recording_is_seeded_and_perturbed_as_asked_and_cloning_uses_its_learning_rate():
+    probe = TargetActionProbe(n_agents=2, obs_dim=3)
+    planner = planner_for(probe)
+
+    def warm(**kwargs):
+        return MADDPG(probe, seed=0, **SMALL).warm_start(planner, **{**WARM, **kwargs})
+
+    first, again, other = warm(), warm(), warm(seed=2)
+    np.testing.assert_array_equal(first.demonstration_buffer.observations, again.demonstration_buffer.observations)
+    assert not np.array_equal(first.demonstration_buffer.observations, other.demonstration_buffer.observations)
+    noisy = warm(demonstration_noise=0.3)
+    np.testing.assert_array_equal(
+        noisy.demonstration_buffer.observations[0], first.demonstration_buffer.observations[0]
+    )
+    assert not np.allclose(noisy.demonstration_buffer.actions, first.demonstration_buffer.actions)
+    frozen = MADDPG(probe, seed=0, **SMALL)
+    before = [p.detach().clone() for p in frozen.actor.parameters()]
+    frozen.warm_start(planner, **{**WARM, "bc_learning_rate": 0.0, "bc_steps": 5})
+    assert all(th.equal(b, a) for b, a in zip(before, frozen.actor.parameters()))  # lr 0: the actors stay

@@ -33,7 +33,7 @@ def demonstrations_path(replay_buffer_path: str | pathlib.Path) -> pathlib.Path:
     """
     Where :meth:`WarmStartMixin.save_replay_buffer` puts the demonstration buffer: beside the replay buffer.
 
-    :param replay_buffer_path: the replay buffer's file (``.pkl`` is added when it has no suffix, as SB3 does)
+    :param replay_buffer_path: the replay buffer's file, with or without the ``.pkl`` that SB3 adds
     :return: ``<folder>/<stem>_demonstrations.pkl``
     """
     path = pathlib.Path(replay_buffer_path)
@@ -289,7 +289,7 @@ class WarmStartMixin(OffPolicyAlgorithm):
         super().save_replay_buffer(path)
         if self.demonstration_buffer is not None:
             assert isinstance(path, (str, pathlib.Path))
-            self.save_demonstration_buffer(demonstrations_path(_with_pkl_suffix(path)))
+            self.save_demonstration_buffer(demonstrations_path(path))
 
     def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
         """
@@ -301,7 +301,7 @@ class WarmStartMixin(OffPolicyAlgorithm):
         """
         super().load_replay_buffer(path, truncate_last_traj)
         if isinstance(path, (str, pathlib.Path)):
-            beside = demonstrations_path(_with_pkl_suffix(path))
+            beside = demonstrations_path(path)
             if beside.is_file():
                 self.load_demonstration_buffer(beside)
 
@@ -335,9 +335,3 @@ class WarmStartMixin(OffPolicyAlgorithm):
     def _excluded_save_params(self) -> list[str]:
         # The buffer is saved beside the replay buffer; a demonstrator may be any callable.
         return [*super()._excluded_save_params(), "demonstration_buffer", "anchor_demonstrator"]
-
-
-def _with_pkl_suffix(path: str | pathlib.Path) -> pathlib.Path:
-    """The file SB3's ``save_to_pkl`` writes for ``path``: ``.pkl`` added when it has no suffix."""
-    path = pathlib.Path(path)
-    return path if path.suffix else path.with_suffix(".pkl")
