@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from sb3_pemaddpg import _moved_modules
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 _moved_modules.install()
 

@@ -442,7 +442,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default="",
         help="continue an unfinished run in its own folder from its latest checkpoint: the run "
         "folder, one of its checkpoint folders, or its exp id under -f/--algo/--env (its own "
-        "settings and budget; statistically, not bitwise, the same as an uninterrupted run)",
+        "settings and budget; from a periodic checkpoint on a DummyVecEnv, bit for bit the uninterrupted "
+        "run; otherwise with a seed derived from the run's seed and step count)",
     )
     warm_start.add_warm_start_arguments(parser)
     parser.add_argument("--save-replay-buffer", action="store_true", help="save the replay buffer too")
