@@ -359,3 +359,10 @@ def test_zoo_export_and_evaluate_onnx_without_a_torch_model(urban_attention, tmp
         assert flown["team_reward"] == pytest.approx(reference["team_reward"], rel=1e-4, abs=1e-4)
     with pytest.raises(ValueError, match="joint file"):
         evaluate.main(["--onnx", str(leader.path), "-n", "1"])
+
+
+def test_a_policy_file_is_refused_by_the_onnx_export_with_the_way_that_works(tmp_path):
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    policy_file = os.path.join(root, "results/learning_v1/policies/pemaddpg_v2_from_scratch_best_of_3_seeds.policy.zip")
+    with pytest.raises(ValueError, match="policy file cannot be exported to ONNX yet; export from its run"):
+        export.main(["--model", policy_file, "-o", str(tmp_path / "x.onnx")])
