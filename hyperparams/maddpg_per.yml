@@ -41,6 +41,12 @@ urban_inspection_v2:
   <<: *urban_inspection_v1
   n_timesteps: 150000
 
+# Task v3 (v2 with the followers' reward reshaped, urban_uav.urban_inspection_v3): v2's entry, copied (it has
+# no anchor).
+urban_inspection_v3:
+  <<: *urban_inspection_v1
+  n_timesteps: 150000
+
 default:
   n_timesteps: 100000
   policy: MlpPolicy

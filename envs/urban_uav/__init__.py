@@ -13,7 +13,7 @@ This package imports only numpy, gymnasium and pettingzoo; matplotlib is loaded 
 :mod:`urban_uav.render` when something is drawn.
 """
 
-from urban_uav import urban_inspection_v0, urban_inspection_v1, urban_inspection_v2
+from urban_uav import urban_inspection_v0, urban_inspection_v1, urban_inspection_v2, urban_inspection_v3
 from urban_uav.city import Airspace, City, Scenario
 from urban_uav.config import EnvConfig
 from urban_uav.dynamics import UAVLimits
@@ -42,4 +42,5 @@ __all__ = [
     "urban_inspection_v0",
     "urban_inspection_v1",
     "urban_inspection_v2",
+    "urban_inspection_v3",
 ]

@@ -1,9 +1,10 @@
 """All settings of the urban inspection env in one validated dataclass.
 
 Every field is also a keyword argument of ``urban_inspection_v0.parallel_env``,
-``urban_inspection_v1.parallel_env`` and ``urban_inspection_v2.parallel_env``; the defaults are task v0's
-(v1 changes a few, see :data:`urban_uav.urban_inspection_v1.SETTINGS`, and v2 two more,
-:data:`urban_uav.urban_inspection_v2.SETTINGS`).
+``urban_inspection_v1.parallel_env``, ``urban_inspection_v2.parallel_env`` and
+``urban_inspection_v3.parallel_env``; the defaults are task v0's (v1 changes a few, see
+:data:`urban_uav.urban_inspection_v1.SETTINGS`, v2 two more, :data:`urban_uav.urban_inspection_v2.SETTINGS`,
+and v3 two in the followers' reward, ``urban_uav.urban_inspection_v3.SETTINGS``).
 """
 
 from __future__ import annotations
@@ -90,6 +91,20 @@ class EnvConfig:
         ``"saturating"`` ``-w x / (1 + x)`` (the same bound ``w``, a slope at any distance) or ``"closing"``
         ``-w (1 - p) / 2``, ``p`` 1 within ``formation_tolerance`` and else the follower's closing rate on
         its error (see :func:`~urban_uav.rewards.compute_rewards`).
+    :param formation_shaping: add potential-based shaping ``gamma phi(s') - phi(s)`` (gamma ``shaping_gamma``)
+        to each follower's ``formation`` term, ``phi = -formation_shaping_weight * max(x - formation_tolerance,
+        0)`` with ``x = |d - d_form| / d_form`` and ``phi = 0`` at a terminal state: a slope in distance that
+        leaves the best policy unchanged (task v3; False in v0-v2).
+    :param formation_shaping_weight: ``k`` of ``formation_shaping``, the reward per d_form of formation error
+        closed: 0.9 makes closing 100 m worth 0.3, four steps of task v2's closing cost (``w / 2`` = 0.075).
+    :param velocity_term_in_tolerance_only: a follower's ``velocity`` term applies only within the formation
+        tolerance (outside, matching the leader's speed penalizes catching up); the leader's is unchanged
+        (task v3; False in v0-v2).
+    :param follower_shared_weight: multiplier ``s`` in [0, 1] on the team-shared ``time``, ``team`` and ``success``
+        terms in the followers' rewards, so that their own terms weigh more in their returns; the leader's
+        reward and every agent's ``failure`` penalty are unchanged, so the followers' max gamma
+        (:func:`~urban_uav.rewards.follower_max_gamma`) stays at or above the team's (a larger ``s`` would
+        lower it, so it is refused). 1 in every task version.
     :param limits: :class:`~urban_uav.dynamics.UAVLimits` or a dict of its fields.
     :param reward_weights: :class:`~urban_uav.rewards.RewardWeights` or a dict of its fields.
     :param render_mode: None, ``"rgb_array"`` or ``"human"``.
@@ -133,6 +148,10 @@ class EnvConfig:
     progress_shaping: str = "clipped"
     shaping_gamma: float = 0.99
     formation_cost: str = "capped"
+    formation_shaping: bool = False
+    formation_shaping_weight: float = 0.9
+    velocity_term_in_tolerance_only: bool = False
+    follower_shared_weight: float = 1.0
     limits: UAVLimits | dict | None = field(default=None)
     reward_weights: RewardWeights | dict | None = field(default=None)
     render_mode: str | None = None
@@ -270,6 +289,35 @@ class EnvConfig:
                     f"progress_shaping='potential' needs reward_weights failure * failure_penalty above "
                     f"target * max(-phi) = {max_bonus:.1f} (the shaping a crash far from the target "
                     "collects); raise failure_penalty or lower target"
+                )
+        self._check_follower_reward_settings()
+
+    def _check_follower_reward_settings(self) -> None:
+        """Validate the followers' reward settings of task v3 (shaping, velocity term, shared weight)."""
+        for name in ("formation_shaping", "velocity_term_in_tolerance_only"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        k = self.formation_shaping_weight
+        if isinstance(k, bool) or not (isinstance(k, (int, float)) and math.isfinite(k) and k >= 0.0):
+            raise ValueError(f"formation_shaping_weight must be a finite number >= 0, got {k!r}")
+        s = self.follower_shared_weight
+        if isinstance(s, bool) or not (isinstance(s, (int, float)) and math.isfinite(s) and 0.0 <= s <= 1.0):
+            raise ValueError(
+                f"follower_shared_weight must lie in [0, 1] (above 1 the followers' per-step costs outgrow the "
+                f"unscaled failure penalty: urban_uav.rewards.follower_max_gamma), got {s!r}"
+            )
+        w = self.reward_weights
+        assert isinstance(w, RewardWeights)  # set by __post_init__
+        if self.formation_shaping:
+            # A terminal state has phi = 0, so a follower crashing far out collects up to k * max(-phi) at once.
+            z_lo, z_hi = self.altitude_range
+            far = math.hypot(*self.area_size, z_hi - z_lo) / self.formation_distance - 1.0 - self.formation_tolerance
+            max_bonus = k * max(far, 1.0 - self.formation_tolerance)
+            if w.failure * w.failure_penalty <= max_bonus:
+                raise ValueError(
+                    f"formation_shaping needs reward_weights failure * failure_penalty above "
+                    f"formation_shaping_weight * max(-phi) = {max_bonus:.1f} (the shaping a follower crashing far "
+                    "from its formation collects); raise failure_penalty or lower formation_shaping_weight"
                 )
 
     def _check_speed_command(self) -> None:

@@ -9,7 +9,15 @@ import numpy as np
 from urban_uav.dynamics import wrap_angle
 from urban_uav.settings import coerce_settings
 
-__all__ = ["FORMATION_COSTS", "TERM_NAMES", "RewardWeights", "compute_rewards", "terms_dict"]
+__all__ = [
+    "FORMATION_COSTS",
+    "TERM_NAMES",
+    "RewardWeights",
+    "compute_rewards",
+    "follower_max_gamma",
+    "formation_potential",
+    "terms_dict",
+]
 
 #: Names of the terms in ``info["reward_terms"]``, in this order; their values sum to the reward.
 TERM_NAMES = ("time", "boundary", "obstacle", "target", "formation", "velocity", "team", "success", "failure")
@@ -120,6 +128,10 @@ def compute_rewards(
     formation_cost: str = "capped",
     previous_leader_distances: np.ndarray | None = None,
     formation_tolerance: float = 0.1,
+    formation_shaping_weight: float | None = None,
+    formation_shaping_gamma: float = 0.99,
+    velocity_term_in_tolerance_only: bool = False,
+    follower_shared_weight: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rewards of every agent (row 0 the leader) and their weighted terms.
 
@@ -154,7 +166,24 @@ def compute_rewards(
         edge (the capped cost's there is ``0.1 w``). The same bound ``w``.
     :param previous_leader_distances: each follower's distance to the leader before the step, shape
         (N - 1,); needed by ``formation_cost="closing"``.
-    :param formation_tolerance: the relative tolerance on d_form within which ``"closing"`` costs nothing.
+    :param formation_tolerance: the relative tolerance on d_form within which ``"closing"`` costs nothing (and,
+        with ``velocity_term_in_tolerance_only``, outside which a follower's ``velocity`` term is 0).
+    :param formation_shaping_weight: None: no shaping (tasks v0-v2). A weight ``k``: every follower's
+        ``formation`` term adds the potential-based ``gamma phi(s') - phi(s)`` with
+        ``phi = -k max(x - formation_tolerance, 0)``, ``x = |d - d_form| / d_form`` (the formation error beyond
+        the tolerance, in units of d_form) and ``phi = 0`` at a terminal state (success or failure; a truncation
+        is not one, the learner bootstraps through it). Its discounted sum over an episode telescopes to
+        ``gamma^T phi(s_T) - phi(s_0)``, so with the learner's gamma equal to ``formation_shaping_gamma`` it
+        leaves the best policy of the unshaped reward unchanged (Ng, Harada and Russell, 1999) while giving the
+        formation cost a slope in distance: closing ``Delta`` metres pays about ``k Delta / d_form``. Needs
+        ``previous_leader_distances``.
+    :param formation_shaping_gamma: the gamma of the formation shaping; set it to your algorithm's.
+    :param velocity_term_in_tolerance_only: a follower's ``velocity`` term (agreement with the leader's speed and
+        heading) applies only while it is within the formation tolerance (``x <= formation_tolerance``) and is 0
+        outside, where matching the leader's speed would mean not catching up. The leader's term is unchanged.
+    :param follower_shared_weight: multiplies the team-shared ``time``, ``team`` and ``success`` terms in the
+        followers' rewards (1: tasks v0-v2); the leader's are unchanged, and so is the ``failure`` penalty of
+        every agent (it bounds :meth:`RewardWeights.max_gamma`, see :func:`follower_max_gamma`).
     :return: (rewards (N,), weighted terms (len(TERM_NAMES), N), rows in :data:`TERM_NAMES` order).
     """
     n = speed.shape[0]
@@ -184,6 +213,16 @@ def compute_rewards(
         terms[4, 1:] = -0.5 * w.formation * (1.0 - closing)
     else:
         raise ValueError(f"formation_cost must be one of {FORMATION_COSTS}, got {formation_cost!r}")
+    if formation_shaping_weight is not None:
+        if previous_leader_distances is None:
+            raise ValueError("formation_shaping_weight needs previous_leader_distances")
+        deviation_prev = np.abs(previous_leader_distances - formation_distance) * (1.0 / formation_distance)
+        potential_prev = formation_potential(deviation_prev, formation_tolerance, formation_shaping_weight)
+        if success or failure:
+            potential_now = np.zeros_like(potential_prev)
+        else:
+            potential_now = formation_potential(deviation, formation_tolerance, formation_shaping_weight)
+        terms[4, 1:] += formation_shaping_gamma * potential_now - potential_prev
     # Leader: against the followers' mean speed and circular-mean heading; follower: against the leader.
     v_ref = np.full(n, speed[0])
     psi_ref = np.full(n, heading[0])
@@ -191,13 +230,45 @@ def compute_rewards(
     psi_ref[0] = np.arctan2(np.sin(heading[1:]).sum(), np.cos(heading[1:]).sum())
     mismatch = np.abs(speed - v_ref) * (1.0 / v_max) + np.abs(wrap_angle(heading - psi_ref)) * (1.0 / np.pi)
     terms[5] = -0.5 * w.velocity * mismatch
+    if velocity_term_in_tolerance_only:
+        terms[5, 1:] = np.where(deviation <= formation_tolerance, terms[5, 1:], 0.0)
     if w.team:
         terms[6] = 0.5 * w.team * (progress - 1.0)
     if success:
         terms[7] = w.success * w.success_bonus
     if failure:
         terms[8] = -w.failure * w.failure_penalty
+    if follower_shared_weight != 1.0:
+        terms[[0, 6, 7], 1:] *= follower_shared_weight
     return terms.sum(axis=0), terms
+
+
+def formation_potential(deviation: np.ndarray, formation_tolerance: float, weight: float) -> np.ndarray:
+    """The followers' formation potential ``phi = -k max(x - tol, 0)`` of ``formation_shaping_weight`` ``k``.
+
+    :param deviation: each follower's relative formation error ``x = |d - d_form| / d_form``.
+    :param formation_tolerance: the relative tolerance ``tol`` (within it the potential is 0).
+    :param weight: ``k``, the shaping reward per d_form of error closed.
+    """
+    return -weight * np.maximum(deviation - formation_tolerance, 0.0)
+
+
+def follower_max_gamma(w: RewardWeights, follower_shared_weight: float = 1.0) -> float:
+    """:meth:`RewardWeights.max_gamma` of a follower whose shared terms are scaled by ``follower_shared_weight``.
+
+    A follower's worst step costs ``B_f = s (time * time_penalty + team) + boundary + obstacle + formation +
+    velocity`` (no ``target`` term; 0.45 + 0.41 s with task v1's weights) against the unscaled failure
+    penalty, so for ``s <= 1`` the bound is never below the team's :meth:`RewardWeights.max_gamma` (with task
+    v1's weights 0.9914 at ``s = 1`` and 0.9951 at ``s = 0.1``, against the team's 0.9909). Scaling the failure
+    penalty by ``s`` too would give ``1 - B_f / (s * failure * failure_penalty)``, 0.951 at ``s = 0.1``: crashing
+    would pay at gamma 0.99.
+
+    :param w: the weights.
+    :param follower_shared_weight: the multiplier ``s`` on the followers' ``time``, ``team`` and ``success``.
+    """
+    s = follower_shared_weight
+    bound = s * (w.time * w.time_penalty + w.team) + w.boundary + w.obstacle + w.formation + w.velocity
+    return 1.0 - bound / max(w.failure * w.failure_penalty, 1e-12)
 
 
 def terms_dict(terms: np.ndarray, index: int) -> dict[str, float]:

@@ -86,6 +86,7 @@ class UrbanInspectionEnv(ParallelEnv):
         self._altitude_hold = cfg.altitude_hold
         self._speed_hold = cfg.speed_hold
         self._shaping_gamma = cfg.shaping_gamma if cfg.progress_shaping == "potential" else None
+        self._formation_shaping = cfg.formation_shaping_weight if cfg.formation_shaping else None
         self._slots = formation_slots(cfg.n_followers, cfg.formation_distance)
         self._low, self._high = self.airspace.low, self.airspace.high
         self._formation_tol = cfg.formation_tolerance * cfg.formation_distance
@@ -321,6 +322,10 @@ class UrbanInspectionEnv(ParallelEnv):
             formation_cost=cfg.formation_cost,
             previous_leader_distances=self._leader_dist,
             formation_tolerance=cfg.formation_tolerance,
+            formation_shaping_weight=self._formation_shaping,
+            formation_shaping_gamma=cfg.shaping_gamma,
+            velocity_term_in_tolerance_only=cfg.velocity_term_in_tolerance_only,
+            follower_shared_weight=cfg.follower_shared_weight,
         )
         self._target_dist = d_now
         self._leader_dist = leader_d

@@ -64,6 +64,7 @@ ENVS: dict[str, str] = {
     "urban_inspection_v0": "urban_uav.urban_inspection_v0:parallel_env",
     "urban_inspection_v1": "urban_uav.urban_inspection_v1:parallel_env",
     "urban_inspection_v2": "urban_uav.urban_inspection_v2:parallel_env",
+    "urban_inspection_v3": "urban_uav.urban_inspection_v3:parallel_env",
 }
 #: The task of ``train.py``, ``evaluate.py`` and the exports without ``--env``: the version PE-MADDPG learns
 #: (``compare.py`` and ``sensitivity.py`` keep v0, the task of their committed studies).
