@@ -251,31 +251,31 @@ def test_export_policy_writes_a_file_that_evaluate_flies(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------------------------ committed policies
-def committed_zips() -> list[Path]:
-    return sorted(path for path in POLICIES.glob("*.zip") if not path.name.endswith(".policy.zip"))
+def committed_policy_files() -> list[Path]:
+    return sorted(POLICIES.glob("*.policy.zip"))
+
+
+def stem(path: Path) -> str:
+    return path.name[: -len(".policy.zip")]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("zip_path", committed_zips(), ids=lambda path: path.stem)
-def test_each_committed_zip_has_a_converted_file_that_acts_the_same(zip_path):
-    converted = zip_path.with_name(zip_path.stem + ".policy.zip")
-    assert converted.is_file(), f"convert it: python results/learning_v1/scripts/convert_policies.py ({converted})"
-    info = model_files.read_model_file_info(zip_path)
-    record = model_files.read_model_file_info(converted)
-    assert info is not None and record is not None
-    assert (record["env"], record["env_kwargs"]) == model_files.canonical_task(info["env"], info["env_kwargs"])
-    assert record["algo"] == info["algo"] and record["seed"] == info["seed"] and record["commit"] == info["git_commit"]
-    assert converted.stat().st_size < zip_path.stat().st_size / 4
-    assert (converted.parent / f"{zip_path.stem}.md").is_file()  # its model card
-    original = runs.load_model_file(zip_path, info["algo"], device="cpu")
-    loaded = runs.load_model_file(converted, info["algo"], device="cpu")
-    assert record["steps"] == original.num_timesteps
-    obs = observations(original, n=256)
-    np.testing.assert_array_equal(loaded.predict(obs)[0], original.predict(obs, deterministic=True)[0])
+@pytest.mark.parametrize("path", committed_policy_files(), ids=stem)
+def test_each_committed_policy_file_loads_with_its_record_and_model_card(path):
+    # Converted from the full-model zips (results/learning_v1/scripts/convert_policies.py), which gave identical
+    # actions on 256 observations each when converted; the zips left the tracked tree after 329b29d.
+    record = model_files.read_model_file_info(path)
+    assert record is not None and record["env"] in registry.ENVS and record["commit"]
+    assert path.stat().st_size < 1.2e6
+    assert (path.parent / f"{stem(path)}.md").is_file()  # its model card
+    loaded = runs.load_model_file(path, record["algo"], device="cpu")
+    assert loaded.num_timesteps == record["steps"] > 0
+    obs = observations(loaded, n=8)
+    assert loaded.predict(obs)[0].shape == (8, *loaded.action_space.shape)
 
 
-#: Zips whose recorded first 2 episodes today's code no longer replays, with the zip itself as with its converted
-#: file (both fly the same, different, episodes): the drift came in after they were evaluated, not in conversion.
+#: Policies whose recorded first 2 episodes are not replayed on this machine; at conversion (83a23db) the full-model
+#: zip flew the same, different, episodes as its converted file: the drift is not the conversion's.
 DRIFTED = {
     "maddpg_v2_from_scratch_best_of_3_seeds": "seed 1000001: recorded 1000 steps (timeout), flies 727 (success)",
     "maddpg_v2_warm_start_best_of_3_seeds": "seed 1000001: recorded 682 steps, flies 687",
@@ -285,35 +285,26 @@ DRIFTED = {
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("zip_path", committed_zips(), ids=lambda path: path.stem)
-def test_each_converted_file_replays_its_reported_episodes(zip_path):
-    """The first 2 episodes of the zip's reported evaluation (where their CSV was committed), flown with the
-    converted file: the recorded lengths and outcomes."""
-    converted = zip_path.with_name(zip_path.stem + ".policy.zip")
-    record = model_files.read_model_file_info(converted)
+@pytest.mark.parametrize("path", committed_policy_files(), ids=stem)
+def test_each_converted_file_replays_its_reported_episodes(path):
+    """The first 2 episodes of the policy's reported evaluation (where their CSV was committed): the recorded
+    lengths and outcomes."""
+    record = model_files.read_model_file_info(path)
     assert record is not None
     reported = record["source"].get("reported_episodes")
     if not reported:
-        pytest.skip(f"{zip_path.name}: no per-episode CSV of its reported evaluation was committed")
+        pytest.skip(f"{path.name}: no per-episode CSV of its reported evaluation was committed")
     with open(ROOT / reported, newline="") as file:
         rows = list(csv.DictReader(file))[:2]
     episode_seeds, spec = [int(row["seed"]) for row in rows], registry.get_algo(record["algo"])
     env_fn = registry.make_env_fn(record["env"], record["env_kwargs"])
-    flown = episodes.play_episodes(runs.load_model_file(converted, None), env_fn, episode_seeds, spec)
+    flown = episodes.play_episodes(runs.load_model_file(path, None), env_fn, episode_seeds, spec)
     # Lengths and outcomes: rewards recorded on other runs differ in the last digits.
     recorded = [(int(row["length"]), row["end_cause"], row["is_success"] == "True") for row in rows]
     replayed = [(episode["length"], episode["end_cause"], episode["is_success"]) for episode in flown]
     if replayed == recorded:
-        assert zip_path.stem not in DRIFTED, f"{zip_path.stem} replays its episodes again: drop it from DRIFTED"
+        assert stem(path) not in DRIFTED, f"{stem(path)} replays its episodes again: drop it from DRIFTED"
         return
-    # Not the conversion: the zip flies the same episodes as its converted file.
-    info = model_files.read_model_file_info(zip_path)
-    assert info is not None
-    original = runs.load_model_file(zip_path, info["algo"], device="cpu")
-    assert (
-        episodes.play_episodes(original, registry.make_env_fn(info["env"], info["env_kwargs"]), episode_seeds, spec)
-        == flown
-    )
-    if zip_path.stem in DRIFTED:
-        pytest.xfail(f"the zip itself no longer replays its recorded episodes: {DRIFTED[zip_path.stem]}")
+    if stem(path) in DRIFTED:
+        pytest.xfail(f"the policy no longer replays its recorded episodes here: {DRIFTED[stem(path)]}")
     assert replayed == recorded

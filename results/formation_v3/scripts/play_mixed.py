@@ -38,8 +38,8 @@ from urban_uav.rewards import TERM_NAMES
 
 ROOT = Path(__file__).resolve().parents[1]
 POLICIES = {
-    "pemaddpg": "results/learning_v1/policies/pemaddpg_v2_from_scratch_best_of_3_seeds.zip",
-    "maddpg": "results/learning_v1/policies/maddpg_v2_from_scratch_best_of_3_seeds.zip",
+    "pemaddpg": "results/learning_v1/policies/pemaddpg_v2_from_scratch_best_of_3_seeds.policy.zip",
+    "maddpg": "results/learning_v1/policies/maddpg_v2_from_scratch_best_of_3_seeds.policy.zip",
 }
 
 

@@ -1,6 +1,7 @@
 """Convert the committed policy-only zips of results/learning_v1/policies/ to policy files
 (``sb3_pemaddpg.common.policy_files``: the actors and a JSON record, ~1 MB instead of ~9.5-9.9 MB), each with a
-short model card ``<name>.md``; the zips stay until another issue removes them.
+short model card ``<name>.md``. The zips left the tracked tree after commit 329b29d; to rerun this, restore them
+first: ``git checkout 329b29d -- results/learning_v1/policies/`` (then remove them again).
 
     python results/learning_v1/scripts/convert_policies.py          # writes <name>.policy.zip and <name>.md
 
