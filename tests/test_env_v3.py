@@ -258,3 +258,37 @@ def test_v3_is_registered_beside_v2_with_v2s_hyperparameters():
     with_v2 = [d for d in with_v2 if "urban_inspection_v2" in d]
     assert with_v2 and all(d["urban_inspection_v3"] == d["urban_inspection_v2"] for d in with_v2)
     assert asdict(urban_inspection_v3.REWARD_WEIGHTS) == asdict(urban_inspection_v2.REWARD_WEIGHTS)
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_leader_formation_weight_charges_the_leader_the_followers_mean_formation_term(seed):
+    base = _rollout(urban_inspection_v3.parallel_env(), seed, bias=0.8)
+    paid = _rollout(
+        urban_inspection_v3.parallel_env(leader_formation_weight=1.0, leader_velocity_term=False), seed, bias=0.8
+    )
+    # Rewards do not act on the dynamics: the same episode, and only the leader's formation/velocity terms differ.
+    assert _same(base["obs"], paid["obs"]) and len(base["rewards"]) == len(paid["rewards"])
+    assert np.array_equal(base["rewards"][:, 1:], paid["rewards"][:, 1:])
+    followers_mean = base["terms"][:, 1:, TERM["formation"]].mean(axis=1)
+    assert np.abs(followers_mean).max() > 0.05  # the followers did leave the tolerance
+    np.testing.assert_allclose(paid["terms"][:, 0, TERM["formation"]], followers_mean, rtol=1e-12, atol=1e-15)
+    assert np.all(paid["terms"][:, 0, TERM["velocity"]] == 0.0) and np.any(base["terms"][:, 0, TERM["velocity"]] != 0)
+    expected = base["rewards"][:, 0] - base["terms"][:, 0, TERM["velocity"]] + followers_mean
+    np.testing.assert_allclose(paid["rewards"][:, 0], expected, rtol=1e-12, atol=1e-12)
+    assert np.array_equal(base["terms"][:, 0, TERM["formation"]], np.zeros(len(base["rewards"])))  # v3's default
+
+
+def test_leader_formation_weight_is_refused_where_crashing_would_pay_the_leader():
+    from urban_uav.rewards import leader_max_gamma
+
+    w = urban_inspection_v3.REWARD_WEIGHTS
+    assert leader_max_gamma(w) == pytest.approx(w.max_gamma())
+    assert leader_max_gamma(w, 1.0) == pytest.approx(1 - 1.06 / 100)
+    assert leader_max_gamma(w, 1.0, leader_velocity_term=False) == pytest.approx(1 - 0.96 / 100)
+    with pytest.raises(ValueError, match="leader_formation_weight=1.0 lowers the leader's max gamma to 0.9894"):
+        urban_inspection_v3.parallel_env(leader_formation_weight=1.0)
+    with pytest.raises(ValueError, match="leader_formation_weight must be a finite number >= 0"):
+        urban_inspection_v3.parallel_env(leader_formation_weight=-0.5)
+    with pytest.raises(ValueError, match="leader_velocity_term must be True or False"):
+        urban_inspection_v3.parallel_env(leader_velocity_term=1)
+    assert urban_inspection_v3.parallel_env(leader_formation_weight=0.5).config.leader_formation_weight == 0.5

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, field, fields
 
 from urban_uav.dynamics import AltitudeHold, SpeedHold, UAVLimits
-from urban_uav.rewards import FORMATION_COSTS, RewardWeights
+from urban_uav.rewards import FORMATION_COSTS, RewardWeights, leader_max_gamma
 
 __all__ = ["MAX_FOLLOWERS", "EnvConfig"]
 
@@ -105,6 +105,12 @@ class EnvConfig:
         reward and every agent's ``failure`` penalty are unchanged, so the followers' max gamma
         (:func:`~urban_uav.rewards.follower_max_gamma`) stays at or above the team's (a larger ``s`` would
         lower it, so it is refused). 1 in every task version.
+    :param leader_formation_weight: ``c >= 0``: the leader's ``formation`` term is ``c`` times the followers' mean
+        ``formation`` term, so the leader pays for a broken formation (0 in every task version; the env refuses
+        a ``c`` that lowers the leader's max gamma, :func:`~urban_uav.rewards.leader_max_gamma`, below
+        ``shaping_gamma``).
+    :param leader_velocity_term: keep the leader's ``velocity`` term (agreement with the followers' mean speed
+        and heading; True in every task version).
     :param limits: :class:`~urban_uav.dynamics.UAVLimits` or a dict of its fields.
     :param reward_weights: :class:`~urban_uav.rewards.RewardWeights` or a dict of its fields.
     :param render_mode: None, ``"rgb_array"`` or ``"human"``.
@@ -152,6 +158,8 @@ class EnvConfig:
     formation_shaping_weight: float = 0.9
     velocity_term_in_tolerance_only: bool = False
     follower_shared_weight: float = 1.0
+    leader_formation_weight: float = 0.0
+    leader_velocity_term: bool = True
     limits: UAVLimits | dict | None = field(default=None)
     reward_weights: RewardWeights | dict | None = field(default=None)
     render_mode: str | None = None
@@ -294,7 +302,7 @@ class EnvConfig:
 
     def _check_follower_reward_settings(self) -> None:
         """Validate the followers' reward settings of task v3 (shaping, velocity term, shared weight)."""
-        for name in ("formation_shaping", "velocity_term_in_tolerance_only"):
+        for name in ("formation_shaping", "velocity_term_in_tolerance_only", "leader_velocity_term"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         k = self.formation_shaping_weight
@@ -308,11 +316,23 @@ class EnvConfig:
             )
         w = self.reward_weights
         assert isinstance(w, RewardWeights)  # set by __post_init__
+        c = self.leader_formation_weight
+        if isinstance(c, bool) or not (isinstance(c, (int, float)) and math.isfinite(c) and c >= 0.0):
+            raise ValueError(f"leader_formation_weight must be a finite number >= 0, got {c!r}")
+        leader_gamma = leader_max_gamma(w, c, self.leader_velocity_term)
+        if c and leader_gamma < self.shaping_gamma:
+            raise ValueError(
+                f"leader_formation_weight={c} lowers the leader's max gamma to {leader_gamma:.4f}, below "
+                f"shaping_gamma={self.shaping_gamma} (crashing would pay the leader: "
+                "urban_uav.rewards.leader_max_gamma); lower the weight, set leader_velocity_term=False, or raise "
+                "reward_weights failure_penalty"
+            )
         if self.formation_shaping:
             # A terminal state has phi = 0, so a follower crashing far out collects up to k * max(-phi) at once.
             z_lo, z_hi = self.altitude_range
             far = math.hypot(*self.area_size, z_hi - z_lo) / self.formation_distance - 1.0 - self.formation_tolerance
-            max_bonus = k * max(far, 1.0 - self.formation_tolerance)
+            # The leader collects c times the followers' mean of it.
+            max_bonus = k * max(far, 1.0 - self.formation_tolerance) * max(1.0, c)
             if w.failure * w.failure_penalty <= max_bonus:
                 raise ValueError(
                     f"formation_shaping needs reward_weights failure * failure_penalty above "

@@ -15,6 +15,7 @@ __all__ = [
     "RewardWeights",
     "compute_rewards",
     "follower_max_gamma",
+    "leader_max_gamma",
     "formation_potential",
     "terms_dict",
 ]
@@ -132,6 +133,8 @@ def compute_rewards(
     formation_shaping_gamma: float = 0.99,
     velocity_term_in_tolerance_only: bool = False,
     follower_shared_weight: float = 1.0,
+    leader_formation_weight: float = 0.0,
+    leader_velocity_term: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rewards of every agent (row 0 the leader) and their weighted terms.
 
@@ -184,6 +187,12 @@ def compute_rewards(
     :param follower_shared_weight: multiplies the team-shared ``time``, ``team`` and ``success`` terms in the
         followers' rewards (1: tasks v0-v2); the leader's are unchanged, and so is the ``failure`` penalty of
         every agent (it bounds :meth:`RewardWeights.max_gamma`, see :func:`follower_max_gamma`).
+    :param leader_formation_weight: ``c``: the leader's ``formation`` term is ``c`` times the mean of the
+        followers' ``formation`` terms (their cost and, with ``formation_shaping_weight``, their shaping), so
+        that the leader pays for a broken formation (0: tasks v0-v3's defaults, the leader has no such term).
+    :param leader_velocity_term: the leader's ``velocity`` term (agreement with the followers' mean speed and
+        heading; True in every task version); False drops it, e.g. to make room in the leader's per-step bound
+        for ``leader_formation_weight`` (:func:`leader_max_gamma`).
     :return: (rewards (N,), weighted terms (len(TERM_NAMES), N), rows in :data:`TERM_NAMES` order).
     """
     n = speed.shape[0]
@@ -223,6 +232,8 @@ def compute_rewards(
         else:
             potential_now = formation_potential(deviation, formation_tolerance, formation_shaping_weight)
         terms[4, 1:] += formation_shaping_gamma * potential_now - potential_prev
+    if leader_formation_weight:
+        terms[4, 0] = leader_formation_weight * terms[4, 1:].mean()
     # Leader: against the followers' mean speed and circular-mean heading; follower: against the leader.
     v_ref = np.full(n, speed[0])
     psi_ref = np.full(n, heading[0])
@@ -232,6 +243,8 @@ def compute_rewards(
     terms[5] = -0.5 * w.velocity * mismatch
     if velocity_term_in_tolerance_only:
         terms[5, 1:] = np.where(deviation <= formation_tolerance, terms[5, 1:], 0.0)
+    if not leader_velocity_term:
+        terms[5, 0] = 0.0
     if w.team:
         terms[6] = 0.5 * w.team * (progress - 1.0)
     if success:
@@ -268,6 +281,26 @@ def follower_max_gamma(w: RewardWeights, follower_shared_weight: float = 1.0) ->
     """
     s = follower_shared_weight
     bound = s * (w.time * w.time_penalty + w.team) + w.boundary + w.obstacle + w.formation + w.velocity
+    return 1.0 - bound / max(w.failure * w.failure_penalty, 1e-12)
+
+
+def leader_max_gamma(
+    w: RewardWeights, leader_formation_weight: float = 0.0, leader_velocity_term: bool = True
+) -> float:
+    """:meth:`RewardWeights.max_gamma` of the leader with ``leader_formation_weight`` and ``leader_velocity_term``.
+
+    The leader's worst step costs ``B_L = time * time_penalty + boundary + obstacle + target + velocity + team +
+    c * formation`` (the followers' closing cost is at most ``formation`` per step; their potential shaping
+    telescopes, so it never changes whether crashing pays), with ``velocity`` left out when
+    ``leader_velocity_term`` is False. With task v1's weights: 0.9909 at ``c = 0``, 0.9894 at ``c = 1`` with the
+    velocity term and 0.9904 without it.
+
+    :param w: the weights.
+    :param leader_formation_weight: ``c``, the leader's share of the followers' mean ``formation`` term.
+    :param leader_velocity_term: whether the leader keeps its ``velocity`` term.
+    """
+    bound = w.time * w.time_penalty + w.boundary + w.obstacle + w.target + w.team
+    bound += leader_formation_weight * w.formation + (w.velocity if leader_velocity_term else 0.0)
     return 1.0 - bound / max(w.failure * w.failure_penalty, 1e-12)
 
 

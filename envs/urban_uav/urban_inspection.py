@@ -326,6 +326,8 @@ class UrbanInspectionEnv(ParallelEnv):
             formation_shaping_gamma=cfg.shaping_gamma,
             velocity_term_in_tolerance_only=cfg.velocity_term_in_tolerance_only,
             follower_shared_weight=cfg.follower_shared_weight,
+            leader_formation_weight=cfg.leader_formation_weight,
+            leader_velocity_term=cfg.leader_velocity_term,
         )
         self._target_dist = d_now
         self._leader_dist = leader_d

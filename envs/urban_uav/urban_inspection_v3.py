@@ -33,6 +33,11 @@ takes back two thirds of what closing pays). Each change is an env keyword (:dat
   ``s = 0.1``, never below the team's 0.9909 (``s`` above 1 is refused). Scaling the failure penalty by ``s``
   as well would give ``1 - B_f / (100 s)`` = 0.951 at ``s = 0.1``: crashing would pay a follower at gamma 0.99.
   The shaping ``F`` does not enter ``B_f``: it telescopes, so it never changes whether crashing pays.
+- ``leader_formation_weight=c`` (default 0, as in v0-v2) with ``leader_velocity_term`` (default True): the
+  leader's ``formation`` term becomes ``c`` times the followers' mean ``formation`` term (closing cost and
+  shaping), so that the leader pays for a broken formation as the planner's leader slows for a lagging
+  follower; ``leader_velocity_term=False`` drops the leader's weaker speed-agreement term, which keeps the
+  leader's :func:`~urban_uav.rewards.leader_max_gamma` at 0.9904 for ``c = 1`` (0.9894 with it: refused).
 
 No reward term calls the planner. ``parallel_env(**kwargs)`` builds the ParallelEnv, ``env(**kwargs)`` its AEC
 form; every :class:`~urban_uav.config.EnvConfig` field is still a keyword.
