@@ -12,7 +12,7 @@ import torch as th
 from stable_baselines3.common.save_util import load_from_zip_file
 
 from pemaddpg_zoo import episodes, evaluate, export_policy, model_files, registry, runs, snapshots, train
-from pemaddpg_zoo.study_results import paired_differences
+from pemaddpg_zoo.episodes import paired_differences
 
 TINY = [
     "-n",

@@ -14,8 +14,8 @@ import torch as th
 import yaml
 from conftest import SAFETY_TIMEOUT_S, default_sigint
 
-from pemaddpg_zoo import callbacks, registry, runs, snapshots, study_results, train
-from pemaddpg_zoo.episodes import EPISODE_COLUMNS, METRIC_KEYS, play_episodes
+from pemaddpg_zoo import callbacks, registry, runs, snapshots, train
+from pemaddpg_zoo.episodes import END_COUNT_KEYS, EPISODE_COLUMNS, METRIC_KEYS, play_episodes
 from pemaddpg_zoo.hyperparams import resolve_hyperparams
 from sb3_pemaddpg import MADDPG
 
@@ -561,7 +561,7 @@ def test_each_evaluation_plays_one_episode_per_validation_seed(tmp_path):
         + float(curve["end_success"])
         == 3
     )
-    assert {"BVR", *study_results.END_COUNT_KEYS} <= set(curve)
+    assert {"BVR", *END_COUNT_KEYS} <= set(curve)
 
 
 @pytest.mark.parametrize("env_id", ["urban_inspection_v1", "urban_inspection_v2"])

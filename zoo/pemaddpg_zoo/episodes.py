@@ -5,6 +5,7 @@ every algorithm plays the same seeded episodes and reports the paper's metrics.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -12,12 +13,19 @@ import numpy as np
 from pettingzoo.utils.env import ParallelEnv
 
 from pemaddpg_zoo.registry import AlgoSpec
-from pemaddpg_zoo.study_results import END_COUNT_KEYS, SUCCESS_ONLY, end_counts
 from sb3_pemaddpg import ParallelEnvToGymEnv
 from sb3_pemaddpg.common.agents_as_envs import AgentsVecEnv
 from urban_uav.metrics import END_CAUSES, END_DETAILS
 
+#: The paper's six evaluation metrics, in its column order.
 METRIC_KEYS = ("MCR", "OAR", "FKR", "FT", "FD", "EP")
+#: Metrics averaged over successful episodes only, so a run without success has no value for them.
+SUCCESS_ONLY = ("FT", "FD", "EP")
+#: Episode counts by end: ``end_<cause>`` for every ``urban_uav`` end cause, then ``end_<detail>`` for what
+#: was hit (building, uav) or which side of the airspace was left (floor, ceiling, wall).
+END_COUNT_KEYS = tuple(f"end_{cause}" for cause in END_CAUSES) + tuple(
+    f"end_{detail}" for details in END_DETAILS.values() for detail in details if detail
+)
 #: Columns of ``episodes.csv``: per-episode metrics as the env reports them (MCR and OAR 0/1, FKR a fraction).
 EPISODE_COLUMNS = (
     "episode",
@@ -138,6 +146,19 @@ def summarize_episodes(episode_metrics: Sequence[Mapping[str, Any]]) -> dict[str
     return {**aggregate_metrics(episode_metrics), **end_counts(episode_metrics), **failures_by_agent(episode_metrics)}
 
 
+def end_counts(episodes: Sequence[Mapping[str, Any]]) -> dict[str, float]:
+    """How many episodes ended by each cause and detail (keys :data:`END_COUNT_KEYS`).
+
+    :param episodes: ``episode_metrics`` dicts or evaluation records (``end_cause``, ``end_detail``).
+    """
+    counts = dict.fromkeys(END_COUNT_KEYS, 0.0)
+    for episode in episodes:
+        for value in (episode.get("end_cause"), episode.get("end_detail")):
+            if value and f"end_{value}" in counts:
+                counts[f"end_{value}"] += 1.0
+    return counts
+
+
 def failures_by_agent(episode_metrics: Sequence[Mapping[str, Any]]) -> dict[str, float]:
     """``failed_<agent>``: in how many episodes each agent collided or left the airspace (an episode with a UAV
     collision counts for both UAVs), from their ``end_agents``; only agents that failed appear, by name."""
@@ -179,6 +200,30 @@ def format_end_causes(agg: Mapping[str, float]) -> str:
         parts.append(text)
     failed = [f"{key.removeprefix('failed_')} {int(value)}" for key, value in agg.items() if key.startswith("failed_")]
     return ", ".join(parts) + ("; failed: " + ", ".join(failed) if failed else "")
+
+
+def paired_differences(
+    records: Sequence[Mapping[str, Any]], reference: Sequence[Mapping[str, Any]]
+) -> dict[str, float]:
+    """FT, FD and EP of ``records`` against ``reference`` (e.g. the scripted planner's) on the seeds where both
+    succeeded: paired, so that a policy that solves only the easy seeds cannot look faster.
+
+    :param records: evaluation episodes with ``seed``, ``MCR`` and the metrics.
+    :param reference: the reference's episodes, matched by seed.
+    :return: ``n_common`` (seeds where both succeeded), and for each of FT, FD, EP ``d<key>`` (mean of
+        records - reference), ``d<key>_std`` and ``<key>_ref`` (the reference's mean on those seeds); NaN
+        without a common success.
+    """
+    succeeded = {int(r["seed"]): r for r in reference if float(r["MCR"]) > 0.5}
+    pairs = [(r, succeeded[int(r["seed"])]) for r in records if float(r["MCR"]) > 0.5 and int(r["seed"]) in succeeded]
+    out: dict[str, float] = {"n_common": float(len(pairs))}
+    for key in SUCCESS_ONLY:
+        diff = np.array([float(a[key]) - float(b[key]) for a, b in pairs])
+        ref = np.array([float(b[key]) for _, b in pairs])
+        out[f"d{key}"] = float(diff.mean()) if pairs else math.nan
+        out[f"d{key}_std"] = float(diff.std()) if pairs else math.nan
+        out[f"{key}_ref"] = float(ref.mean()) if pairs else math.nan
+    return out
 
 
 def format_paired(paired: Mapping[str, float], reference: str = "the planner") -> str:

@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -42,8 +43,6 @@ from pemaddpg_zoo import commandline, episodes, model_files, registry, runs, see
 from pemaddpg_zoo.episodes import aggregate, format_metrics
 from pemaddpg_zoo.hyperparams import StoreDict
 from pemaddpg_zoo.registry import env_name, get_algo, make_env_fn
-from pemaddpg_zoo.report import json_safe
-from pemaddpg_zoo.study_results import paired_differences
 
 SCRIPTED = "scripted"
 #: ``--paired-with`` references: name -> how to build it from the env factory.
@@ -51,6 +50,17 @@ PAIRED_REFERENCES = {"planner": registry.scripted_planner}
 #: Every evaluation on the test seeds appends a line here (:func:`log_test_use`), so that a reader can tell how
 #: often, on which model and code, the test set was looked at.
 TEST_USES_FILE = "test_split_uses.jsonl"
+
+
+def json_safe(obj: Any) -> Any:
+    """``obj`` with NaN and infinities as None: JSON has no NaN, so that any JSON reader loads the file."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    return obj
 
 
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
@@ -141,7 +151,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         paired = {
             "reference": args.paired_with,
             "reference_aggregate": aggregate(reference),
-            **paired_differences(records, reference),
+            **episodes.paired_differences(records, reference),
         }
     result = {
         "aggregate": agg,

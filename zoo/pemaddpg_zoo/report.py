@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
 
 from pemaddpg_zoo import report_tables
+from pemaddpg_zoo.evaluate import json_safe
 from pemaddpg_zoo.report_figures import plot_learning_curves, plot_scalability, plot_training_curves
 from pemaddpg_zoo.study_results import CONVERGENCE_TOLERANCE, WINDOW, Study, read_learning_curve
 
@@ -30,17 +29,6 @@ def _write_csv(path: Path, records: Sequence[Mapping]) -> None:
         writer = csv.DictWriter(f, fieldnames=keys)
         writer.writeheader()
         writer.writerows(records)
-
-
-def json_safe(obj: Any) -> Any:
-    """``obj`` with NaN and infinities as None: JSON has no NaN, so that any JSON reader loads the file."""
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [json_safe(v) for v in obj]
-    return obj
 
 
 def _per_run_records(study: Study) -> list[dict]:

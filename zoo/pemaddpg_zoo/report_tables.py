@@ -9,18 +9,16 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from pemaddpg_zoo.episodes import SUCCESS_ONLY, end_counts, paired_differences
 from pemaddpg_zoo.study_results import (
     BASELINE,
     METRICS,
-    SUCCESS_ONLY,
     WINDOW,
     RunResult,
     aligned_curves,
     convergence_episode,
     display_name,
-    end_counts,
     mean_std,
-    paired_differences,
 )
 from urban_uav.metrics import END_CAUSES, END_DETAILS
 

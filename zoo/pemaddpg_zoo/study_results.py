@@ -1,6 +1,6 @@
 """What one comparison run left behind and the statistics of the tables: :func:`load_run` reads what ``train.py``
 and ``evaluate.py`` wrote for one run into a :class:`RunResult`; a :class:`Study` groups them the way the
-tables do. Pure post-processing, free of torch (``compare.py`` imports it). rl_zoo3's plots read rewards from
+tables do. Pure post-processing (``compare.py`` imports it). rl_zoo3's plots read rewards from
 Monitor files; the paper's six metrics over seeds are this project's own.
 
 Conventions used in every table and figure:
@@ -22,60 +22,15 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from urban_uav.metrics import END_CAUSES, END_DETAILS
+from pemaddpg_zoo.episodes import METRIC_KEYS
 
-#: The paper's six evaluation metrics, in its column order.
-METRICS = ("MCR", "OAR", "FKR", "FT", "FD", "EP")
-#: Metrics averaged over successful episodes only, so a seed without success has no value for them.
-SUCCESS_ONLY = ("FT", "FD", "EP")
-#: Episode counts by end: ``end_<cause>`` for every ``urban_uav`` end cause, then ``end_<detail>`` for what
-#: was hit (building, uav) or which side of the airspace was left (floor, ceiling, wall).
-END_COUNT_KEYS = tuple(f"end_{cause}" for cause in END_CAUSES) + tuple(
-    f"end_{detail}" for details in END_DETAILS.values() for detail in details if detail
-)
+#: The paper's six evaluation metrics, in its column order (the zoo's :data:`~pemaddpg_zoo.episodes.METRIC_KEYS`).
+METRICS = METRIC_KEYS
 #: The learning curve of a run: ``train.py``'s evaluations during training, one row per evaluation.
 CURVE_FILE = "eval_metrics.csv"
-
-
-def end_counts(episodes: Sequence[Mapping[str, Any]]) -> dict[str, float]:
-    """How many episodes ended by each cause and detail (keys :data:`END_COUNT_KEYS`).
-
-    :param episodes: ``episode_metrics`` dicts or evaluation records (``end_cause``, ``end_detail``).
-    """
-    counts = dict.fromkeys(END_COUNT_KEYS, 0.0)
-    for episode in episodes:
-        for value in (episode.get("end_cause"), episode.get("end_detail")):
-            if value and f"end_{value}" in counts:
-                counts[f"end_{value}"] += 1.0
-    return counts
-
-
-def paired_differences(
-    records: Sequence[Mapping[str, Any]], reference: Sequence[Mapping[str, Any]]
-) -> dict[str, float]:
-    """FT, FD and EP of ``records`` against ``reference`` (e.g. the scripted planner's) on the seeds where both
-    succeeded: paired, so that a policy that solves only the easy seeds cannot look faster.
-
-    :param records: evaluation episodes with ``seed``, ``MCR`` and the metrics.
-    :param reference: the reference's episodes, matched by seed.
-    :return: ``n_common`` (seeds where both succeeded), and for each of FT, FD, EP ``d<key>`` (mean of
-        records - reference), ``d<key>_std`` and ``<key>_ref`` (the reference's mean on those seeds); NaN
-        without a common success.
-    """
-    succeeded = {int(r["seed"]): r for r in reference if float(r["MCR"]) > 0.5}
-    pairs = [(r, succeeded[int(r["seed"])]) for r in records if float(r["MCR"]) > 0.5 and int(r["seed"]) in succeeded]
-    out: dict[str, float] = {"n_common": float(len(pairs))}
-    for key in SUCCESS_ONLY:
-        diff = np.array([float(a[key]) - float(b[key]) for a, b in pairs])
-        ref = np.array([float(b[key]) for _, b in pairs])
-        out[f"d{key}"] = float(diff.mean()) if pairs else math.nan
-        out[f"d{key}_std"] = float(diff.std()) if pairs else math.nan
-        out[f"{key}_ref"] = float(ref.mean()) if pairs else math.nan
-    return out
 
 
 ALGO_NAMES = {
