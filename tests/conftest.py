@@ -3,13 +3,20 @@
 import os
 import signal
 import subprocess
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 import torch as th
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+#: The paper's pipeline (zoo/paper/) and the benchmarks (zoo/benchmarks/) are folders of scripts that use the
+#: installed zoo and are not installed themselves; their tests import them by name, as the scripts import each other.
+SCRIPT_FOLDERS = tuple(Path(__file__).resolve().parents[1] / "zoo" / name for name in ("paper", "benchmarks"))
+sys.path.extend(str(folder) for folder in SCRIPT_FOLDERS if str(folder) not in sys.path)
 
 
 @pytest.fixture(autouse=True)

@@ -24,7 +24,7 @@ from urban_uav import (
     ],
 )
 def test_planner_mission_completion_on_seeded_episodes(task, settings):
-    # 100 seeded episodes are measured by `python zoo/bench_env.py --planner 100` (v0: 93 %, v1: 91 %); the
+    # 100 seeded episodes are measured by `python zoo/benchmarks/bench_env.py --planner 100` (v0: 93 %, v1: 91 %); the
     # test plays 12.
     env = task.parallel_env(**settings)
     planner = ScriptedPlanner(env)

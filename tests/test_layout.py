@@ -14,6 +14,15 @@ PACKAGES = {
     "pemaddpg_zoo": ROOT / "zoo" / "pemaddpg_zoo",
 }
 SCRIPTS = sorted((ROOT / "zoo").glob("*.py"))
+#: Folders of scripts that use the installed zoo and are not installed (they import each other by name).
+SCRIPT_FOLDERS = {"paper": ROOT / "zoo" / "paper", "benchmarks": ROOT / "zoo" / "benchmarks"}
+#: The commands among them (the others are modules the commands import).
+COMMANDS = sorted(
+    path
+    for folder in SCRIPT_FOLDERS.values()
+    for path in folder.glob("*.py")
+    if 'if __name__ == "__main__":' in path.read_text()
+)
 
 
 def module_name(package: str, path: Path) -> str:
@@ -66,11 +75,24 @@ def test_find_cycle_finds_one():
 
 def test_no_module_imports_a_module_that_imports_it():
     modules = {module_name(pkg, path): path for pkg, root in PACKAGES.items() for path in root.rglob("*.py")}
+    scripts = {path.stem: path for folder in SCRIPT_FOLDERS.values() for path in folder.glob("*.py")}
+    assert not set(scripts) & set(modules), "a script shadows a package module"
+    modules.update(scripts)
     graph = first_party_imports(modules)
     # A package's __init__ that re-exports its modules is imported by them only as the parent package.
     graph = {name: {m for m in deps if not name.startswith(m + ".")} for name, deps in graph.items()}
     assert "pemaddpg_zoo.optimize" in graph["pemaddpg_zoo.train"]
+    assert {"study_grid", "report", "pemaddpg_zoo.registry"} <= graph["compare"]
     assert find_cycle(graph) is None, find_cycle(graph)
+
+
+def test_the_installed_zoo_imports_neither_the_paper_nor_the_benchmarks():
+    scripts = {path.stem: path for folder in SCRIPT_FOLDERS.values() for path in folder.glob("*.py")}
+    assert {"compare", "study_grid", "sensitivity", "bench_env"} <= set(scripts)  # the folders were found
+    zoo = {module_name("pemaddpg_zoo", path): path for path in PACKAGES["pemaddpg_zoo"].rglob("*.py")}
+    graph = first_party_imports({**zoo, **scripts})
+    wrong = {name: sorted(deps & set(scripts)) for name, deps in graph.items() if name in zoo and deps & set(scripts)}
+    assert not wrong, f"installed modules import from zoo/paper or zoo/benchmarks: {wrong}"
 
 
 def test_the_scripts_are_entry_points_only():
@@ -90,6 +112,31 @@ def test_every_zoo_script_prints_its_help(script):
     assert result.stdout.startswith("usage:") and f"{script.name}" in result.stdout.splitlines()[0]
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("command", COMMANDS, ids=[c.name for c in COMMANDS])
+def test_every_paper_and_benchmark_command_prints_its_help(command):
+    # From another folder: a command finds its sibling modules beside it and the zoo where it is installed.
+    result = subprocess.run(
+        [sys.executable, str(command), "--help"], capture_output=True, text=True, cwd=command.parents[2], timeout=300
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.startswith("usage:") and f"{command.name}" in result.stdout.splitlines()[0]
+
+
+def test_the_paper_and_benchmark_commands_are_found():
+    names = {c.relative_to(ROOT / "zoo").as_posix() for c in COMMANDS}
+    assert names == {
+        "paper/compare.py",
+        "paper/report.py",
+        "paper/sensitivity.py",
+        "benchmarks/bench_api_vs_zoo.py",
+        "benchmarks/bench_env.py",
+        "benchmarks/bench_learn.py",
+        "benchmarks/bench_onnx.py",
+        "benchmarks/bench_train_step.py",
+    }
+
+
 #: The zoo's modules stay short enough to read in one sitting (issue 11: one module per concern). Counted on
 #: ruff-formatted code since the tree was formatted (the old 400-line cap was met by dense hand layout: 397
 #: lines of train.py became 479); the zoo issue replaces this cap by a SLOC target for the installed zoo.
@@ -98,6 +145,6 @@ MAX_ZOO_MODULE_LINES = 500
 
 def test_no_zoo_module_is_longer_than_the_cap():
     lengths = {path.name: len(path.read_text().splitlines()) for path in PACKAGES["pemaddpg_zoo"].glob("*.py")}
-    assert len(lengths) > 20, lengths  # the package was found
+    assert "__init__.py" in lengths and len(lengths) > 10, lengths  # the package was found
     too_long = {name: n for name, n in lengths.items() if n > MAX_ZOO_MODULE_LINES}
     assert not too_long, f"split these modules by concern: {too_long}"

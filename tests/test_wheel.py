@@ -7,6 +7,7 @@ import sys
 import sysconfig
 import textwrap
 import venv
+import zipfile
 
 import pytest
 
@@ -53,6 +54,12 @@ def test_the_wheel_installs_into_an_empty_venv_and_imports_without_the_repo(tmp_
     build = [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-w", str(dist), str(source)]
     subprocess.run(build, check=True, capture_output=True, text=True, cwd=tmp_path)
     (wheel,) = dist.glob("sb3_pemaddpg-*.whl")
+    # The installed zoo is the zoo only: the paper's pipeline (zoo/paper/) and the benchmarks (zoo/benchmarks/)
+    # are scripts beside it, not in the wheel.
+    modules = {pathlib.PurePosixPath(name).stem for name in zipfile.ZipFile(wheel).namelist() if name.endswith(".py")}
+    scripts = {path.stem for folder in ("paper", "benchmarks") for path in (ROOT / "zoo" / folder).glob("*.py")}
+    assert {"episodes", "evaluate"} <= modules and {"compare", "sensitivity", "bench_env"} <= scripts
+    assert not modules & scripts, f"the wheel holds {sorted(modules & scripts)} of zoo/paper or zoo/benchmarks"
 
     env_dir = tmp_path / "venv"
     venv.create(env_dir, with_pip=True)

@@ -1,4 +1,4 @@
-"""Tests of zoo/compare.py and zoo/report.py: statistics, the resumable grid, tables and figures.
+"""Tests of zoo/paper/compare.py and zoo/paper/report.py: statistics, the resumable grid, tables and figures.
 
 Most tests replace ``train.py`` / ``evaluate.py`` by a fake runner that writes the files they would
 write, so the grid logic and the report are checked in milliseconds; one end-to-end test runs a tiny
@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 from conftest import SAFETY_TIMEOUT_S, default_sigint, processes_mentioning
 
-from pemaddpg_zoo.compare import main, parse_args
-from pemaddpg_zoo.study_grid import (
+from compare import main, parse_args
+from study_grid import (
     BUDGET_FILE,
     DONE_FILE,
     ENV_ID,
@@ -33,7 +33,10 @@ from pemaddpg_zoo.study_grid import (
     _job_budget,
     build_grid,
 )
-from pemaddpg_zoo.study_results import EvaluatedModel, convergence_episode, mean_std, moving_average
+from study_results import EvaluatedModel, convergence_episode, mean_std, moving_average
+
+#: ``python zoo/paper/compare.py``, the command.
+COMPARE_PY = ZOO_DIR / "paper" / "compare.py"
 
 # ------------------------------------------------------------------------------------------ statistics
 
@@ -280,7 +283,7 @@ def test_unreadable_eval_file_is_named(tmp_path):
 def test_tiny_grid_through_the_real_scripts(tmp_path):
     argv = [
         sys.executable,
-        str(ZOO_DIR / "compare.py"),
+        str(COMPARE_PY),
         *_argv(tmp_path, "--algos", "maddpg", "pemaddpg", "--seeds", "0", "--scripted"),
         "-n",
         "300",
@@ -370,7 +373,7 @@ def test_a_real_interrupt_cancels_queued_runs_stops_live_ones_and_a_rerun_resume
         log = tmp_path / f"compare_{attempt}.log"
         with open(log, "w") as out:
             process = subprocess.Popen(
-                [sys.executable, str(ZOO_DIR / "compare.py"), *options],
+                [sys.executable, str(COMPARE_PY), *options],
                 cwd=REPO_ROOT,
                 stdout=out,
                 stderr=subprocess.STDOUT,

@@ -484,7 +484,7 @@ def test_the_storage_password_is_recorded_nowhere(storage_url, tmp_path, tmp_pat
     name = f"secret_{uuid.uuid4().hex[:8]}"
     logs = tmp_path / "logs"
     tiny = ["-params", "policy_kwargs:dict(net_arch=[16])", "batch_size:32", "learning_rate:0.0001"]
-    train_py, sensitivity_py = str(REPO / "zoo" / "train.py"), str(REPO / "zoo" / "sensitivity.py")
+    train_py, sensitivity_py = str(REPO / "zoo" / "train.py"), str(REPO / "zoo" / "paper" / "sensitivity.py")
     commands = [
         [
             train_py,

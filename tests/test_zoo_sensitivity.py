@@ -1,4 +1,5 @@
-"""``sensitivity.py``: the one-at-a-time grid as one GridSampler study, duplicates, resumption, importances."""
+"""``zoo/paper/sensitivity.py``: the one-at-a-time grid as one GridSampler study, duplicates, resumption,
+importances."""
 
 from __future__ import annotations
 
@@ -9,7 +10,9 @@ import pytest
 from optuna.distributions import CategoricalDistribution
 from optuna.trial import TrialState, create_trial
 
-from pemaddpg_zoo import optuna_storage, sensitivity, sensitivity_results
+import sensitivity
+import sensitivity_results
+from pemaddpg_zoo import optuna_storage
 
 PROBE = "sb3_pemaddpg.common.probe_envs:TargetActionProbe"
 optuna.logging.set_verbosity(optuna.logging.WARNING)

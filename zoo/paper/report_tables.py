@@ -1,5 +1,5 @@
 """The paper's tables of a comparison study (sections 5.1, 5.3, 5.4, 5.6) as markdown and records, from
-:class:`~pemaddpg_zoo.study_results.RunResult` groups (conventions: :mod:`pemaddpg_zoo.study_results`).
+``study_results.RunResult`` groups (conventions: ``study_results.py``).
 rl_zoo3 has no tables of the paper's metrics.
 """
 
@@ -10,7 +10,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from pemaddpg_zoo.episodes import SUCCESS_ONLY, end_counts, paired_differences
-from pemaddpg_zoo.study_results import (
+from study_results import (
     BASELINE,
     METRICS,
     WINDOW,

@@ -1,6 +1,6 @@
 """The runs of a comparison study as a resumable grid: one :class:`Job` per (algorithm, seed, env setting),
 its folders, the ``train.py`` / ``evaluate.py`` commands it needs, and running them ``--n-jobs`` at a time as
-subprocesses (:mod:`~pemaddpg_zoo.processes`) that an interrupt stops cleanly. Free of torch. rl_zoo3 has no
+subprocesses (``processes.py``) that an interrupt stops cleanly. Free of torch. rl_zoo3 has no
 multi-run grid (its ``scripts/`` run one experiment each); ``compare.py`` is the command line over this module.
 """
 
@@ -17,8 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pemaddpg_zoo.commandline import DEFAULT_EVAL_FREQ
-from pemaddpg_zoo.processes import Processes
-from pemaddpg_zoo.study_results import BASELINE, EvaluatedModel
+from processes import Processes
+from study_results import BASELINE, EvaluatedModel
 from urban_uav import EnvConfig
 
 ZOO_DIR = Path(__file__).resolve().parents[1]  # zoo/, the entry scripts
@@ -67,7 +67,7 @@ class Job:
     :param root: the study's ``runs`` folder.
     :param env: the env id.
     :param model: which model of the trained run to evaluate, into its own folder beside the final model's
-        ``eval/`` (:attr:`~pemaddpg_zoo.study_results.EvaluatedModel.eval_dir_name`; the untrained planner keeps
+        ``eval/`` (``study_results.EvaluatedModel.eval_dir_name``; the untrained planner keeps
         ``eval/``); a selected snapshot makes the run train with a snapshot at every evaluation.
     """
 
@@ -238,7 +238,7 @@ def run_job(job: Job, args: argparse.Namespace, runner: Runner) -> Outcome:
 
     :param job: the run.
     :param args: parsed command line.
-    :param runner: runs one command (:meth:`~pemaddpg_zoo.processes.Processes.run`).
+    :param runner: runs one command (``processes.Processes.run``).
     """
     if job.is_complete():
         return Outcome(job, "skipped")

@@ -13,9 +13,9 @@ and a worker that finds the cell already done returns its value without training
 One-at-a-time data cannot say which parameter matters most, so ``--importance-trials N`` adds a separate
 study that samples all parameters at once (QMC or random) and ranks them with fANOVA.
 
-    python zoo/sensitivity.py --algo pemaddpg --env urban_inspection_v0 -n 10000 --seeds 0 1 \\
+    python zoo/paper/sensitivity.py --algo pemaddpg --env urban_inspection_v0 -n 10000 --seeds 0 1 \\
         --output results/sensitivity --importance-trials 16
-    python zoo/sensitivity.py ... --report-only      # tables, plots and report from the stored trials
+    python zoo/paper/sensitivity.py ... --report-only      # tables, plots and report from the stored trials
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ from optuna.pruners import NopPruner
 from optuna.samplers import GridSampler, QMCSampler, RandomSampler
 from optuna.trial import TrialState
 
+import sensitivity_results
 from pemaddpg_zoo import (
     commandline,
     hyperparams_opt,
@@ -42,7 +43,6 @@ from pemaddpg_zoo import (
     optuna_storage,
     optuna_study,
     registry,
-    sensitivity_results,
 )
 from pemaddpg_zoo.commandline import EXIT_INTERRUPTED, stop_on_sigterm
 from pemaddpg_zoo.hyperparams import StoreDict
@@ -324,7 +324,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         sensitivity_results.plot_parameter(rows, param, metric_label, os.path.join(args.output, f"{param}.png"))
     missing = [(p, s) for p in points for s in seeds if (p, s) not in cells]
     given = [a for a in (sys.argv[1:] if argv is None else argv) if a != "--report-only"]
-    settings["command"] = commandline.redact_credentials("python zoo/sensitivity.py " + shlex.join(given))
+    settings["command"] = commandline.redact_credentials("python zoo/paper/sensitivity.py " + shlex.join(given))
     report = sensitivity_results.write_report(
         args.output,
         rows,
@@ -373,7 +373,7 @@ def _merging(
 
 
 def cli() -> int:
-    """``python zoo/sensitivity.py``: an interrupt (Ctrl-C, SIGTERM) exits with 130 after the report."""
+    """``python zoo/paper/sensitivity.py``: an interrupt (Ctrl-C, SIGTERM) exits with 130 after the report."""
     stop_on_sigterm()
     try:
         main()
@@ -381,3 +381,7 @@ def cli() -> int:
         print("Interrupted: rerun the same command to continue the grid.", file=sys.stderr)
         return EXIT_INTERRUPTED
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(cli())

@@ -2,9 +2,9 @@
 
 Usage::
 
-    python zoo/bench_env.py                # default env and 8 followers
-    python zoo/bench_env.py --steps 20000  # longer run
-    python zoo/bench_env.py --planner 100  # also the scripted planner's metrics over 100 seeded episodes
+    python zoo/benchmarks/bench_env.py                # default env and 8 followers
+    python zoo/benchmarks/bench_env.py --steps 20000  # longer run
+    python zoo/benchmarks/bench_env.py --planner 100  # also the scripted planner's metrics over 100 seeded episodes
 
 Resets are timed apart from steps. Random actions crash early, so the run resets often; the step
 figure excludes those resets. Numbers are reported, never asserted in tests.
@@ -91,3 +91,7 @@ def main() -> None:
             f"(n_success {agg['n_success']:.0f}, {time.perf_counter() - t0:.1f} s)"
         )
     print(f"load average after: {os.getloadavg()}")
+
+
+if __name__ == "__main__":
+    main()

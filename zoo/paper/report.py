@@ -1,6 +1,6 @@
 """The markdown report of a comparison study (paper sections 5.1, 5.3, 5.4, 5.6): :func:`write_report` turns a
-:class:`~pemaddpg_zoo.study_results.Study` into markdown, CSV, JSON and PNG files (tables:
-:mod:`~pemaddpg_zoo.report_tables`, figures: :mod:`~pemaddpg_zoo.report_figures`). ``compare.py`` decides
+``study_results.Study`` into markdown, CSV, JSON and PNG files (tables:
+``report_tables.py``, figures: ``report_figures.py``). ``compare.py`` decides
 which runs exist and where; this module never trains anything. rl_zoo3's ``plots`` draw reward curves from
 Monitor files; the paper's tables of six metrics over seeds are this project's own.
 """
@@ -13,10 +13,10 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 
-from pemaddpg_zoo import report_tables
+import report_tables
 from pemaddpg_zoo.evaluate import json_safe
-from pemaddpg_zoo.report_figures import plot_learning_curves, plot_scalability, plot_training_curves
-from pemaddpg_zoo.study_results import CONVERGENCE_TOLERANCE, WINDOW, Study, read_learning_curve
+from report_figures import plot_learning_curves, plot_scalability, plot_training_curves
+from study_results import CONVERGENCE_TOLERANCE, WINDOW, Study, read_learning_curve
 
 
 def _write(path: Path, text: str) -> None:
@@ -193,7 +193,7 @@ def write_report(out_dir: Path, study: Study) -> list[Path]:
 
 
 def main(argv: Sequence[str] | None = None) -> Path:
-    """``python zoo/report.py -o curves.png PE-MADDPG=logs/pemaddpg/urban_inspection_v1_1,logs/... MADDPG=...``:
+    """``python zoo/paper/report.py -o curves.png PE-MADDPG=logs/pemaddpg/urban_inspection_v1_1,logs/... MADDPG=...``:
     the learning curves of several runs (:func:`plot_learning_curves`)."""
     import argparse
 
@@ -211,3 +211,7 @@ def main(argv: Sequence[str] | None = None) -> Path:
     plot_learning_curves(args.output, groups, metric=args.metric)
     print(f"Wrote {args.output}")
     return Path(args.output)
+
+
+if __name__ == "__main__":
+    main()

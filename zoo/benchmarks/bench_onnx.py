@@ -2,9 +2,9 @@
 
 Usage::
 
-    python zoo/bench_onnx.py                                  # the default task's network, untrained weights
-    python zoo/bench_onnx.py --model results/pemaddpg.zip     # a trained model (full or policy-only zip)
-    python zoo/bench_onnx.py --rounds 30 --calls 2000
+    python zoo/benchmarks/bench_onnx.py                                  # the default task's network, untrained weights
+    python zoo/benchmarks/bench_onnx.py --model results/pemaddpg.zip     # a trained model (full or policy-only zip)
+    python zoo/benchmarks/bench_onnx.py --rounds 30 --calls 2000
 
 One thread each (ONNX Runtime ``intra_op_num_threads=1``, ``torch.set_num_threads(1)``), one observation per
 call (batch 1, what a flight computer does each control step). Timed, interleaved in rounds so that a change
@@ -127,3 +127,7 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
         f"after {tuple(round(x, 2) for x in load_after)} on {os.cpu_count()} cores"
     )
     return results
+
+
+if __name__ == "__main__":
+    main()

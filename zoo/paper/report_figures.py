@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from pemaddpg_zoo.study_results import (
+from study_results import (
     COLORS,
     WINDOW,
     RunResult,

@@ -5,9 +5,9 @@ the time of one ``PEMADDPG.train`` gradient step (all agents in one batched call
 update written the usual way with a Python loop over per-agent networks, and their ratio, measured in
 the same run (interleaved) since shared machines are noisy. The load average is printed beside them.
 
-    python zoo/bench_train_step.py                 # the full table
-    python zoo/bench_train_step.py --agents 3 --threads 1 --steps 50
-    python zoo/bench_train_step.py --after-updates 1500 --threads 1   # what a long run sees (see below)
+    python zoo/benchmarks/bench_train_step.py                 # the full table
+    python zoo/benchmarks/bench_train_step.py --agents 3 --threads 1 --steps 50
+    python zoo/benchmarks/bench_train_step.py --after-updates 1500 --threads 1   # what a long run sees (see below)
 
 ``--after-updates N`` measures what users see after the start: PE-MADDPG and MADDPG train N updates of
 real training on the urban task (3 agents, 105 observations each), then one update is timed (wall and CPU
@@ -15,7 +15,7 @@ time) inside ``learn()``'s settings (denormals flushed); fresh optimizers, as in
 denormal slowdown that Adam's decaying moments bring after ~800 updates. ``--profile`` then prints torch's
 profiler table of ``--steps`` more updates (self CPU time per op and input shape): where the time goes.
 
-    python zoo/bench_train_step.py --after-updates 1500 --threads 1 --steps 50 --profile
+    python zoo/benchmarks/bench_train_step.py --after-updates 1500 --threads 1 --steps 50 --profile
 """
 
 from __future__ import annotations
@@ -220,3 +220,7 @@ def main() -> None:
                 b, lp = float(np.median(batched)), float(np.median(looped))
                 print(f"{threads:>7} {n_agents:>6} {critic:>9} {b:>10.2f} {lp:>8.2f} {lp / b:>12.2f}", flush=True)
     print(f"load average after: {os.getloadavg()}")
+
+
+if __name__ == "__main__":
+    main()

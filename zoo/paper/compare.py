@@ -1,22 +1,22 @@
 """Run the paper's comparisons (sections 5.1, 5.3, 5.4, 5.6) as a resumable grid and report them.
 
 rl_zoo3 runs one experiment per command; the grid of runs over algorithms, seeds and settings is
-:mod:`~pemaddpg_zoo.study_grid`, the report :mod:`~pemaddpg_zoo.report`.
+``study_grid.py``, the report ``report.py``.
 
 Usage::
 
     # DDPG / MAPPO / MADDPG / PE-MADDPG x 3 seeds, plus the scripted planner
-    python zoo/compare.py --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget
+    python zoo/paper/compare.py --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget
     # ... plus the ablation variants and the scalability study (2, 4, 6, 8 followers)
-    python zoo/compare.py --ablation --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget \
+    python zoo/paper/compare.py --ablation --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget \
         --scalability 2 4 6 8
     # the same runs' best validation models (best_model.zip), reported in results/short_budget/best_model/
-    python zoo/compare.py --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget --load-best
+    python zoo/paper/compare.py --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget --load-best
     # the same runs' snapshots at their best validation MCR (trained with a snapshot at every evaluation),
     # reported in results/short_budget/selected_MCR/
-    python zoo/compare.py --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget --select-checkpoint MCR
+    python zoo/paper/compare.py --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget --select-checkpoint MCR
     # rebuild the tables and figures from what exists (same arguments, nothing is run)
-    python zoo/compare.py --ablation --scripted -n 30000 --output-dir results/short_budget \
+    python zoo/paper/compare.py --ablation --scripted -n 30000 --output-dir results/short_budget \
         --scalability 2 4 6 8 --report-only
 
 Every run is ``train.py`` then ``evaluate.py`` in its own subprocess with one torch thread, under
@@ -44,12 +44,12 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from pemaddpg_zoo import study_grid
+import study_grid
 from pemaddpg_zoo.commandline import EXIT_INTERRUPTED, stop_on_sigterm
 from pemaddpg_zoo.registry import ENVS
-from pemaddpg_zoo.report import write_report
 from pemaddpg_zoo.snapshots import SELECTION_METRICS
-from pemaddpg_zoo.study_results import BASELINE, Budget, EvaluatedModel, RunResult, Study, display_name, load_run
+from report import write_report
+from study_results import BASELINE, Budget, EvaluatedModel, RunResult, Study, display_name, load_run
 
 #: The comparison table's algorithms (paper section 5.3).
 MAIN_ALGOS = ("ddpg", "mappo", BASELINE, "pemaddpg")
@@ -243,6 +243,10 @@ def main(argv: Sequence[str] | None = None, runner: study_grid.Runner | None = N
 
 
 def cli() -> int:
-    """``python zoo/compare.py``: a SIGTERM stops the comparison like a Ctrl-C; returns the exit status."""
+    """``python zoo/paper/compare.py``: a SIGTERM stops the comparison like a Ctrl-C; returns the exit status."""
     stop_on_sigterm()
     return main()
+
+
+if __name__ == "__main__":
+    sys.exit(cli())

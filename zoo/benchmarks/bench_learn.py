@@ -5,16 +5,16 @@ Trains PE-MADDPG or MADDPG with the package's defaults (one torch thread) and pr
 bytes of replay buffer filled so far and RSS minus those bytes; at the end, the steps/s over the measured
 window (default steps 1 500-5 000, after the warm-up and the first updates) and the load average.
 
-    python zoo/bench_learn.py                                   # PE-MADDPG, urban task v0, steps 1500-5000
-    python zoo/bench_learn.py --algo maddpg --precision bf16 --compile
-    python zoo/bench_learn.py --env mpe2 --steps 40000 --report-every 5000   # the long memory run
-    python zoo/bench_learn.py --env mpe2 --steps 3000 --eval-every 500 --precision bf16   # a learning curve
+    python zoo/benchmarks/bench_learn.py                                   # PE-MADDPG, urban task v0, steps 1500-5000
+    python zoo/benchmarks/bench_learn.py --algo maddpg --precision bf16 --compile
+    python zoo/benchmarks/bench_learn.py --env mpe2 --steps 40000 --report-every 5000   # the long memory run
+    python zoo/benchmarks/bench_learn.py --env mpe2 --steps 3000 --eval-every 500 --precision bf16   # a learning curve
 
 ``--eval-every N`` also prints a learning curve: every N steps, the mean team return of ``--eval-episodes``
 deterministic episodes on a separate, seeded copy of the env (their time falls into the speed windows).
 
 Only public constructor arguments are used (``--precision`` and ``--compile`` only when given), so the same
-script measures an older checkout of the package (``PYTHONPATH=<checkout> python zoo/bench_learn.py``).
+script measures an older checkout of the package (``PYTHONPATH=<checkout> python zoo/benchmarks/bench_learn.py``).
 """
 
 from __future__ import annotations
@@ -149,3 +149,7 @@ def main() -> None:
     by_step = {step: rss - filled for step, rss, filled in report.rows}
     if 5000 in by_step and args.steps in by_step and args.steps > 5000:
         print(f"RSS-buffer at {args.steps} / at 5000: {by_step[args.steps] / by_step[5000]:.2f}x")
+
+
+if __name__ == "__main__":
+    main()

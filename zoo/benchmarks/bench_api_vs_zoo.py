@@ -12,8 +12,8 @@ Each round runs, one after the other as fresh processes (so that both see the sa
 Steps/s is N over the wall time of ``learn()`` (the zoo's ``training_complete.json``), so imports and set-up
 are left out of both. Prints every round, the median of each variant, the ratios and the load average.
 
-    python zoo/bench_api_vs_zoo.py                     # 2 rounds of 1 500 steps
-    python zoo/bench_api_vs_zoo.py --steps 3000 --rounds 3
+    python zoo/benchmarks/bench_api_vs_zoo.py                     # 2 rounds of 1 500 steps
+    python zoo/benchmarks/bench_api_vs_zoo.py --steps 3000 --rounds 3
 """
 
 from __future__ import annotations
@@ -82,3 +82,7 @@ def main() -> None:
         f"api / api-all-threads {median['api'] / median['api-all-threads']:.2f}; "
         f"load average after {os.getloadavg()}"
     )
+
+
+if __name__ == "__main__":
+    main()
