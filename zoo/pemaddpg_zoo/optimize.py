@@ -221,28 +221,39 @@ def hyperparameters_optimization(args: argparse.Namespace) -> optuna.Study:
     return study
 
 
-def load_trial_hyperparams(args: argparse.Namespace, base: dict[str, Any]) -> dict[str, Any]:
+def load_trial_hyperparams(
+    algo: str,
+    study_name: str | None,
+    storage: str | None,
+    log_folder: str,
+    trial_id: int,
+    base: dict[str, Any],
+) -> dict[str, Any]:
     """
     ``--trial-id`` without ``-optimize``: ``base`` with the stored trial's params, converted by the same
     sampler (or grid) that made them.
 
-    :param args: ``train.py``'s parsed command line (``--storage --study-name --trial-id --log-folder``)
+    :param algo: the algorithm the training runs (the study's must be the same)
+    :param study_name: the study's name
+    :param storage: the study's storage URL (``None``: the SQLite file in ``log_folder``)
+    :param log_folder: the log folder
+    :param trial_id: the trial's number
     :param base: the resolved hyperparameters (``policy_kwargs`` a dict or the YAML's string)
     :return: the trial's hyperparameters
     """
 
     if "policy_kwargs" in base:
         base = {**base, "policy_kwargs": parse_kwargs("policy_kwargs", base["policy_kwargs"])}
-    if args.study_name is None:
+    if study_name is None:
         raise ValueError("--trial-id needs --study-name (and --storage if the study is not in the log folder).")
-    study = optuna.load_study(study_name=args.study_name, storage=storage_url(args.storage, args.log_folder))
-    algo = study.user_attrs.get("settings", {}).get("algo")
-    if algo is not None and algo != args.algo:
-        raise ValueError(f"Study {args.study_name!r} searched algo {algo!r}, not --algo {args.algo!r}.")
-    matches = [t for t in study.get_trials(deepcopy=False) if t.number == args.trial_id]
+    study = optuna.load_study(study_name=study_name, storage=storage_url(storage, log_folder))
+    searched = study.user_attrs.get("settings", {}).get("algo")
+    if searched is not None and searched != algo:
+        raise ValueError(f"Study {study_name!r} searched algo {searched!r}, not --algo {algo!r}.")
+    matches = [t for t in study.get_trials(deepcopy=False) if t.number == trial_id]
     if not matches:
-        raise ValueError(f"Study {args.study_name!r} has no trial {args.trial_id} (it has {len(study.trials)}).")
+        raise ValueError(f"Study {study_name!r} has no trial {trial_id} (it has {len(study.trials)}).")
     params = matches[0].params
     if study.user_attrs.get("settings", {}).get("sampler") == "grid":
         return hyperparams_opt.apply_overrides(base, params)
-    return hyperparams_opt.merge_hyperparams(base, hyperparams_opt.hyperparams_of_params(args.algo, params))
+    return hyperparams_opt.merge_hyperparams(base, hyperparams_opt.hyperparams_of_params(algo, params))

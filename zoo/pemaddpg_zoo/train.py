@@ -1,7 +1,8 @@
-"""Train any zoo algorithm on a PettingZoo parallel env, rl-baselines3-zoo style.
+"""``zoo/train.py``: train any zoo algorithm on a PettingZoo parallel env, with rl_zoo3's flags.
 
-rl_zoo3's ``ExperimentManager`` builds single-agent envs; this adds the stacked and agents-as-envs envs,
-resumable checkpoints with the replay buffer, warm starts and the metrics files.
+The command line of :class:`~pemaddpg_zoo.experiment.ZooExperimentManager` (rl_zoo3's ``ExperimentManager``
+for multi-agent runs): rl_zoo3's flags, and the zoo's own (``--resume``, ``--checkpoint-freq``,
+``--keep-checkpoints``, ``--warm-start`` and its settings, ``--num-threads``, ``--n-envs``).
 
 Quick start (a few minutes on 2 cores)::
 
@@ -12,8 +13,8 @@ Hyperparameters come from ``hyperparams/<algo>.yml`` (the env id's entry, else `
 ``-n`` counts environment steps for every algorithm (the agents-as-envs algorithms ``ddpg`` and ``mappo``
 make ``n_agents`` SB3 timesteps of each). The run folder layout is described in ``pemaddpg_zoo/runs.py``.
 
-From Python: :func:`resolve_hyperparams` -> :func:`create_model` builds a model from resolved
-hyperparameters, :func:`train` runs a whole training from parsed arguments (see :func:`parse_args`).
+From Python: ``ZooExperimentManager(algo, env_id, ...).train()``; :func:`train` runs one from parsed
+arguments (see :func:`parse_args`).
 
 Ctrl-C (SIGINT, to the process or its whole group) saves the model and exits with status 130; the
 ``SubprocVecEnv`` workers ignore it and are shut down by this process. ``-i`` reads the run's
@@ -25,46 +26,56 @@ themselves are pickles, so resume only from run folders you trust.
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
-import time
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
-import yaml
-from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, ProgressBarCallback
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
-
-from pemaddpg_zoo import commandline, episodes, optimize, registry, runs, snapshots, warm_start
-from pemaddpg_zoo.callbacks import CsvWriter, EpisodeLogCallback, MetricsEvalCallback, SnapshotCallback
+from pemaddpg_zoo import commandline, optimize, registry, runs, warm_start
 from pemaddpg_zoo.commandline import EXIT_INTERRUPTED, stop_on_sigterm
-from pemaddpg_zoo.hyperparams import StoreDict, create_model, resolve_hyperparams
-from pemaddpg_zoo.runs import MAX_TRAIN_SEED, VALIDATION_SEED
-from sb3_pemaddpg.common.checkpoints import resume_seed
+from pemaddpg_zoo.experiment import TrainResult, TrialReference, ZooExperimentManager
+from pemaddpg_zoo.hyperparams import StoreDict
+from pemaddpg_zoo.runs import MAX_TRAIN_SEED
 
 
 # -------------------------------------------------------------------------------------------- training
-@dataclass
-class TrainResult:
+def experiment_manager(args: argparse.Namespace) -> ZooExperimentManager:
     """
-    :param run_dir: the run folder
-    :param model: the trained model (its envs closed)
-    :param completed: training ran to its end (``training_complete.json`` written), else interrupted
-    :param metrics: the last evaluation's aggregate (``None`` when interrupted)
+    The :class:`~pemaddpg_zoo.experiment.ZooExperimentManager` of a parsed command line.
+
+    :param args: the parsed command line (:func:`parse_args`)
     """
-
-    run_dir: Path
-    model: BaseAlgorithm
-    completed: bool
-    metrics: dict[str, float] | None
-
-    @property
-    def exit_status(self) -> int:
-        """The command's exit status: 0, or :data:`EXIT_INTERRUPTED` after Ctrl-C."""
-        return 0 if self.completed else EXIT_INTERRUPTED
+    trial = None
+    if args.trial_id is not None:
+        trial = TrialReference(args.trial_id, args.study_name, args.storage)
+    return ZooExperimentManager(
+        args.algo,
+        args.env,
+        args.log_folder,
+        n_timesteps=args.n_timesteps,
+        hyperparams=args.hyperparams,
+        env_kwargs=args.env_kwargs,
+        config=args.conf_file,
+        seed=args.seed,
+        n_envs=args.n_envs,
+        eval_freq=args.eval_freq,
+        n_eval_episodes=args.eval_episodes,
+        n_eval_envs=args.n_eval_envs,
+        save_freq=args.save_freq,
+        checkpoint_freq=args.checkpoint_freq,
+        keep_checkpoints=args.keep_checkpoints,
+        trained_agent=args.trained_agent,
+        resume=args.resume,
+        warm_start_settings=warm_start.WarmStartSettings.from_args(args),
+        trial=trial,
+        tensorboard_log=args.tensorboard_log,
+        log_interval=args.log_interval,
+        save_replay_buffer=args.save_replay_buffer,
+        vec_env_type=args.vec_env,
+        device=args.device,
+        show_progress=args.progress,
+        verbose=args.verbose,
+        num_threads=args.num_threads,
+        command_args=vars(args),
+    )
 
 
 def train(args: argparse.Namespace) -> TrainResult:
@@ -75,285 +86,7 @@ def train(args: argparse.Namespace) -> TrainResult:
     :param args: the parsed command line (:func:`parse_args`)
     :return: the run folder, model, whether it completed, and the last evaluation's metrics
     """
-    resume_dir, checkpoint, previous_config = None, None, None
-    if args.resume:
-        if args.trained_agent or args.hyperparams or args.env_kwargs or args.trial_id is not None:
-            raise ValueError(
-                "--resume continues a run with its own settings: drop -i, -params, --env-kwargs, --trial-id."
-            )
-        resume_dir, checkpoint = runs.resume_target(args.resume, args.log_folder, args.algo, args.env)
-        previous_config = runs.read_config(resume_dir / "config.yml")
-        # The run's own algorithm, task, seed, budget and evaluations.
-        args.algo, args.env, args.seed = previous_config["algo"], previous_config["env"], previous_config["seed"]
-        args.n_envs = previous_config["hyperparams"].get("n_envs")
-        for key, value in previous_config.get("eval", {}).items():
-            if key in ("eval_freq", "eval_episodes", "n_eval_envs"):
-                setattr(args, key, value)
-        if args.checkpoint_freq is None:
-            args.checkpoint_freq = previous_config.get("checkpoint_freq")
-        if args.save_freq < 0:
-            args.save_freq = previous_config.get("save_freq", -1)
-        args.keep_checkpoints = args.keep_checkpoints or previous_config.get("keep_checkpoints", False)
-    spec: registry.AlgoSpec = registry.get_algo(args.algo)
-    registry.get_env_factory(args.env)  # an unknown env id fails before anything is written
-    warm_start.check_warm_start(args, spec)
-    checkpoint_freq = runs.checkpoint_freq(args.checkpoint_freq, spec.cls)
-    commandline.set_num_threads(args.num_threads)
-
-    base, previous_dir, trained_agent_config = None, None, None
-    if previous_config is not None:
-        base = previous_config.get("hyperparams")
-    elif args.trained_agent:
-        if not (args.trained_agent.endswith(".zip") and os.path.isfile(args.trained_agent)):
-            raise FileNotFoundError(f"--trained-agent {args.trained_agent!r} must be an existing .zip model file.")
-        previous_dir = Path(args.trained_agent).parent
-        if (previous_dir / "config.yml").is_file():
-            # The trained agent's own settings (env kwargs included), so that it resumes on the same task.
-            trained_agent_config = runs.read_config(previous_dir / "config.yml")
-            base = trained_agent_config.get("hyperparams")
-    hyperparams, source = resolve_hyperparams(
-        args.algo, args.env, args.conf_file, args.hyperparams, args.env_kwargs, base=base
-    )
-    if args.trial_id is not None:
-        hyperparams = optimize.load_trial_hyperparams(args, hyperparams)
-        source += f" with trial {args.trial_id} of study {args.study_name!r}"
-    if args.n_envs is not None:
-        hyperparams["n_envs"] = args.n_envs
-    n_envs = int(hyperparams.get("n_envs", 1))
-    if previous_config is not None:
-        n_timesteps = int(previous_config["n_timesteps"])
-    else:
-        n_timesteps = args.n_timesteps if args.n_timesteps > 0 else int(hyperparams.get("n_timesteps", 0))
-    if n_timesteps <= 0:
-        raise ValueError(f"No n_timesteps in {source}; pass -n.")
-    seed = runs.training_seed(args.seed, n_envs)
-    n_eval_envs = args.n_eval_envs or args.eval_episodes
-    if args.eval_freq > 0:
-        runs.validation_seeds(args.eval_episodes)  # a count the validation seeds cannot hold fails now
-    env_kwargs = hyperparams["env_kwargs"]
-    recorded = runs.recorded_hyperparams(hyperparams)
-    env_fn = registry.make_env_fn(args.env, env_kwargs)
-    registry.check_env(spec, env_fn)  # an unknown env kwarg or an unsupported space: no empty run folder
-    # Built now, so that a task without this demonstrator fails before the run folder is made.
-    demonstrator = registry.DEMONSTRATORS[args.warm_start](env_fn) if args.warm_start else None
-    if args.verbose > 0:
-        print(f"Hyperparameters from {source}:\n{yaml.safe_dump(runs.plain_data(recorded), sort_keys=True)}")
-
-    if resume_dir is not None:
-        from sb3_pemaddpg.common.checkpoints import checkpoint_steps
-
-        run_dir = resume_dir
-        runs.move_monitor_files(run_dir, checkpoint_steps(checkpoint))
-    else:
-        run_dir = runs.new_run_dir(args.log_folder, args.algo, args.env)
-    vec_env_cls = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}[args.vec_env]
-    env = registry.make_vec_env_for(spec, env_fn, n_envs, seed=seed, vec_env_cls=vec_env_cls, monitor_dir=str(run_dir))
-    per_step = registry.agents_per_step(spec, env)
-    if args.tensorboard_log is None:
-        tensorboard_log = None
-    else:
-        tensorboard_log = (
-            str(run_dir)
-            if args.tensorboard_log == ""
-            else os.path.join(args.tensorboard_log, registry.env_name(args.env))
-        )
-
-    first_episode, wall_offset, budget, warm_start_record = 0, 0.0, n_timesteps * per_step, None
-    load_kwargs = dict(seed=seed, device=args.device, tensorboard_log=tensorboard_log, verbose=args.verbose)
-    if checkpoint is not None:
-        from sb3_pemaddpg.common.checkpoints import load_checkpoint
-
-        if args.verbose > 0:
-            print(f"Resuming {run_dir} from {checkpoint}")
-        model, budget = load_checkpoint(spec.cls, checkpoint, env, **load_kwargs)
-        snapshots.set_aside_abandoned_branch(run_dir, runs.CHECKPOINT_DIR, model.num_timesteps // per_step)
-        warm_start.reattach_demonstrator(model, previous_config, env_fn)
-        first_episode, wall_offset = runs.copy_previous_episodes(run_dir, run_dir, model.num_timesteps // per_step)
-        runs.keep_rows_up_to(
-            run_dir / "eval_metrics.csv",
-            run_dir / "eval_metrics.csv",
-            model.num_timesteps // per_step,
-            episodes.EVAL_METRICS_COLUMNS,
-        )
-    elif args.trained_agent:
-        if args.verbose > 0:
-            print(f"Loading the trained agent {args.trained_agent}")
-        model = spec.cls.load(args.trained_agent, env=env, **load_kwargs)
-        # The run's seed would replay the first segment's episodes and noise from step 0: a fresh one.
-        model.set_random_seed(resume_seed(seed, model.num_timesteps))
-        warm_start.reattach_demonstrator(model, trained_agent_config, env_fn)
-        buffer_path = previous_dir / "replay_buffer.pkl"
-        if buffer_path.is_file() and hasattr(model, "load_replay_buffer"):
-            if args.verbose > 0:
-                print(f"Loading the replay buffer {buffer_path}")
-            model.load_replay_buffer(buffer_path)
-        warm_start.restore_demonstrations(model, previous_dir, args.verbose)
-        first_episode, wall_offset = runs.copy_previous_episodes(previous_dir, run_dir, model.num_timesteps // per_step)
-    else:
-        model = create_model(args.algo, env, hyperparams, seed, args.device, tensorboard_log, args.verbose)
-        if demonstrator is not None:
-            warm_start_record = warm_start.warm_start(model, demonstrator, args, spec, env_fn, n_envs, seed)
-
-    if previous_config is not None:
-        config = previous_config
-        config["save_freq"] = args.save_freq  # a snapshot frequency given to the resume holds for the next one
-        config["keep_checkpoints"] = args.keep_checkpoints
-        config.setdefault("resumes", []).append(
-            {
-                "checkpoint": checkpoint.name,
-                "num_timesteps": model.num_timesteps // per_step,
-                **runs.git_commit(),
-                "command": commandline.command_line(),
-            }
-        )
-    else:
-        config = {
-            "algo": args.algo,
-            "env": args.env,
-            "exp_id": int(run_dir.name.rsplit("_", 1)[1]),
-            "seed": seed,
-            "n_timesteps": n_timesteps,
-            "hyperparams": recorded,
-            "hyperparams_source": source,
-            "env_kwargs": env_kwargs,
-            "fixed_kwargs": spec.fixed_kwargs,
-            "env_kind": spec.env_kind,
-            "eval": {
-                "eval_freq": args.eval_freq,
-                "eval_episodes": args.eval_episodes,
-                "n_eval_envs": n_eval_envs,
-                "validation_seed": VALIDATION_SEED,
-            },
-            "warm_start": warm_start_record,
-            "checkpoint_freq": checkpoint_freq,
-            "save_freq": args.save_freq,
-            "keep_checkpoints": args.keep_checkpoints,
-            "trained_agent": args.trained_agent or None,
-            "initial_num_timesteps": model.num_timesteps // per_step,
-            "versions": runs.package_versions(),
-            **runs.git_commit(),
-            "command": commandline.command_line(),
-        }
-    (run_dir / "config.yml").write_text(yaml.safe_dump(runs.plain_data(config), sort_keys=False))
-    if args.verbose > 0:
-        print(f"Log path: {run_dir}")
-
-    callbacks: list[BaseCallback] = [EpisodeLogCallback(run_dir / "episodes.csv", per_step, first_episode, wall_offset)]
-    eval_callback = None
-    if args.eval_freq > 0:
-        eval_env = registry.make_vec_env_for(spec, env_fn, n_eval_envs, seed=VALIDATION_SEED)
-        eval_callback = MetricsEvalCallback(
-            eval_env,
-            seed=VALIDATION_SEED,
-            agents_per_step=per_step,
-            n_eval_episodes=args.eval_episodes,
-            eval_freq=max(args.eval_freq // n_envs, 1),
-            best_model_save_path=str(run_dir),
-            log_path=str(run_dir),
-            deterministic=True,
-            verbose=args.verbose,
-        )
-        if checkpoint is not None:
-            eval_callback.restore(model.num_timesteps // per_step)
-        callbacks.append(eval_callback)
-    checkpoint_callback = None
-    if checkpoint_freq > 0:
-        from sb3_pemaddpg.common.checkpoints import ResumableCheckpointCallback
-
-        # In env steps, as it names its checkpoints: it divides SB3's agent steps of agents-as-envs itself.
-        checkpoint_callback = ResumableCheckpointCallback(
-            checkpoint_freq, run_dir / runs.CHECKPOINT_DIR, verbose=args.verbose
-        )
-        callbacks.append(checkpoint_callback)
-    if args.save_freq > 0:
-        callbacks.append(
-            SnapshotCallback(
-                max(args.save_freq // n_envs, 1),
-                str(run_dir),
-                agents_per_step=per_step,
-                name_prefix="rl_model",
-                save_replay_buffer=args.save_replay_buffer,
-                verbose=1,
-            )
-        )
-    if checkpoint is not None:
-        # SB3's evaluations and snapshots fire when their call count is a multiple of their frequency: count the
-        # calls before the stop too, so that a resumed run evaluates and snapshots where the uninterrupted run would.
-        for callback in callbacks:
-            callback.n_calls = model.num_timesteps // model.n_envs
-    if args.progress:
-        callbacks.append(ProgressBarCallback())
-
-    learn_kwargs: dict[str, Any] = {}
-    if args.log_interval > -1:
-        learn_kwargs["log_interval"] = args.log_interval
-    start_timesteps = model.num_timesteps
-    completed = False
-    allow_sigint = None
-    start = time.perf_counter()
-    try:
-        # A resumed run's budget is what its checkpoint has left; SB3 adds the steps done to it, so the
-        # schedules go on from where they were.
-        model.learn(
-            budget,
-            callback=callbacks,
-            reset_num_timesteps=checkpoint is None and not args.trained_agent,
-            tb_log_name=args.algo,
-            **learn_kwargs,
-        )
-        completed = True
-    except KeyboardInterrupt:
-        allow_sigint = commandline.defer_interrupts()
-        print(
-            "Interrupted: saving the model (further Ctrl-C ignored until saved); training_complete.json is "
-            "not written.",
-            flush=True,
-        )
-    finally:
-        wall_time = time.perf_counter() - start
-        for callback in callbacks:
-            if not isinstance(callback, CheckpointCallback):
-                callback.on_training_end()  # flush and close the CSV files, also after Ctrl-C
-        registry.close_vec_env(env)
-        registry.close_vec_env(eval_callback.eval_env if eval_callback else None)
-
-    runs.save_model_files(model, run_dir, args.env, args.save_replay_buffer, args.verbose)
-    if not completed:
-        if checkpoint_callback is not None and model.num_timesteps > start_timesteps:
-            from sb3_pemaddpg.common.checkpoints import save_checkpoint
-
-            # The stop is a checkpoint too: --resume loses none of the steps stored. It came in the middle of
-            # a step, so the resume starts a fresh episode (with a fresh seed) instead of this one's state.
-            path = save_checkpoint(model, run_dir / runs.CHECKPOINT_DIR, random_state=False)
-            print(f"Checkpoint {path}: continue with python zoo/train.py --resume {run_dir}", flush=True)
-        if allow_sigint is not None:
-            allow_sigint()
-        return TrainResult(run_dir, model, False, None)
-
-    metrics = eval_callback.last_aggregate if eval_callback is not None else None
-    if metrics is None:
-        # No evaluation during training: a final one on the validation seeds, written like the others.
-        records = episodes.play_episodes(model, env_fn, runs.validation_seeds(args.eval_episodes), spec=spec)
-        metrics = {"timesteps": model.num_timesteps // per_step, **episodes.aggregate(records)}
-        writer = CsvWriter(run_dir / "eval_metrics.csv", episodes.EVAL_METRICS_COLUMNS)
-        writer.write(metrics)
-        writer.close()
-    steps = (model.num_timesteps - start_timesteps) // per_step
-    summary = {
-        "num_timesteps": model.num_timesteps // per_step,
-        # A resumed run's wall time includes the time to its checkpoint (a run trained on with -i: its own).
-        "wall_time_s": round(wall_time + (wall_offset if checkpoint is not None else 0.0), 3),
-        "steps_per_second": round(steps / max(wall_time, 1e-9), 3),
-        "algo": args.algo,
-        "env": args.env,
-        "seed": seed,
-    }
-    (run_dir / "training_complete.json").write_text(json.dumps(summary, indent=2) + "\n")
-    if not args.keep_checkpoints:  # the budget is done: nothing left to resume, and each holds a replay buffer
-        snapshots.remove_finished_checkpoints(run_dir / runs.CHECKPOINT_DIR, args.verbose)
-    print(f"Trained {steps} env steps in {wall_time:.1f} s ({summary['steps_per_second']:.1f} steps/s).")
-    print(f"Evaluation at {int(metrics['timesteps'])} steps: {episodes.format_metrics(metrics)}")
-    return TrainResult(run_dir, model, True, metrics)
+    return experiment_manager(args).train()
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
