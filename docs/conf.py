@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pathlib
+import re
 
 import tomllib
 
@@ -71,5 +72,25 @@ def _docstring_substitutions(app, what, name, obj, options, lines):
     lines[:] = [line.replace(" |TD errors|", r" \|TD errors\|") for line in lines]
 
 
+#: A Markdown link's relative target: ``[text](../../results/README.md)``, ``[text](../x.csv#anchor)``.
+_RELATIVE_LINK = re.compile(r"\]\((\.\./[^)\s#]+)(#[^)\s]*)?\)")
+
+
+def _repository_file_links(app, docname, source):
+    """A link from a page to a repository file outside ``docs/`` (``[results](../../results/README.md)``, which
+    GitHub shows as the file) becomes a download link of that file (MyST's ``path:``): MyST reads a ``.md`` target as
+    a page and warns that there is none. A target that does not exist, or a folder, is left as written, for MyST's
+    warning."""
+    page_dir = (pathlib.Path(app.srcdir) / docname).parent
+
+    def rewrite(match):
+        target = (page_dir / match.group(1)).resolve()
+        outside = not target.is_relative_to(pathlib.Path(app.srcdir).resolve())
+        return f"](path:{match.group(1)})" if outside and target.is_file() else match.group(0)
+
+    source[0] = _RELATIVE_LINK.sub(rewrite, source[0])
+
+
 def setup(app):
     app.connect("autodoc-process-docstring", _docstring_substitutions)
+    app.connect("source-read", _repository_file_links)
