@@ -1,5 +1,5 @@
 """Where the followers hit buildings: their distance to the leader, the formation error and the leader's clearance
-at the failing step, for a policy zip on the 100 evaluation seeds (results/learning_v1/README.md, "Who fails").
+at the failing step, for a policy zip on the 100 evaluation seeds (docs/experiments/who_fails.md).
 
     python results/learning_v1/scripts/follower_collisions.py results/learning_v1/policies/<zip>
 """

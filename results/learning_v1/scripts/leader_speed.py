@@ -1,6 +1,6 @@
 """Leader speed against the followers' distance to it: do the followers fall behind because the leader flies at
 the speed limit? A policy zip (or the planner with --planner) on the first 20 evaluation seeds
-(results/learning_v1/README.md, "formation_cost").
+(docs/experiments/who_fails.md).
 
     python results/learning_v1/scripts/leader_speed.py results/learning_v1/policies/<zip>
     python results/learning_v1/scripts/leader_speed.py --planner speed
