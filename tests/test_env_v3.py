@@ -292,3 +292,22 @@ def test_leader_formation_weight_is_refused_where_crashing_would_pay_the_leader(
     with pytest.raises(ValueError, match="leader_velocity_term must be True or False"):
         urban_inspection_v3.parallel_env(leader_velocity_term=1)
     assert urban_inspection_v3.parallel_env(leader_formation_weight=0.5).config.leader_formation_weight == 0.5
+
+
+def test_formation_error_observation_is_the_signed_error_over_three():
+    env = urban_inspection_v3.parallel_env(formation_error_observation=True)
+    plain = urban_inspection_v3.parallel_env()
+    lay = env.obs_layout
+    assert lay.obs_dim == plain.obs_layout.obs_dim + 1 and lay.formation == slice(lay.obs_dim - 1, lay.obs_dim)
+    with_column, without = _rollout(env, 5, steps=120, bias=0.8), _rollout(plain, 5, steps=120, bias=0.8)
+    assert np.array_equal(with_column["rewards"], without["rewards"])  # an observation only
+    names = env.possible_agents
+    for obs, obs_plain, distances in zip(with_column["obs"], without["obs"], with_column["distances"], strict=True):
+        column = np.array([obs[a][-1] for a in names])
+        error = (distances - 300.0) / 300.0
+        expected = np.clip(np.concatenate(([error.mean()], error)) / 3.0, -1.0, 1.0)
+        np.testing.assert_allclose(column, expected, atol=1e-6)
+        assert all(np.array_equal(obs[a][:-1], obs_plain[a]) for a in names)  # the other columns unchanged
+    assert np.abs(with_column["distances"] - 300).max() > 30  # the rollout did leave the tolerance
+    with pytest.raises(ValueError, match="formation_error_observation must be True or False"):
+        urban_inspection_v3.parallel_env(formation_error_observation="yes")

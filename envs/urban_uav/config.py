@@ -111,6 +111,10 @@ class EnvConfig:
         ``shaping_gamma``).
     :param leader_velocity_term: keep the leader's ``velocity`` term (agreement with the followers' mean speed
         and heading; True in every task version).
+    :param formation_error_observation: add one observation column, the ``formation`` column of
+        :class:`~urban_uav.observation.ObservationLayout`: a follower's signed error ``(d - d_form) / d_form`` to
+        the leader over 3 (the slot vector saturates far out), the followers' mean for the leader (False in every
+        task version).
     :param limits: :class:`~urban_uav.dynamics.UAVLimits` or a dict of its fields.
     :param reward_weights: :class:`~urban_uav.rewards.RewardWeights` or a dict of its fields.
     :param render_mode: None, ``"rgb_array"`` or ``"human"``.
@@ -160,6 +164,7 @@ class EnvConfig:
     follower_shared_weight: float = 1.0
     leader_formation_weight: float = 0.0
     leader_velocity_term: bool = True
+    formation_error_observation: bool = False
     limits: UAVLimits | dict | None = field(default=None)
     reward_weights: RewardWeights | dict | None = field(default=None)
     render_mode: str | None = None
@@ -302,7 +307,8 @@ class EnvConfig:
 
     def _check_follower_reward_settings(self) -> None:
         """Validate the followers' reward settings of task v3 (shaping, velocity term, shared weight)."""
-        for name in ("formation_shaping", "velocity_term_in_tolerance_only", "leader_velocity_term"):
+        names = ("formation_shaping", "velocity_term_in_tolerance_only", "leader_velocity_term")
+        for name in (*names, "formation_error_observation"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         k = self.formation_shaping_weight

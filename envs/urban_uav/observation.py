@@ -43,14 +43,19 @@ class ObservationLayout:
     ``walls`` (6)         distances to x_min, x_max, y_min, y_max, floor, ceiling divided by the
                           extent of that axis
     ``role`` (1)          1 for the leader, -1 for a follower
+    ``formation`` (0|1)   with ``formation_error``: a follower's signed formation error
+                          ``(d - d_form) / d_form`` to the leader over 3 (so 1 at 3 d_form too far),
+                          the followers' mean for the leader; absent otherwise (task v0-v3's defaults)
     ====================  =====================================================================
 
     :param max_neighbors: neighbour slots K.
     :param n_rays: sensor rays R.
+    :param formation_error: add the ``formation`` column.
     """
 
     max_neighbors: int
     n_rays: int
+    formation_error: bool = False
 
     if TYPE_CHECKING:  # set in __post_init__; at runtime they are plain attributes, not dataclass fields
         own: slice = field(init=False)
@@ -59,6 +64,7 @@ class ObservationLayout:
         rays: slice = field(init=False)
         walls: slice = field(init=False)
         role: slice = field(init=False)
+        formation: slice = field(init=False)
         obs_dim: int = field(init=False)
         relative_vectors: npt.NDArray[np.int_] = field(init=False)
         relative_distances: npt.NDArray[np.int_] = field(init=False)
@@ -73,7 +79,9 @@ class ObservationLayout:
         set_(self, "rays", slice(18 + k, 18 + k + r))
         set_(self, "walls", slice(18 + k + r, 24 + k + r))
         set_(self, "role", slice(24 + k + r, 25 + k + r))
-        set_(self, "obs_dim", 25 + k + r)
+        extra = int(self.formation_error)
+        set_(self, "formation", slice(25 + k + r, 25 + k + r + extra))
+        set_(self, "obs_dim", 25 + k + r + extra)
         # Relative position vectors (reference, slot, then each neighbour) and the two distances.
         nb_pos = 18 + NEIGHBOR_FEATURES * np.arange(self.max_neighbors)[:, None] + np.arange(3)
         set_(self, "relative_vectors", np.concatenate(([[7, 8, 9], [11, 12, 13]], nb_pos)))
@@ -85,7 +93,8 @@ class ObservationLayout:
 
         :param cfg: the env settings.
         """
-        return ObservationLayout(cfg.max_neighbors, cfg.n_ray_azimuths * len(cfg.ray_elevations))
+        rays = cfg.n_ray_azimuths * len(cfg.ray_elevations)
+        return ObservationLayout(cfg.max_neighbors, rays, cfg.formation_error_observation)
 
     def normalization(self, cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
         """Affine map from raw features (m, m/s, rad) to the observation: ``obs = raw * scale + offset``.
@@ -112,6 +121,7 @@ class ObservationLayout:
         scale[self.neighbors] = nb.ravel()
         scale[self.rays] = 1.0 / cfg.ray_range
         scale[self.walls] = 1.0 / np.repeat(span, 2)
+        scale[self.formation] = 1.0 / 3.0  # the raw column is (d - d_form) / d_form
         if cfg.relative_scale is not None:  # metres in; squash_relative maps them
             scale[self.relative_vectors.ravel()] = 1.0
             scale[self.relative_distances] = 1.0

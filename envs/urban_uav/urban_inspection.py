@@ -486,6 +486,10 @@ class UrbanInspectionEnv(ParallelEnv):
             cfg.ray_range,
         )
         raw[:, lay.walls] = self.airspace.wall_distances(pos)
+        if lay.formation_error:
+            error = (ref[1:, 3] - cfg.formation_distance) * (1.0 / cfg.formation_distance)
+            raw[1:, lay.formation.start] = error
+            raw[0, lay.formation.start] = error.mean()
         obs = raw * self._obs_scale
         obs += self._obs_offset
         if cfg.relative_scale is not None:

@@ -38,6 +38,9 @@ takes back two thirds of what closing pays). Each change is an env keyword (:dat
   shaping), so that the leader pays for a broken formation as the planner's leader slows for a lagging
   follower; ``leader_velocity_term=False`` drops the leader's weaker speed-agreement term, which keeps the
   leader's :func:`~urban_uav.rewards.leader_max_gamma` at 0.9904 for ``c = 1`` (0.9894 with it: refused).
+- ``formation_error_observation`` (default False, as in v0-v2): one more observation column, a follower's
+  signed distance error ``(d - d_form) / d_form`` to the leader over 3 (the slot vector, squashed with 100 m,
+  moves 0.02 per 100 m at the learned followers' 600 m error), the followers' mean for the leader.
 
 No reward term calls the planner. ``parallel_env(**kwargs)`` builds the ParallelEnv, ``env(**kwargs)`` its AEC
 form; every :class:`~urban_uav.config.EnvConfig` field is still a keyword.
