@@ -93,7 +93,7 @@ class FakeRunner:
             return 1
         if cmd[1].endswith("train.py"):
             seed = int(_flag(cmd, "--seed"))
-            run = Path(_flag(cmd, "-f")) / algo / f"{ENV_ID}_1"
+            run = Path(_flag(cmd, "-f")) / algo / f"{_flag(cmd, '--env')}_1"  # train.py names it by the task
             run.mkdir(parents=True)
             rewards = np.full(120, 10.0 * (seed + 1)) + (100.0 if algo == "pemaddpg" else 0.0)
             with open(run / "episodes.csv", "w", newline="") as f:
@@ -116,7 +116,7 @@ class FakeRunner:
             "EP": None if no_success else 4.0,
             "n_success": 0 if no_success else 1,
         }
-        ev = {"aggregate": aggregate, "episodes": [], "algo": algo, "env": ENV_ID, "n_episodes": 5}
+        ev = {"aggregate": aggregate, "episodes": [], "algo": algo, "env": _flag(cmd, "--env"), "n_episodes": 5}
         (out / "eval_metrics.json").write_text(json.dumps(ev))
         return 0
 
@@ -235,6 +235,23 @@ def test_report_only_runs_nothing(tmp_path):
     assert never.calls == []
     assert "| MADDPG |" in (tmp_path / "comparison.md").read_text()
     assert "pemaddpg seed 0 [base]: no result" in (tmp_path / "report.md").read_text()
+
+
+def test_the_default_task_is_v2_and_v0_studies_recorded_without_an_env_stay_resumable(tmp_path):
+    assert ENV_ID == "urban_inspection_v2" and parse_args(_argv(tmp_path)).env == ENV_ID
+    # A study recorded before --env (results/short_budget): its budget files name no env, its runs are v0's.
+    argv = _argv(tmp_path, "--algos", "maddpg", "--seeds", "0", "--env", "urban_inspection_v0")
+    main(argv, runner=FakeRunner())
+    (job,) = build_grid(parse_args(argv)).jobs
+    assert "env" not in json.loads((job.log_folder / BUDGET_FILE).read_text())
+    rerun = FakeRunner()
+    assert main(argv, runner=rerun) == 0 and rerun.calls == []  # resumed: nothing to run again
+    with pytest.raises(SystemExit, match="was trained with"):  # the default task is another one
+        main(_argv(tmp_path, "--algos", "maddpg", "--seeds", "0"), runner=FakeRunner())
+    v2 = tmp_path / "v2"
+    main(_argv(v2, "--algos", "maddpg", "--seeds", "0"), runner=FakeRunner())
+    (job,) = build_grid(parse_args(_argv(v2, "--algos", "maddpg", "--seeds", "0"))).jobs
+    assert json.loads((job.log_folder / BUDGET_FILE).read_text())["env"] == "urban_inspection_v2"
 
 
 def test_runs_of_another_budget_are_refused(tmp_path):

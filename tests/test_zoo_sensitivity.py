@@ -13,6 +13,7 @@ from optuna.trial import TrialState, create_trial
 import sensitivity
 import sensitivity_results
 from pemaddpg_zoo import optuna_storage
+from pemaddpg_zoo.hyperparams import resolve_hyperparams
 
 PROBE = "sb3_pemaddpg.common.probe_envs:TargetActionProbe"
 optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -82,6 +83,14 @@ def test_points_share_the_default_and_keep_the_noise_order():
         "gamma": 0.95,
     }
     assert len(sensitivity.build_points(yaml_defaults, sensitivity.DEFAULT_GRIDS)) == 1 + 2 * 9
+
+
+def test_the_default_task_is_v2_and_the_default_grids_hold_its_settings():
+    args = sensitivity.parse_args([])
+    assert args.env == "urban_inspection_v2"
+    base, _ = resolve_hyperparams(args.algo, args.env)
+    assert base["gamma"] == 0.99  # v2's entry, not v0's
+    assert len(sensitivity.build_points(base, sensitivity.DEFAULT_GRIDS)) == 1 + 2 * 9
 
 
 def test_bad_values_fail_before_any_trial(tmp_path):

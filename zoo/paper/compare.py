@@ -5,19 +5,20 @@ rl_zoo3 runs one experiment per command; the grid of runs over algorithms, seeds
 
 Usage::
 
-    # DDPG / MAPPO / MADDPG / PE-MADDPG x 3 seeds, plus the scripted planner
-    python zoo/paper/compare.py --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget
+    # DDPG / MAPPO / MADDPG / PE-MADDPG x 3 seeds, plus the scripted planner, on task v2 (--env: another task)
+    python zoo/paper/compare.py --scripted -n 30000 --n-jobs 2 --output-dir logs/my_study
     # ... plus the ablation variants and the scalability study (2, 4, 6, 8 followers)
-    python zoo/paper/compare.py --ablation --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget \
+    python zoo/paper/compare.py --ablation --scripted -n 30000 --n-jobs 2 --output-dir logs/my_study \
         --scalability 2 4 6 8
-    # the same runs' best validation models (best_model.zip), reported in results/short_budget/best_model/
-    python zoo/paper/compare.py --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget --load-best
+    # the same runs' best validation models (best_model.zip), reported in logs/my_study/best_model/
+    python zoo/paper/compare.py --scripted -n 30000 --n-jobs 2 --output-dir logs/my_study --load-best
     # the same runs' snapshots at their best validation MCR (trained with a snapshot at every evaluation),
-    # reported in results/short_budget/selected_MCR/
-    python zoo/paper/compare.py --scripted -n 30000 --n-jobs 2 --output-dir results/short_budget --select-checkpoint MCR
+    # reported in logs/my_study/selected_MCR/
+    python zoo/paper/compare.py --scripted -n 30000 --n-jobs 2 --output-dir logs/my_study --select-checkpoint MCR
     # rebuild the tables and figures from what exists (same arguments, nothing is run)
-    python zoo/paper/compare.py --ablation --scripted -n 30000 --output-dir results/short_budget \
+    python zoo/paper/compare.py --ablation --scripted -n 30000 --output-dir logs/my_study \
         --scalability 2 4 6 8 --report-only
+    # results/short_budget was made on task v0, before --env: its command with --env urban_inspection_v0
 
 Every run is ``train.py`` then ``evaluate.py`` in its own subprocess with one torch thread, under
 ``<output-dir>/runs/<setting>/<algo>/seed_<seed>/`` (``setting`` is ``base`` or ``n_followers_<k>``).

@@ -13,8 +13,8 @@ and a worker that finds the cell already done returns its value without training
 One-at-a-time data cannot say which parameter matters most, so ``--importance-trials N`` adds a separate
 study that samples all parameters at once (QMC or random) and ranks them with fANOVA.
 
-    python zoo/paper/sensitivity.py --algo pemaddpg --env urban_inspection_v0 -n 10000 --seeds 0 1 \\
-        --output results/sensitivity --importance-trials 16
+    python zoo/paper/sensitivity.py --algo pemaddpg --env urban_inspection_v2 -n 10000 --seeds 0 1 \\
+        --output logs/sensitivity_v2 --importance-trials 16
     python zoo/paper/sensitivity.py ... --report-only      # tables, plots and report from the stored trials
 """
 
@@ -156,7 +156,12 @@ def importance_setup(base: dict[str, Any], grids: dict[str, Sequence[float]], se
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", type=str, default="pemaddpg", help="the algo (its YAML entry gives the defaults)")
-    parser.add_argument("--env", type=str, default="urban_inspection_v0", help="env id or module:factory")
+    parser.add_argument(
+        "--env",
+        type=str,
+        default="urban_inspection_v2",
+        help="env id or module:factory (default v2, the task that learns)",
+    )
     parser.add_argument("-n", "--n-timesteps", type=int, default=10_000, help="environment steps per run")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="training seeds of every point")
     parser.add_argument(

@@ -27,7 +27,11 @@ ZOO_DIR = Path(__file__).resolve().parents[1]  # zoo/, the entry scripts
 REPO_ROOT = ZOO_DIR.parent
 
 
-ENV_ID = "urban_inspection_v0"
+#: The task of every run unless ``--env`` says otherwise: v2, the task the committed studies learn.
+ENV_ID = "urban_inspection_v2"
+#: The task of a run whose budget file names none: the studies recorded before ``--env`` (``results/short_budget``,
+#: ``results/medium_budget``) trained on v0, and a v0 run still records no env, so that they stay resumable.
+UNRECORDED_ENV = "urban_inspection_v0"
 
 
 #: The ablation table's rows in the paper's order (section 5.6).
@@ -274,7 +278,7 @@ def _job_budget(job: Job, args: argparse.Namespace) -> dict:
         "hyperparams": list(args.hyperparams),
     }
     # Only when set, so that the studies recorded before these options stay resumable.
-    if job.env != ENV_ID:
+    if job.env != UNRECORDED_ENV:
         budget["env"] = job.env
     if args.warm_start:
         budget["warm_start"] = args.warm_start

@@ -5,11 +5,11 @@ rl_zoo3's ``enjoy`` reports rewards of unseeded episodes only.
 
 Usage::
 
-    python zoo/evaluate.py --algo pemaddpg --env urban_inspection_v0 -f logs            # latest run, 100 episodes
+    python zoo/evaluate.py --algo pemaddpg --env urban_inspection_v2 -f logs            # latest run, 100 episodes
     python zoo/evaluate.py --algo pemaddpg -f logs --exp-id 2 --load-best --render 3 --gif
     python zoo/evaluate.py --algo pemaddpg -f logs --load-checkpoint 60000 --output-dir logs/at_60k  # --save-freq
     python zoo/evaluate.py --algo pemaddpg -f logs --select-checkpoint MCR --output-dir logs/best_mcr  # --save-freq
-    python zoo/evaluate.py --algo scripted --env urban_inspection_v0 -f logs
+    python zoo/evaluate.py --algo scripted --env urban_inspection_v2 -f logs
     python zoo/evaluate.py --algo pemaddpg --env urban_inspection_v1 -f logs --paired-with planner
     python zoo/evaluate.py --model results/pemaddpg.policy.zip   # a policy file of zoo/export_policy.py
     python zoo/evaluate.py --onnx results/pemaddpg.onnx          # the joint ONNX file of zoo/export.py, no torch model
