@@ -135,16 +135,3 @@ def test_the_paper_and_benchmark_commands_are_found():
         "benchmarks/bench_onnx.py",
         "benchmarks/bench_train_step.py",
     }
-
-
-#: The zoo's modules stay short enough to read in one sitting (issue 11: one module per concern). Counted on
-#: ruff-formatted code since the tree was formatted (the old 400-line cap was met by dense hand layout: 397
-#: lines of train.py became 479); the zoo issue replaces this cap by a SLOC target for the installed zoo.
-MAX_ZOO_MODULE_LINES = 500
-
-
-def test_no_zoo_module_is_longer_than_the_cap():
-    lengths = {path.name: len(path.read_text().splitlines()) for path in PACKAGES["pemaddpg_zoo"].glob("*.py")}
-    assert "__init__.py" in lengths and len(lengths) > 10, lengths  # the package was found
-    too_long = {name: n for name, n in lengths.items() if n > MAX_ZOO_MODULE_LINES}
-    assert not too_long, f"split these modules by concern: {too_long}"

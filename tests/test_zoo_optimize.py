@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import optuna
 import pytest
+import yaml
 from conftest import SAFETY_TIMEOUT_S
 from optuna.trial import TrialState
 from sqlalchemy.engine import make_url
@@ -586,3 +587,20 @@ def test_the_storage_password_is_recorded_nowhere(storage_url, tmp_path, tmp_pat
                     optuna.delete_study(study_name=study_name, storage=url)
                 except KeyError:
                     pass
+
+
+@pytest.mark.slow
+def test_trial_id_keeps_the_studys_env_settings(tmp_path):
+    """A study searched with --env-kwargs: --trial-id trains its trial on the same env (unless told otherwise)."""
+    train.main(search_argv(tmp_path, "--study-name", "env", "--n-trials", "1", "--env-kwargs", "episode_length:3"))
+    trial_argv = [
+        *("--algo", "maddpg", "--env", PROBE, "-n", "60", "-f", str(tmp_path / "runs"), "--verbose", "0"),
+        *("--eval-freq", "-1", "--eval-episodes", "2", "--study-name", "env", "--trial-id", "0"),
+        *("--storage", optuna_storage.default_storage_url(str(tmp_path))),
+    ]
+    result = train.main(trial_argv)
+    config = yaml.safe_load((result.run_dir / "config.yml").read_text())
+    assert config["env_kwargs"] == {"episode_length": 3}
+    assert result.completed
+    again = train.main([*trial_argv, "--env-kwargs", "episode_length:2"])  # an explicit setting wins
+    assert yaml.safe_load((again.run_dir / "config.yml").read_text())["env_kwargs"] == {"episode_length": 2}

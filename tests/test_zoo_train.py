@@ -606,3 +606,16 @@ def test_training_on_a_warm_started_model_with_i_keeps_its_anchor(tmp_path):
     (first.run_dir / "demonstration_buffer.pkl").unlink()
     with pytest.raises(FileNotFoundError, match="anchor is still on"):
         train.main(again)
+
+
+def test_a_bad_env_is_one_line_and_status_2(tmp_path):
+    root = Path(__file__).resolve().parents[1]
+    result = subprocess.run(
+        [sys.executable, str(root / "zoo" / "train.py"), "--env", "nope", "-f", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [result.stderr.strip()]  # one line, no traceback
+    assert "Unknown env id 'nope'" in result.stderr and not any(tmp_path.iterdir())  # nothing written

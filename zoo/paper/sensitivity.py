@@ -269,8 +269,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "seeds": seeds,
         "env_kwargs": task.base.get("env_kwargs") or {},
     }
+    storage = optuna_storage.StorageSettings.from_args(args)
     study = optuna_study.open_study(
-        args, name, settings, GridSampler({"point": points, "seed": seeds}, seed=0), NopPruner()
+        storage, args.log_folder, name, settings, GridSampler({"point": points, "seed": seeds}, seed=0), NopPruner()
     )
     build = task.builder()
     interrupted = False
@@ -300,7 +301,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             raise ValueError("--importance-trials must be 0 or >= 2 (fANOVA needs several complete trials).")
         sampler_ = QMCSampler(seed=0, scramble=True) if args.importance_sampler == "qmc" else RandomSampler(seed=0)
         imp_settings = {**settings, "points": None, "sampler": args.importance_sampler, "grids": grids}
-        imp_study = optuna_study.open_study(args, f"{name}_importance", imp_settings, sampler_, NopPruner())
+        imp_study = optuna_study.open_study(
+            storage, args.log_folder, f"{name}_importance", imp_settings, sampler_, NopPruner()
+        )
         if not args.report_only and not interrupted:
             objective = optuna_objective.Objective(
                 importance_setup(task.base, grids, 1000 + min(seeds)),

@@ -1,6 +1,5 @@
 """The callbacks that write a training run's per-episode (``episodes.csv``) and per-evaluation
-(``eval_metrics.csv``) metrics, and its model snapshots named in environment steps. rl_zoo3's callbacks log
-rewards only, not the paper's metrics.
+(``eval_metrics.csv``) metrics, and its model snapshots named in environment steps.
 """
 
 from __future__ import annotations

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import optuna
 import yaml
 from rl_zoo3.exp_manager import ExperimentManager
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -31,8 +32,10 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from pemaddpg_zoo import commandline, episodes, registry, runs, snapshots, warm_start
 from pemaddpg_zoo.callbacks import CsvWriter, EpisodeLogCallback, MetricsEvalCallback, SnapshotCallback
-from pemaddpg_zoo.commandline import DEFAULT_EVAL_FREQ, EXIT_INTERRUPTED
+from pemaddpg_zoo.commandline import DEFAULT_EVAL_FREQ, EXIT_INTERRUPTED, redact_credentials
 from pemaddpg_zoo.hyperparams import create_model, resolve_hyperparams
+from pemaddpg_zoo.optimize import SearchSettings, load_trial_hyperparams
+from pemaddpg_zoo.optuna_storage import storage_url
 from pemaddpg_zoo.runs import VALIDATION_SEED
 from sb3_pemaddpg.common.checkpoints import resume_seed
 
@@ -97,6 +100,7 @@ class ZooExperimentManager(ExperimentManager):
         its exp id
     :param warm_start_settings: warm-start from a demonstrator before learning (``--warm-start``)
     :param trial: train with a stored Optuna trial's hyperparameters
+    :param search: the settings of :meth:`hyperparameters_optimization` (default: rl-zoo's)
     :param tensorboard_log: ``None``: no TensorBoard; ``""``: events in the run folder; else under
         ``<tensorboard_log>/<env>/``
     :param log_interval: SB3's ``log_interval`` (``-1``: the algorithm's default)
@@ -131,6 +135,7 @@ class ZooExperimentManager(ExperimentManager):
         resume: str = "",
         warm_start_settings: warm_start.WarmStartSettings | None = None,
         trial: TrialReference | None = None,
+        search: SearchSettings | None = None,
         tensorboard_log: str | None = None,
         log_interval: int = -1,
         save_replay_buffer: bool = False,
@@ -202,6 +207,8 @@ class ZooExperimentManager(ExperimentManager):
         self.keep_checkpoints = keep_checkpoints
         self.warm_start_settings = warm_start_settings
         self.trial = trial
+        self.search = search or SearchSettings()
+        self._objective: Callable[[optuna.Trial], float] | None = None
         self.tensorboard_setting = tensorboard_log
         self.num_threads = num_threads
         self.command_args = command_args or {}
@@ -298,10 +305,14 @@ class ZooExperimentManager(ExperimentManager):
             self.algo, self.env_id, self.conf_file, self.custom_hyperparams, self.env_kwargs or None, base=base
         )
         if self.trial is not None:
-            from pemaddpg_zoo import optimize
-
-            hyperparams = optimize.load_trial_hyperparams(
-                self.algo, self.trial.study_name, self.trial.storage, self.log_folder, self.trial.trial_id, hyperparams
+            hyperparams = load_trial_hyperparams(
+                self.algo,
+                self.trial.study_name,
+                self.trial.storage,
+                self.log_folder,
+                self.trial.trial_id,
+                hyperparams,
+                self.env_kwargs,
             )
             self.source += f" with trial {self.trial.trial_id} of study {self.trial.study_name!r}"
         if self.requested_n_envs is not None:
@@ -466,6 +477,8 @@ class ZooExperimentManager(ExperimentManager):
         (params / "config.yml").write_text(yaml.safe_dump(zoo_hyperparams, sort_keys=True))
         args = {**self.command_args, "algo": self.algo, "env": self.env_id, "seed": self.seed}
         args["env_kwargs"] = self.env_kwargs
+        # A storage URL may hold a password: args.yml keeps none (as the recorded command).
+        args = {key: redact_credentials(value) if isinstance(value, str) else value for key, value in args.items()}
         (params / "args.yml").write_text(yaml.safe_dump(runs.plain_data(args), sort_keys=True))
         (params / "command.txt").write_text(commandline.command_line() + "\n")
         if self.verbose > 0:
@@ -614,6 +627,90 @@ class ZooExperimentManager(ExperimentManager):
         self.learn(model)
         self.save_trained_model(model)
         return TrainResult(self.run_dir, model, self.completed, self.metrics)
+
+    # ------------------------------------------------------------------------------ hyperparameter search
+    def hyperparameters_optimization(self) -> optuna.Study:  # type: ignore[override]
+        """
+        Create or continue the study, run this worker's trials (each a model built from scratch on the task,
+        evaluated on the validation seeds), write the report under ``<log>/<algo>/optuna_<study>/``.
+
+        :return: the study (Ctrl-C: after the report of the finished trials, ``KeyboardInterrupt``)
+        """
+        from pemaddpg_zoo import hyperparams_opt, optuna_objective, optuna_study
+        from pemaddpg_zoo.optimize import ZooTask
+
+        if self.trained_agent or self.resume:
+            raise ValueError("-optimize builds every trial's model from scratch; it does not go with -i/--resume.")
+        if self.trial is not None:
+            raise ValueError("--trial-id trains one trial's hyperparameters; it does not go with -optimize.")
+        if self.num_threads is not None:
+            commandline.set_num_threads(self.num_threads)
+        search = self.search
+        hyperparams, _ = self.read_hyperparameters()
+        n_timesteps = self.n_timesteps if self.n_timesteps > 0 else int(hyperparams.get("n_timesteps", 0))
+        if n_timesteps <= 0:
+            raise ValueError(f"No n_timesteps in {self.source}; pass -n.")
+        task = ZooTask.of_hyperparams(self.algo, self.env_id, hyperparams, n_timesteps, self.device_name)
+        n_evaluations = search.evaluations(task.n_timesteps)
+        search.check(self.n_eval_episodes)
+        grid = search.grid or {}
+        if grid:
+            task.check(hyperparams_opt.apply_overrides({}, {k: v[0] for k, v in grid.items()}), "--grid")
+        seed = self.seed if self.seed >= 0 else None
+        study_name = search.study_name or f"{self.algo}_{self.run_env_name}"
+        settings = {
+            "algo": self.algo,
+            "env": self.env_id,
+            "n_timesteps": task.n_timesteps,
+            "metric": search.metric,
+            "n_eval_episodes": self.n_eval_episodes,
+            "n_evaluations": n_evaluations,
+            "sampler": search.sampler,
+            "grid": grid,
+        }
+        study = optuna_study.open_study(
+            search.storage,
+            self.log_folder,
+            study_name,
+            settings,
+            optuna_study.make_sampler(search.sampler, seed, search.n_startup_trials, grid),
+            optuna_study.make_pruner(search.pruner, search.n_startup_trials, n_evaluations),
+        )
+        if self.verbose:
+            url = storage_url(search.storage.url, self.log_folder)
+            print(
+                f"Study {study_name!r} in {redact_credentials(url)}: {len(study.trials)} trials so far; "
+                f"sampler {search.sampler}, pruner {search.pruner}, {n_evaluations} evaluations of "
+                f"{self.n_eval_episodes} episodes per trial.",
+                flush=True,
+            )
+        self._objective = optuna_objective.Objective(
+            optuna_objective.sampled_setup(self.algo, task.base, seed, grid),
+            task.builder(),
+            task.n_timesteps,
+            n_evaluations,
+            self.n_eval_episodes,
+            search.metric,
+            search.optimization_log_path,
+            self.verbose,
+        )
+        interrupted = optuna_study.run_study(
+            study, self.objective, search.n_trials, search.max_total_trials, search.n_jobs
+        )
+        folder = os.path.join(self.log_folder, self.algo, f"optuna_{study_name}")
+        title = f"Hyperparameter search: {self.algo} on {self.env_id}"
+        report = optuna_study.write_report(study, folder, title, plots=search.plots)
+        if self.verbose:
+            counts = ", ".join(f"{n} {s}" for s, n in sorted(optuna_study.state_counts(study).items()))
+            print(f"Trials: {counts}. Report: {report}", flush=True)
+        if interrupted:  # after the report of the finished trials: train.py exits with 130
+            raise KeyboardInterrupt
+        return study
+
+    def objective(self, trial: optuna.Trial) -> float:
+        """One trial of :meth:`hyperparameters_optimization`: its value (an error fails it, never prunes it)."""
+        assert self._objective is not None, "objective() runs inside hyperparameters_optimization()"
+        return self._objective(trial)
 
     def _tensorboard_folder(self) -> str | None:
         if self.tensorboard_setting is None:

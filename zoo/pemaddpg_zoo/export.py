@@ -1,8 +1,6 @@
 """Write a run's trained actors as standalone ONNX policies (``sb3_pemaddpg.export_onnx``): the file that goes
 onto a UAV, or one joint file of every agent's actor for simulation and evaluation.
 
-rl_zoo3 has no ONNX export.
-
 Usage::
 
     python zoo/export.py --algo pemaddpg --env urban_inspection_v1 -f logs -o results/pemaddpg.onnx   # all agents

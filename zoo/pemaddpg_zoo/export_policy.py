@@ -2,8 +2,6 @@
 1 MB for ``net_arch=[256, 256]``) and a JSON record of what they are, for committing a trained policy and
 evaluating it without training.
 
-rl_zoo3 saves full models only.
-
 Usage::
 
     python zoo/export_policy.py --algo pemaddpg -f logs --exp-id 1 -o results/pemaddpg.policy.zip

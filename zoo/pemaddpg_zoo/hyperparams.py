@@ -1,7 +1,6 @@
 """The zoo's hyperparameters: reading ``hyperparams/<algo>.yml`` (rl-zoo format), checking the keys against the
-algorithm's constructor, ``-params`` overrides, ``dict(...)`` strings and schedules, and building the model.
-rl_zoo3's ``StoreDict`` and schedule preprocessing are reused; its ``ExperimentManager`` ``eval``s the YAML's
-strings and checks no key against the algorithm.
+algorithm's constructor, ``-params`` overrides, ``dict(...)`` strings (read as literals, never run) and
+schedules (rl_zoo3's preprocessing), and building the model.
 """
 
 from __future__ import annotations

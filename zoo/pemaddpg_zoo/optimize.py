@@ -1,25 +1,22 @@
-"""``train.py -optimize``: rl-baselines3-zoo's search flags (same names and meanings), the zoo's task (algo
-and env as ``train.py`` resolves them) as a model builder, the search itself, and ``--trial-id``.
-
-``sensitivity.py`` reuses the storage (:mod:`~pemaddpg_zoo.optuna_storage`), the objective
+"""``train.py -optimize``: the search flags (rl-baselines3-zoo's names and meanings) and their settings
+(:class:`SearchSettings`), the task a trial trains on (:class:`ZooTask`: its hyperparameters and a model
+builder on the zoo's envs), and ``--trial-id``'s hyperparameters. The search itself is
+:meth:`pemaddpg_zoo.experiment.ZooExperimentManager.hyperparameters_optimization`; ``zoo/paper/sensitivity.py``
+reuses the task, the storage (:mod:`~pemaddpg_zoo.optuna_storage`), the objective
 (:mod:`~pemaddpg_zoo.optuna_objective`) and the runner (:mod:`~pemaddpg_zoo.optuna_study`) with its own grid.
-rl_zoo3's ``ExperimentManager.hyperparameters_optimization`` builds single-agent envs and noise; here the
-model comes from the zoo's multi-agent envs (stacked or agents-as-envs) and ``create_model``.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 from dataclasses import dataclass
 from typing import Any
 
 import optuna
 
 from pemaddpg_zoo import hyperparams_opt, optuna_objective, optuna_study, registry, seeds
-from pemaddpg_zoo.commandline import redact_credentials, set_num_threads
 from pemaddpg_zoo.hyperparams import check_hyperparams, create_model, parse_kwargs, resolve_hyperparams
-from pemaddpg_zoo.optuna_storage import add_storage_arguments, storage_url
+from pemaddpg_zoo.optuna_storage import StorageSettings, add_storage_arguments, storage_url
 
 
 # ------------------------------------------------------------------------------------------------- CLI
@@ -111,21 +108,59 @@ class ZooTask:
     device: str = "auto"
 
     @classmethod
-    def from_args(cls, args: argparse.Namespace) -> ZooTask:
-        """Resolve ``--algo --env -n -params --env-kwargs -conf --n-envs --device`` as ``train.py`` does."""
+    def resolve(
+        cls,
+        algo: str,
+        env_id: str,
+        conf_file: str | None = None,
+        overrides: dict[str, Any] | None = None,
+        env_kwargs: dict[str, Any] | None = None,
+        n_timesteps: int = -1,
+        n_envs: int | None = None,
+        device: str = "auto",
+    ) -> ZooTask:
+        """The task with its hyperparameters resolved as ``train.py`` resolves them (``resolve_hyperparams``).
 
-        hyperparams, source = resolve_hyperparams(
-            args.algo, args.env, args.conf_file, args.hyperparams, args.env_kwargs
-        )
-        if args.n_envs is not None:
-            hyperparams["n_envs"] = args.n_envs
-        n_timesteps = args.n_timesteps if args.n_timesteps > 0 else int(hyperparams.get("n_timesteps", 0))
+        :param algo: the algorithm
+        :param env_id: the env id
+        :param conf_file: the hyperparameter YAML (default ``hyperparams/<algo>.yml``)
+        :param overrides: ``-params`` values
+        :param env_kwargs: ``--env-kwargs`` values
+        :param n_timesteps: environment steps per trial (``<= 0``: the YAML's)
+        :param n_envs: env copies (default: the YAML's)
+        :param device: the torch device
+        """
+        hyperparams, source = resolve_hyperparams(algo, env_id, conf_file, overrides, env_kwargs)
+        if n_envs is not None:
+            hyperparams["n_envs"] = n_envs
+        n_timesteps = n_timesteps if n_timesteps > 0 else int(hyperparams.get("n_timesteps", 0))
         if n_timesteps <= 0:
             raise ValueError(f"No n_timesteps in {source}; pass -n.")
+        return cls.of_hyperparams(algo, env_id, hyperparams, n_timesteps, device)
+
+    @classmethod
+    def of_hyperparams(
+        cls, algo: str, env_id: str, hyperparams: dict[str, Any], n_timesteps: int, device: str = "auto"
+    ) -> ZooTask:
+        """The task of resolved hyperparameters (``policy_kwargs`` becomes a dict: samples merge into it)."""
+        hyperparams = dict(hyperparams)
         if "policy_kwargs" in hyperparams:
-            # Sampled network settings are merged into the YAML's, so they must be a dict here.
             hyperparams["policy_kwargs"] = parse_kwargs("policy_kwargs", hyperparams["policy_kwargs"])
-        return cls(args.algo, args.env, hyperparams, n_timesteps, int(hyperparams.get("n_envs", 1)), args.device)
+        return cls(algo, env_id, hyperparams, n_timesteps, int(hyperparams.get("n_envs", 1)), device)
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> ZooTask:
+        """:meth:`resolve` of ``--algo --env -n -params --env-kwargs -conf --n-envs --device`` (a script's CLI)."""
+        return cls.resolve(
+            args.algo,
+            args.env,
+            args.conf_file,
+            args.hyperparams,
+            args.env_kwargs,
+            args.n_timesteps,
+            args.n_envs,
+            args.device,
+        )
 
     def check(self, hyperparams: dict[str, Any], source: str) -> None:
         """Fail now, not in every trial, on keys the algo does not take (``check_hyperparams``)."""
@@ -146,79 +181,73 @@ class ZooTask:
         return build
 
 
-def hyperparameters_optimization(args: argparse.Namespace) -> optuna.Study:
+@dataclass(frozen=True)
+class SearchSettings:
     """
-    ``train.py -optimize``: create or continue the study, run this worker's trials, write the report under
-    ``<log folder>/<algo>/optuna_<study>/``.
+    A hyperparameter search (``train.py -optimize``; rl-baselines3-zoo's flags and meanings).
 
-    :param args: ``train.py``'s parsed command line
-    :return: the study
+    :param n_trials: trials this worker runs
+    :param max_total_trials: trials of the whole study over all workers (replaces ``n_trials``)
+    :param n_jobs: parallel trials (threads) in this process
+    :param sampler: one of :data:`~pemaddpg_zoo.optuna_study.SAMPLERS`
+    :param pruner: one of :data:`~pemaddpg_zoo.optuna_study.PRUNERS`
+    :param n_startup_trials: trials before TPE and the pruner act
+    :param n_evaluations: evaluations per trial, the pruner's steps (``None``: one every 100 000 steps, >= 2)
+    :param metric: a trial's value: ``"reward"`` or ``"mcr"``
+    :param grid: the search space of ``sampler="grid"`` (``{key: [values]}``)
+    :param study_name: the study (``None``: ``<algo>_<env>``)
+    :param storage: the study's storage and heartbeats
+    :param optimization_log_path: per-trial folders with evaluations and best model
+    :param plots: draw the study's plots in its report
     """
-    if getattr(args, "trained_agent", ""):
-        raise ValueError("-optimize builds every trial's model from scratch; it does not go with -i/--trained-agent.")
-    set_num_threads(getattr(args, "num_threads", 1))
-    task = ZooTask.from_args(args)
-    n_evaluations = args.n_evaluations if args.n_evaluations is not None else max(2, task.n_timesteps // 100_000)
-    if n_evaluations < 1 or task.n_timesteps < n_evaluations:
-        raise ValueError(f"--n-evaluations must lie in [1, n_timesteps={task.n_timesteps}], got {n_evaluations}.")
-    if args.n_startup_trials < 0:
-        raise ValueError(f"--n-startup-trials must be >= 0, got {args.n_startup_trials}.")
-    if args.trial_id is not None:
-        raise ValueError("--trial-id trains one trial's hyperparameters; it does not go with -optimize.")
-    optuna_objective.check_metric(args.optimization_metric, args.pruner, args.eval_episodes)
-    grid = optuna_study.parse_grid(args.grid)
-    if grid and args.sampler != "grid":
-        raise ValueError("--grid is the search space of --sampler grid; pass --sampler grid with it.")
-    if grid:
-        task.check(hyperparams_opt.apply_overrides({}, {k: v[0] for k, v in grid.items()}), "--grid")
-    seed = args.seed if args.seed >= 0 else None
-    study_name = args.study_name or f"{args.algo}_{registry.env_name(args.env)}"
-    settings = {
-        "algo": args.algo,
-        "env": args.env,
-        "n_timesteps": task.n_timesteps,
-        "metric": args.optimization_metric,
-        "n_eval_episodes": args.eval_episodes,
-        "n_evaluations": n_evaluations,
-        "sampler": args.sampler,
-        "grid": grid,
-    }
-    study = optuna_study.open_study(
-        args,
-        study_name,
-        settings,
-        optuna_study.make_sampler(args.sampler, seed, args.n_startup_trials, grid),
-        optuna_study.make_pruner(args.pruner, args.n_startup_trials, n_evaluations),
-    )
-    if args.verbose:
-        url = storage_url(args.storage, args.log_folder)
-        print(
-            f"Study {study_name!r} in {redact_credentials(url)}: {len(study.trials)} trials so far; "
-            f"sampler {args.sampler}, pruner {args.pruner}, {n_evaluations} evaluations of "
-            f"{args.eval_episodes} episodes per trial.",
-            flush=True,
+
+    n_trials: int = 500
+    max_total_trials: int | None = None
+    n_jobs: int = 1
+    sampler: str = "tpe"
+    pruner: str = "median"
+    n_startup_trials: int = 10
+    n_evaluations: int | None = None
+    metric: str = "reward"
+    grid: dict[str, list[Any]] | None = None
+    study_name: str | None = None
+    storage: StorageSettings = StorageSettings()
+    optimization_log_path: str | None = None
+    plots: bool = True
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> SearchSettings:
+        """The settings of :func:`add_optuna_arguments`' flags."""
+        return cls(
+            n_trials=args.n_trials,
+            max_total_trials=args.max_total_trials,
+            n_jobs=args.n_jobs,
+            sampler=args.sampler,
+            pruner=args.pruner,
+            n_startup_trials=args.n_startup_trials,
+            n_evaluations=args.n_evaluations,
+            metric=args.optimization_metric,
+            grid=optuna_study.parse_grid(args.grid),
+            study_name=args.study_name,
+            storage=StorageSettings.from_args(args),
+            optimization_log_path=args.optimization_log_path,
+            plots=not args.no_optim_plots,
         )
-    objective = optuna_objective.Objective(
-        optuna_objective.sampled_setup(args.algo, task.base, seed, grid),
-        task.builder(),
-        task.n_timesteps,
-        n_evaluations,
-        args.eval_episodes,
-        args.optimization_metric,
-        args.optimization_log_path,
-        args.verbose,
-    )
-    interrupted = optuna_study.run_study(study, objective, args.n_trials, args.max_total_trials, args.n_jobs)
-    folder = os.path.join(args.log_folder, args.algo, f"optuna_{study_name}")
-    report = optuna_study.write_report(
-        study, folder, f"Hyperparameter search: {args.algo} on {args.env}", plots=not args.no_optim_plots
-    )
-    if args.verbose:
-        counts = ", ".join(f"{n} {s}" for s, n in sorted(optuna_study.state_counts(study).items()))
-        print(f"Trials: {counts}. Report: {report}", flush=True)
-    if interrupted:  # after the report of the finished trials: train.py exits with 130
-        raise KeyboardInterrupt
-    return study
+
+    def evaluations(self, n_timesteps: int) -> int:
+        """Evaluations per trial of an ``n_timesteps`` budget, checked."""
+        n_evaluations = self.n_evaluations if self.n_evaluations is not None else max(2, n_timesteps // 100_000)
+        if n_evaluations < 1 or n_timesteps < n_evaluations:
+            raise ValueError(f"--n-evaluations must lie in [1, n_timesteps={n_timesteps}], got {n_evaluations}.")
+        return n_evaluations
+
+    def check(self, n_eval_episodes: int) -> None:
+        """Refuse settings that contradict each other, before the study opens."""
+        if self.n_startup_trials < 0:
+            raise ValueError(f"--n-startup-trials must be >= 0, got {self.n_startup_trials}.")
+        optuna_objective.check_metric(self.metric, self.pruner, n_eval_episodes)
+        if self.grid and self.sampler != "grid":
+            raise ValueError("--grid is the search space of --sampler grid; pass --sampler grid with it.")
 
 
 def load_trial_hyperparams(
@@ -228,6 +257,7 @@ def load_trial_hyperparams(
     log_folder: str,
     trial_id: int,
     base: dict[str, Any],
+    explicit_env_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """
     ``--trial-id`` without ``-optimize``: ``base`` with the stored trial's params, converted by the same
@@ -239,6 +269,8 @@ def load_trial_hyperparams(
     :param log_folder: the log folder
     :param trial_id: the trial's number
     :param base: the resolved hyperparameters (``policy_kwargs`` a dict or the YAML's string)
+    :param explicit_env_kwargs: the ``--env-kwargs`` given with ``--trial-id``: they override the study's
+        env settings, which override the YAML's (a study run with ``--env-kwargs max_steps:300`` keeps them)
     :return: the trial's hyperparameters
     """
 
@@ -254,6 +286,8 @@ def load_trial_hyperparams(
     if not matches:
         raise ValueError(f"Study {study_name!r} has no trial {trial_id} (it has {len(study.trials)}).")
     params = matches[0].params
+    studied_env_kwargs = matches[0].user_attrs.get("hyperparams", {}).get("env_kwargs") or {}
+    base = {**base, "env_kwargs": {**base.get("env_kwargs", {}), **studied_env_kwargs, **(explicit_env_kwargs or {})}}
     if study.user_attrs.get("settings", {}).get("sampler") == "grid":
         return hyperparams_opt.apply_overrides(base, params)
     return hyperparams_opt.merge_hyperparams(base, hyperparams_opt.hyperparams_of_params(algo, params))

@@ -1,7 +1,6 @@
 """One Optuna trial of the zoo: build the model, train with seeded evaluations of the paper's metrics, report
-them to the pruner, return the last one. rl_zoo3's objective and ``TrialEvalCallback`` report the mean reward
-only and prune on ``ValueError``/``AssertionError``, which hides bugs; here a trial that raises, or whose
-metric is NaN or infinite, is FAIL, never pruned, and the value may be the mission completion rate.
+them to the pruner, return the last one. A trial that raises, or whose metric is NaN or infinite, is FAIL,
+never pruned; the value is the mean reward or the mission completion rate.
 """
 
 from __future__ import annotations

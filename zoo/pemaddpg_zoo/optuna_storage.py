@@ -4,8 +4,7 @@
 ``--storage`` or, to keep a password out of the command line, the environment variable
 ``SB3_PEMADDPG_STORAGE`` (:data:`STORAGE_ENV`). Always an ``RDBStorage`` with a heartbeat, so that a worker
 killed mid-trial leaves a trial that the next worker to start a trial marks FAIL and re-queues
-(``RetryHeartbeatStaleTrialCallback``). rl_zoo3 passes ``--storage`` to Optuna as it is: no heartbeat, no
-retry of a killed worker's trial, no guard against the table-creation race of workers started together.
+(``RetryHeartbeatStaleTrialCallback``); workers started together retry the creation of the tables.
 """
 
 from __future__ import annotations
@@ -14,6 +13,7 @@ import argparse
 import os
 import time
 import warnings
+from dataclasses import dataclass
 from typing import Any
 
 import optuna
@@ -109,6 +109,32 @@ def make_storage(
                 raise
             time.sleep(0.5 + attempt)
     raise AssertionError("unreachable")
+
+
+@dataclass(frozen=True)
+class StorageSettings:
+    """
+    Where a study lives, and its workers' heartbeats (:func:`make_storage`).
+
+    :param url: a SQLAlchemy URL (``None``: ``$SB3_PEMADDPG_STORAGE``, else the log folder's SQLite file)
+    :param heartbeat_interval: seconds between a running trial's heartbeats
+    :param grace_period: seconds without a heartbeat before a trial is stale (``None``: twice the interval)
+    :param max_retry: how many times a stale trial is re-queued (``None``: always)
+    """
+
+    url: str | None = None
+    heartbeat_interval: int = 60
+    grace_period: int | None = None
+    max_retry: int | None = 3
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> StorageSettings:
+        """The settings of :func:`add_storage_arguments`' flags."""
+        return cls(args.storage, args.heartbeat_interval, args.heartbeat_grace_period, args.failed_trial_max_retry)
+
+    def make(self, log_folder: str) -> RDBStorage:
+        """The storage, with the default SQLite file in ``log_folder``."""
+        return make_storage(self.url, log_folder, self.heartbeat_interval, self.grace_period, self.max_retry)
 
 
 def add_storage_arguments(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:

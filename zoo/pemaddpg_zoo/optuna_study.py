@@ -2,12 +2,10 @@
 trials with rl-zoo's ``--n-trials`` / ``--max-total-trials`` semantics, the settings a study is tied to,
 and its report (``trials.csv``, ``best_hyperparams.yml``, Optuna's plots, ``report.md``). Optuna is the
 scheduler: every worker process (on one machine or many) runs ``study.optimize`` on one shared storage.
-rl_zoo3's runner is a method of its ``ExperimentManager``, bound to single-agent env creation.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import os
 import warnings
@@ -24,7 +22,7 @@ from optuna.trial import FrozenTrial, TrialState
 from rl_zoo3.exp_manager import ExperimentManager
 
 from pemaddpg_zoo.commandline import command_line, redact_credentials
-from pemaddpg_zoo.optuna_storage import make_storage
+from pemaddpg_zoo.optuna_storage import StorageSettings
 
 SAMPLERS = ("tpe", "random", "qmc", "grid")
 
@@ -288,17 +286,26 @@ def write_report(study: optuna.Study, folder: str, title: str, plots: bool = Tru
 
 
 def open_study(
-    args: argparse.Namespace, study_name: str, settings: dict[str, Any], sampler: BaseSampler, pruner: BasePruner
+    storage: StorageSettings,
+    log_folder: str,
+    study_name: str,
+    settings: dict[str, Any],
+    sampler: BaseSampler,
+    pruner: BasePruner,
 ) -> optuna.Study:
     """
-    Create or continue ``study_name`` in the storage of :func:`add_storage_arguments`'s flags (and ``-f``),
-    refusing one made with other settings.
+    Create or continue ``study_name`` in ``storage`` (default: the SQLite file in ``log_folder``), refusing one
+    made with other settings.
+
+    :param storage: the storage and its heartbeats
+    :param log_folder: the log folder
+    :param study_name: the study's name
+    :param settings: the study's fixed settings (recorded; a continued study must have the same)
+    :param sampler: its sampler
+    :param pruner: its pruner
     """
-    storage = make_storage(
-        args.storage, args.log_folder, args.heartbeat_interval, args.heartbeat_grace_period, args.failed_trial_max_retry
-    )
     study = optuna.create_study(
-        storage=storage,
+        storage=storage.make(log_folder),
         study_name=study_name,
         sampler=sampler,
         pruner=pruner,

@@ -1,6 +1,6 @@
 """The zoo's registries: which algorithms (``--algo``) and envs (``--env``) it knows, and the VecEnvs they
-train and are evaluated on (stacked or agents-as-envs, each copy in SB3's Monitor). rl_zoo3's ``ALGOS`` maps
-names to classes only; here an entry also says how its env is built (multi-agent: stacked or agents-as-envs).
+train and are evaluated on (stacked or agents-as-envs, each copy in SB3's Monitor): an algorithm's entry says
+how its env is built.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Run folders and models: where a training run's files go and how they are found and loaded (the seed blocks
-are ``seeds.py``'s, re-exported here). rl_zoo3's run numbering is reused (``get_latest_run_id``); its run
-folders have no checkpoints to resume from, no per-episode metrics and no policy-only models.
+are ``seeds.py``'s, re-exported here), in rl_zoo3's layout and numbering (``get_latest_run_id``), with the zoo's
+files beside rl_zoo3's.
 
 Run folder (``zoo/train.py`` writes it, ``zoo/evaluate.py`` and ``zoo/compare.py`` read it)::
 
@@ -9,9 +9,10 @@ Run folder (``zoo/train.py`` writes it, ``zoo/evaluate.py`` and ``zoo/compare.py
         best_model.zip            best model of the evaluations during training (when --eval-freq > 0)
         replay_buffer.pkl         with --save-replay-buffer (off-policy algorithms)
         config.yml                resolved hyperparameters, env kwargs, seeds, package versions, git commit
+        <env_name>/               rl_zoo3's records: config.yml (hyperparameters), args.yml, command.txt
         *.monitor.csv             SB3 Monitor (stacked algorithms: one team row per episode and env copy;
                                   agents-as-envs algorithms: VecMonitor, one row per agent and episode)
-        evaluations.npz           SB3 EvalCallback's (timesteps, results, ep_lengths)
+        evaluations.npz           SB3 EvalCallback's (timesteps, results, ep_lengths, successes)
         eval_metrics.csv          EVAL_METRICS_COLUMNS, one row per evaluation: the learning curve (MCR
                                   against environment steps, one deterministic episode per validation seed)
         episodes.csv              EPISODE_COLUMNS, one row per finished training episode of the team

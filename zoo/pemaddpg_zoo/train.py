@@ -66,6 +66,7 @@ def experiment_manager(args: argparse.Namespace) -> ZooExperimentManager:
         resume=args.resume,
         warm_start_settings=warm_start.WarmStartSettings.from_args(args),
         trial=trial,
+        search=optimize.SearchSettings.from_args(args),
         tensorboard_log=args.tensorboard_log,
         log_interval=args.log_interval,
         save_replay_buffer=args.save_replay_buffer,
@@ -213,15 +214,22 @@ def main(argv: list[str] | None = None) -> TrainResult | Any:
     """One training, or with ``-optimize`` a hyperparameter search (then the ``optuna.Study``)."""
     args = parse_args(argv)
     if args.optimize_hyperparameters:
-        return optimize.hyperparameters_optimization(args)
+        return experiment_manager(args).hyperparameters_optimization()
     return train(args)
 
 
 def cli() -> int:
-    """``python zoo/train.py``: the exit status of the training (130 when interrupted)."""
+    """``python zoo/train.py``: the exit status of the training (130 when interrupted; 2, with one line, for
+    settings refused before anything trains: an unknown ``--env``, ``--algo`` or hyperparameter)."""
     stop_on_sigterm()
+    args = parse_args()
     try:
-        result = main()
+        manager = experiment_manager(args)
+    except (ValueError, FileNotFoundError) as error:
+        print(f"train.py: error: {error}", file=sys.stderr)
+        return 2
+    try:
+        result = manager.hyperparameters_optimization() if args.optimize_hyperparameters else manager.train()
     except KeyboardInterrupt:  # before or after training (building the envs, a search): nothing to save
         print("Interrupted.", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -1,7 +1,6 @@
 """``train.py --warm-start``: record a demonstrator's joint transitions in the training task, clone the actors,
 warm the critics up, then train with an anchor to the demonstrator (``model.warm_start``); its flags, the
-checks that refuse what cannot warm-start, and the demonstrator a resumed run gets back. rl_zoo3 has no
-warm start from demonstrations.
+checks that refuse what cannot warm-start, and the demonstrator a resumed run gets back.
 """
 
 from __future__ import annotations
