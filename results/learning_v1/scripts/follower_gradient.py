@@ -16,6 +16,8 @@ formation cost can only teach through it. Also prints, for contrast, the leader'
 that reduces its distance to the target.
 
     python results/learning_v1/scripts/follower_gradient.py <policy zip or model zip> [--episodes 10]
+    python results/learning_v1/scripts/follower_gradient.py <model zip> --algo maddpg --env urban_inspection_v3 \
+        --env-kwargs leader_formation_weight:1.0 leader_velocity_term:False     # a task v3 pilot
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ def main() -> None:
     parser.add_argument("--env-kwargs", type=str, nargs="+", action=StoreDict, default={},
                         help="for a model zip, as train.py's: e.g. speed_control:\"'speed'\"")
     parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--env", default="urban_inspection_v1", help="for a model zip: the task it was trained on")
     parser.add_argument("--delta", type=float, default=0.2, help="the finite-difference step on the action")
     args = parser.parse_args()
     th.set_num_threads(1)
@@ -48,7 +51,7 @@ def main() -> None:
         if args.algo is None:
             parser.error("a model zip needs --algo (and the run's --env-kwargs)")
         model = runs.load_model_file(args.model, args.algo)
-        env_fn = make_env_fn("urban_inspection_v1", args.env_kwargs)
+        env_fn = make_env_fn(args.env, args.env_kwargs)
     env = env_fn().unwrapped
     cfg = env.config
     tol = cfg.formation_tolerance * cfg.formation_distance
