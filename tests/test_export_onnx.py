@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -349,9 +350,14 @@ def test_zoo_export_and_evaluate_onnx_without_a_torch_model(urban_attention, tmp
     monkeypatch.setattr(runs, "load_model", no_torch_model)
     monkeypatch.setattr(runs, "load_model_file", no_torch_model)
     monkeypatch.setattr(PEMADDPG, "load", no_torch_model)
+    monkeypatch.chdir(tmp_path)
     onnx_result = evaluate.main(["--onnx", str(joint_path), "-n", "2"])  # algo, env and settings from the file
-    assert "MCR" in capsys.readouterr().out
-    assert onnx_result["output_dir"] == tmp_path / "joint" and (tmp_path / "joint" / "eval_metrics.json").is_file()
+    out = capsys.readouterr().out
+    # Under logs/, not ./joint/ beside the file (nor in the current folder).
+    output_dir = Path("logs") / "evaluations" / "onnx_joint"
+    assert "MCR" in out and f"wrote {output_dir / 'eval_metrics.json'}\n" in out
+    assert onnx_result["output_dir"] == output_dir and (tmp_path / output_dir / "eval_metrics.json").is_file()
+    assert not (tmp_path / "joint").exists()
     assert onnx_result["env"] == "urban_inspection_v1" and onnx_result["env_kwargs"] == URBAN_KWARGS
     for flown, reference in zip(onnx_result["episodes"], torch_result["episodes"]):
         assert flown["seed"] == reference["seed"] and flown["length"] == reference["length"] <= 30

@@ -5,6 +5,7 @@ import io
 import json
 import re
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -34,16 +35,19 @@ PARAMS = {
 }
 
 
-def check_outputs(out: str, output_dir, n_episodes: int) -> dict:
+def check_outputs(out: str, output_dir, n_episodes: int, suffix: str = "") -> dict:
     for metric in episodes.METRIC_KEYS:
         assert metric in out
-    result = json.loads((output_dir / "eval_metrics.json").read_text())
+    # Every file written is named on its own line.
+    for name in (f"eval_metrics{suffix}.json", f"eval_episodes{suffix}.csv"):
+        assert re.search(rf"^(wrote|overwrote) {re.escape(str(output_dir / name))}$", out, re.M), out
+    result = json.loads((output_dir / f"eval_metrics{suffix}.json").read_text())
     assert {"aggregate", "episodes", "algo", "env", "n_episodes"} <= set(result)
     assert result["n_episodes"] == len(result["episodes"]) == n_episodes
     assert set(episodes.METRIC_KEYS) <= set(result["aggregate"])
     # The fixed evaluation seeds (the dev block by default), shared by every algorithm, disjoint from any training seed.
     assert [e["seed"] for e in result["episodes"]] == runs.EVAL_SEEDS[:n_episodes] and result["split"] == "dev"
-    with open(output_dir / "eval_episodes.csv", newline="") as file:
+    with open(output_dir / f"eval_episodes{suffix}.csv", newline="") as file:
         rows = list(csv.DictReader(file))
     assert len(rows) == n_episodes and {"team_reward", "end_cause", *episodes.METRIC_KEYS} <= set(rows[0])
     return result
@@ -54,18 +58,84 @@ def check_outputs(out: str, output_dir, n_episodes: int) -> dict:
 def test_saved_run(algo, tmp_path, capsys):
     run = train.main(["--algo", algo, "-f", str(tmp_path), *TINY, "-params", *PARAMS[algo]])
     capsys.readouterr()
-    evaluate.main(["--algo", algo, "-f", str(tmp_path), "-n", "2", "--render", "1"])
-    result = check_outputs(capsys.readouterr().out, run.run_dir, 2)
+    evaluate.main(["--algo", algo, "-f", str(tmp_path), "-n", "2"])
+    result = check_outputs(capsys.readouterr().out, run.run_dir, 2)  # in the run folder, the run's own record
     # The run's env settings are reused: episodes last at most max_steps 40.
     assert result["env_kwargs"] == {"max_steps": 40}
     assert all(e["length"] <= 40 for e in result["episodes"])
-    assert len(list(run.run_dir.glob("episode_000_seed_*.png"))) == 1
+    # A render run writes its own results beside them, not over them, and names its PNG.
+    before = (run.run_dir / "eval_metrics.json").read_text()
+    evaluate.main(["--algo", algo, "-f", str(tmp_path), "-n", "1", "--render", "1"])
+    out = capsys.readouterr().out
+    check_outputs(out, run.run_dir, 1, suffix=evaluate.RENDER_SUFFIX)
+    assert (run.run_dir / "eval_metrics.json").read_text() == before and "overwrote" not in out
+    (png,) = run.run_dir.glob("episode_000_seed_*.png")
+    assert f"wrote {png}\n" in out
     assert {f"return_{a}" for a in ("leader", "follower_0", "follower_1")} <= set(result["episodes"][0])
 
 
 def test_scripted_planner_needs_no_run(tmp_path, capsys):
-    evaluate.main(["--algo", "scripted", "-f", str(tmp_path), "-n", "2", "--env-kwargs", "max_steps:60"])
-    check_outputs(capsys.readouterr().out, tmp_path / "scripted" / f"{registry.DEFAULT_ENV}_eval", 2)
+    planner = ["--algo", "scripted", "-f", str(tmp_path), "-n", "2", "--env-kwargs", "max_steps:60"]
+    evaluate.main(planner)
+    out = capsys.readouterr().out
+    output_dir = tmp_path / "scripted" / f"{registry.DEFAULT_ENV}_eval"
+    check_outputs(out, output_dir, 2)
+    assert "overwrote" not in out and not capsys.readouterr().err  # no progress bar off a terminal without -P
+    # A second evaluation into the same folder says which files it overwrote.
+    again = evaluate.main(planner)
+    out = capsys.readouterr().out
+    for name in ("eval_metrics.json", "eval_episodes.csv"):
+        assert f"overwrote {output_dir / name}\n" in out
+    assert again["written"] == [output_dir / "eval_metrics.json", output_dir / "eval_episodes.csv"]
+
+
+def test_progress_bar_over_the_episodes_plays_the_same_episodes(tmp_path, capsys):
+    planner = ["--algo", "scripted", "-n", "3", "--env-kwargs", "max_steps:30"]
+    quiet = evaluate.main([*planner, "--output-dir", str(tmp_path / "quiet")])
+    capsys.readouterr()
+    shown = evaluate.main([*planner, "-P", "--output-dir", str(tmp_path / "shown")])
+    err = capsys.readouterr().err
+    assert "3/3" in err and "episode" in err  # tqdm's bar, on stderr
+    assert shown["episodes"] == quiet["episodes"] and shown["seeds"] == quiet["seeds"] == runs.EVAL_SEEDS[:3]
+    assert evaluate.parse_args(["--progress"]).progress and not evaluate.parse_args([]).progress
+
+
+def test_a_model_file_is_evaluated_under_logs_not_beside_it(tmp_path, monkeypatch, capsys):
+    run = train.main(["--algo", "pemaddpg", "-f", str(tmp_path / "runs"), *TINY, "-params", *PARAMS["pemaddpg"]])
+    policies = tmp_path / "results" / "policies"
+    exported = ["--algo", "pemaddpg", "--run-dir", str(run.run_dir), "-o", str(policies / "p.policy.zip")]
+    path = export_policy.main(exported)
+    beside = sorted(policies.iterdir())
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
+    capsys.readouterr()
+    result = evaluate.main(["--model", str(path), "-n", "2"])
+    out = capsys.readouterr().out
+    default = Path("logs") / "evaluations" / "p.policy"
+    assert result["output_dir"] == default == evaluate.model_output_dir("logs", path)
+    check_outputs(out, default, 2)
+    assert sorted(policies.iterdir()) == beside  # nothing next to the model
+    assert sorted(p.relative_to(cwd) for p in cwd.rglob("*") if p.is_file()) == sorted(result["written"])
+    # A render run keeps the 100-episode (here 2) results and writes its own.
+    before = (default / "eval_metrics.json").read_text()
+    evaluate.main(["--model", str(path), "-n", "1", "--render", "1"])
+    check_outputs(capsys.readouterr().out, default, 1, suffix=evaluate.RENDER_SUFFIX)
+    assert (default / "eval_metrics.json").read_text() == before and len(list(default.glob("*.png"))) == 1
+    # --output-dir takes every file, the renders too; the test-split log as well, without a run folder.
+    chosen = tmp_path / "chosen"
+    evaluate.main(["--model", str(path), "-n", "1", "--render", "1", "--split", "test", "--output-dir", str(chosen)])
+    out = capsys.readouterr().out
+    assert {p.name for p in chosen.iterdir()} == {
+        "eval_metrics.json",
+        "eval_episodes.csv",
+        evaluate.TEST_USES_FILE,
+        f"episode_000_seed_{9_000_000}.png",
+    }
+    assert f"appended to {chosen / evaluate.TEST_USES_FILE}\n" in out
+    assert sorted(policies.iterdir()) == beside
+    # An ONNX file's evaluation has its own folder under logs/, never ./<name>/.
+    assert evaluate.model_output_dir("logs", "out/team.onnx", onnx=True) == Path("logs/evaluations/onnx_team")
 
 
 def test_missing_run_is_a_clear_error(tmp_path):
@@ -208,7 +278,7 @@ def test_an_older_policy_only_zip_still_reproduces_the_full_model(algo, tmp_path
         runs.load_model_file(damaged, algo)
 
     capsys.readouterr()
-    exported = evaluate.main(["--model", str(path), "-n", "3"])  # algo, env and env settings from the zip
+    exported = evaluate.main(["--model", str(path), "-f", str(tmp_path), "-n", "3"])  # algo, env, settings: the zip's
     original = evaluate.main(["--algo", algo, "--run-dir", str(run.run_dir), "-n", "3"])
     assert exported["episodes"] == original["episodes"] and exported["env_kwargs"] == {"max_steps": 40}
     for metric in ("MCR", "OAR", "FKR"):
@@ -241,7 +311,7 @@ def test_a_run_is_flown_on_the_env_it_trained_on(tmp_path, capsys):
         evaluate.main(["--algo", "maddpg", *at_50])
     path = export_policy.main(["--algo", "pemaddpg", "--run-dir", str(run.run_dir), "-o", str(tmp_path / "p.zip")])
     assert runs.read_policy_only_info(path)["env"] == "urban_inspection_v2"  # not export's default v1
-    assert evaluate.main(["--model", str(path), "-n", "1"])["env"] == "urban_inspection_v2"
+    assert evaluate.main(["--model", str(path), "-f", str(tmp_path), "-n", "1"])["env"] == "urban_inspection_v2"
     with pytest.raises(ValueError, match="p.zip was trained on urban_inspection_v2"):
         evaluate.main(["--model", str(path), "--env", "urban_inspection_v1", "-n", "1"])
 

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 from pettingzoo.utils.env import ParallelEnv
+from tqdm import tqdm
 
 from pemaddpg_zoo.registry import AlgoSpec
 from sb3_pemaddpg import ParallelEnvToGymEnv
@@ -76,6 +77,8 @@ def play_episodes(
     spec: AlgoSpec | None = None,
     deterministic: bool = True,
     on_episode_end: Callable[[int, dict[str, Any], Any], None] | None = None,
+    progress: bool = False,
+    description: str = "episodes",
 ) -> list[dict[str, Any]]:
     """
     Play one episode per seed on a fresh env, each reset with its seed.
@@ -88,6 +91,8 @@ def play_episodes(
     :param deterministic: deterministic actions
     :param on_episode_end: called as ``f(index, record, history)`` after each episode, ``history`` the env's
         ``EpisodeHistory`` of it (``None`` when the env keeps none), e.g. to render it
+    :param progress: show a tqdm progress bar over the episodes (on stderr); the episodes played are the same
+    :param description: the progress bar's label
     :return: one record per episode: seed, team_reward (mean of the agents' returns), is_success, length,
         MCR, OAR, FKR, FT, FD, EP (NaN when the env reports no ``episode_metrics``), end_cause, end_detail,
         end_agents (space-separated), and ``return_<agent>`` for every agent
@@ -101,8 +106,9 @@ def play_episodes(
         stacked_env = ParallelEnvToGymEnv(env_fn())
     agents = stacked_env.possible_agents
     records = []
+    bar = tqdm(seeds, desc=description, unit="episode", disable=not progress, dynamic_ncols=True)
     try:
-        for index, seed in enumerate(seeds):
+        for index, seed in enumerate(bar):
             returns = np.zeros(len(agents))
             if vec_env is not None:
                 vec_env.seed(int(seed))
@@ -128,6 +134,7 @@ def play_episodes(
             if on_episode_end is not None:
                 on_episode_end(index, record, history)
     finally:
+        bar.close()
         (vec_env or stacked_env).close()
     return records
 

@@ -23,7 +23,13 @@ without one). Actions are deterministic. The env settings are the run's (its ``c
 ``--env-kwargs`` merged over them. Writes ``eval_metrics.json`` ({"aggregate", "episodes", "algo", "env",
 "n_episodes", "model", "selected" (``--select-checkpoint``: the snapshot's steps and validation value), "split",
 "seeds", ...}; NaN written as null) and ``eval_episodes.csv`` (a ``split`` column first) to the output dir, and
-PNG/GIF trajectories with ``--render``.
+PNG/GIF trajectories with ``--render``. The output dir is ``--output-dir``, else the run folder (a run named by
+``-f``/``--exp-id`` or ``--run-dir``: the run's own record), ``<folder>/scripted/<env>_eval`` for the planner,
+``<folder>/evaluations/<model file name without .zip>/`` for ``--model`` and ``<folder>/evaluations/onnx_<name>/``
+for ``--onnx`` (``<folder>``: ``-f``, default ``logs``); nothing is written beside a model file. A render run
+without ``--output-dir`` writes ``eval_metrics_render.json`` and ``eval_episodes_render.csv``, so that a run's
+100-episode results stay. Every file written is printed on its own line (``wrote <path>``, ``overwrote <path>``
+when it existed, ``appended to <path>`` for the test-split log); ``-P`` (or a terminal) shows a progress bar.
 The summary shows the end causes and BVR beside OAR; ``--paired-with planner`` also flies the scripted
 planner on the same seeds and compares FT, FD and EP on the seeds where both succeeded (``"paired"`` in
 ``eval_metrics.json``). The model ``.zip`` is a pickle: evaluate only runs you trust.
@@ -35,6 +41,7 @@ import argparse
 import csv
 import json
 import math
+import sys
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -50,6 +57,12 @@ PAIRED_REFERENCES = {"planner": registry.scripted_planner}
 #: Every evaluation on the test seeds appends a line here (:func:`log_test_use`), so that a reader can tell how
 #: often, on which model and code, the test set was looked at.
 TEST_USES_FILE = "test_split_uses.jsonl"
+#: Where, under the log folder (``-f``, default ``logs``), a model file's evaluation goes without ``--output-dir``:
+#: ``<folder>/evaluations/<model file name without .zip>/``, ``<folder>/evaluations/onnx_<name>/`` for ``--onnx``.
+EVALUATIONS_DIR = "evaluations"
+#: The suffix of a render run's result files in a folder it was not given (``--render`` without ``--output-dir``):
+#: ``eval_metrics_render.json`` beside a run's 100-episode ``eval_metrics.json``, not over it.
+RENDER_SUFFIX = "_render"
 
 
 def json_safe(obj: Any) -> Any:
@@ -61,6 +74,20 @@ def json_safe(obj: Any) -> Any:
     if isinstance(obj, list | tuple):
         return [json_safe(v) for v in obj]
     return obj
+
+
+def model_output_dir(folder: str | Path, model_file: str | Path, onnx: bool = False) -> Path:
+    """
+    The default output dir of a model file's evaluation: under the log folder, never beside the model.
+
+    :param folder: the log folder (``-f``, default ``logs``)
+    :param model_file: the ``--model`` zip or the ``--onnx`` file
+    :param onnx: an ONNX file (its folder is ``onnx_<name>``, apart from the torch model's of the same name)
+    :return: ``<folder>/evaluations/<name without .zip>`` or ``<folder>/evaluations/onnx_<name without .onnx>``
+    """
+    name = Path(model_file).name
+    name = f"onnx_{Path(name).stem}" if onnx else name.removesuffix(".zip")
+    return Path(folder) / EVALUATIONS_DIR / name
 
 
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
@@ -99,7 +126,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         check_env.close()
         if env_agents != agent.agent_ids:
             raise ValueError(f"{args.onnx} was exported for agents {agent.agent_ids}; {args.env} has {env_agents}.")
-        output_dir = Path(args.output_dir or model_file.with_suffix(""))
+        output_dir = Path(args.output_dir or model_output_dir(args.folder, model_file, onnx=True))
     elif args.model:
         info = model_files.read_model_file_info(args.model) or {}
         # A policy file (or older policy-only zip) knows its algo, task and settings; the flags name them for a
@@ -111,7 +138,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         spec = get_algo(args.algo)
         agent = runs.load_model_file(args.model, args.algo, device=args.device)
         model_file = Path(args.model)
-        output_dir = Path(args.output_dir or model_file.with_suffix(""))
+        output_dir = Path(args.output_dir or model_output_dir(args.folder, model_file))
     elif args.algo == SCRIPTED:
         env_fn = make_env_fn(runs.settle_env(args, None, "the planner"), env_kwargs)
         agent, spec = registry.scripted_planner(env_fn), None
@@ -126,6 +153,11 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         env_fn = make_env_fn(args.env, env_kwargs)
         output_dir = Path(args.output_dir or run_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
+    # A render run (a few episodes, usually) writes its own result files in a folder it was not given.
+    suffix = RENDER_SUFFIX if args.render and args.output_dir is None else ""
+    metrics_path, episodes_path = output_dir / f"eval_metrics{suffix}.json", output_dir / f"eval_episodes{suffix}.csv"
+    #: Every file written, and whether it existed before: reported after the episodes (not under the progress bar).
+    written: list[tuple[Path, str]] = []
 
     def render(index: int, record: dict[str, Any], history: Any) -> None:
         if index >= args.render or history is None:
@@ -133,21 +165,33 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         from urban_uav.render import save_trajectory_gif, save_trajectory_png
 
         stem = output_dir / f"episode_{index:03d}_seed_{record['seed']}"
-        save_trajectory_png(history, stem.with_suffix(".png"))
-        if args.gif:
-            save_trajectory_gif(history, stem.with_suffix(".gif"))
+        for ext, save in ((".png", save_trajectory_png), *([(".gif", save_trajectory_gif)] if args.gif else [])):
+            path = stem.with_suffix(ext)
+            existed = path.exists()
+            save(history, path)
+            written.append((path, "overwrote" if existed else "wrote"))
 
     if model_file is not None:
         model_name = str(model_file)
     if block.name == "test":
         # Logged before the episodes are played: a test evaluation cut short was still looked at.
         model_path = model_file or (run_dir / str(model_name) if run_dir is not None else SCRIPTED)
-        log_test_use(run_dir or output_dir, args, str(model_path), output_dir, episode_seeds)
-    records = episodes.play_episodes(agent, env_fn, episode_seeds, spec=spec, on_episode_end=render)
+        log = log_test_use(run_dir or output_dir, args, str(model_path), output_dir, episode_seeds)
+        print(f"appended to {log}")
+    progress = args.progress or sys.stdout.isatty()
+    records = episodes.play_episodes(
+        agent, env_fn, episode_seeds, spec=spec, on_episode_end=render, progress=progress, description=args.algo
+    )
     agg = aggregate(records)
     paired = None
     if args.paired_with:
-        reference = episodes.play_episodes(PAIRED_REFERENCES[args.paired_with](env_fn), env_fn, episode_seeds)
+        reference = episodes.play_episodes(
+            PAIRED_REFERENCES[args.paired_with](env_fn),
+            env_fn,
+            episode_seeds,
+            progress=progress,
+            description=args.paired_with,
+        )
         paired = {
             "reference": args.paired_with,
             "reference_aggregate": aggregate(reference),
@@ -167,8 +211,10 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         "seeds": [r["seed"] for r in records],
         "paired": paired,
     }
-    (output_dir / "eval_metrics.json").write_text(json.dumps(json_safe(result), indent=2) + "\n")
-    with open(output_dir / "eval_episodes.csv", "w", newline="") as file:
+    for path in (metrics_path, episodes_path):
+        written.append((path, "overwrote" if path.exists() else "wrote"))
+    metrics_path.write_text(json.dumps(json_safe(result), indent=2) + "\n")
+    with open(episodes_path, "w", newline="") as file:
         writer = csv.DictWriter(file, fieldnames=["split", *records[0]])
         writer.writeheader()
         writer.writerows({"split": block.name, **record} for record in records)
@@ -177,8 +223,9 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     print(f"{args.algo} on {args.env} ({source}), {used}: {format_metrics(agg)}")
     if paired is not None:
         print(episodes.format_paired(paired, f"the {args.paired_with}"))
-    print(f"Wrote {output_dir / 'eval_metrics.json'} and eval_episodes.csv")
-    return {**result, "output_dir": output_dir}
+    for path, how in written:
+        print(f"{how} {path}")
+    return {**result, "output_dir": output_dir, "written": [path for path, _ in written]}
 
 
 def log_test_use(
@@ -224,14 +271,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         type=str,
         default=None,
         help="a model file itself: a policy file of zoo/export_policy.py or an older policy-only zip (their algo, "
-        "env and env settings are recorded in them), or a full SB3 zip; default output dir: its name without .zip",
+        "env and env settings are recorded in them), or a full SB3 zip; default output dir: "
+        f"<folder>/{EVALUATIONS_DIR}/<its name without .zip>",
     )
     parser.add_argument(
         "--onnx",
         type=str,
         default=None,
         help="a joint .onnx file of zoo/export.py, flown on ONNX Runtime without a torch model (its "
-        "algo, env and env settings are recorded in it); default output dir: its name, no .onnx",
+        f"algo, env and env settings are recorded in it); default output dir: <folder>/{EVALUATIONS_DIR}/onnx_<its "
+        "name without .onnx>",
     )
     parser.add_argument(
         "--paired-with",
@@ -251,10 +300,26 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("-n", "--n-episodes", type=int, default=100, help="episodes (the first N seeds of --split)")
     parser.add_argument("--env-kwargs", type=str, nargs="+", action=StoreDict, help="env settings over the run's")
     parser.add_argument(
-        "--output-dir", type=str, default=None, help="default: the run folder (scripted: <folder>/scripted/<env>_eval)"
+        "--output-dir",
+        type=str,
+        default=None,
+        help="where every file goes; default: the run folder (scripted: <folder>/scripted/<env>_eval; --model, "
+        f"--onnx: under <folder>/{EVALUATIONS_DIR}/)",
     )
-    parser.add_argument("--render", type=int, default=0, help="write PNG trajectories of the first K episodes")
+    parser.add_argument(
+        "--render",
+        type=int,
+        default=0,
+        help="write PNG trajectories of the first K episodes; without --output-dir the results are "
+        f"eval_metrics{RENDER_SUFFIX}.json and eval_episodes{RENDER_SUFFIX}.csv (a run's eval_metrics.json stays)",
+    )
     parser.add_argument("--gif", action="store_true", help="with --render: also a GIF of each")
+    parser.add_argument(
+        "-P",
+        "--progress",
+        action="store_true",
+        help="show a progress bar over the episodes (tqdm, on stderr; shown anyway when stdout is a terminal)",
+    )
     commandline.add_num_threads_argument(parser)
     parser.add_argument("--device", type=str, default="auto", help="torch device")
     return parser.parse_args(argv)
