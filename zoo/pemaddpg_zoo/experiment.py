@@ -230,7 +230,6 @@ class ZooExperimentManager(ExperimentManager):
         self.checkpoint_callback: BaseCallback | None = None
         self.completed = False
         self.wall_time = 0.0
-        self.start_timesteps = 0
         self._allow_sigint: Callable[[], None] | None = None
 
     # rl_zoo3 asks gymnasium's registry what kind of env an id is; a PettingZoo env is none of those.
@@ -545,7 +544,6 @@ class ZooExperimentManager(ExperimentManager):
         learn_kwargs: dict[str, Any] = {}
         if self.log_interval > -1:
             learn_kwargs["log_interval"] = self.log_interval
-        self.start_timesteps = model.num_timesteps
         start = time.perf_counter()
         try:
             model.learn(
@@ -578,7 +576,7 @@ class ZooExperimentManager(ExperimentManager):
         """
         runs.save_model_files(model, self.run_dir, self.env_id, self.save_replay_buffer, self.verbose)
         if not self.completed:
-            if self.checkpoint_callback is not None and model.num_timesteps > self.start_timesteps:
+            if self.checkpoint_callback is not None and model.num_timesteps > self.initial_timesteps:
                 from sb3_pemaddpg.common.checkpoints import save_checkpoint
 
                 # The stop is a checkpoint too: --resume loses none of the steps stored. It came in the middle of
@@ -589,7 +587,7 @@ class ZooExperimentManager(ExperimentManager):
                 self._allow_sigint()
             return
         self.metrics = self.final_metrics(model)
-        steps = (model.num_timesteps - self.start_timesteps) // self.per_step
+        steps = (model.num_timesteps - self.initial_timesteps) // self.per_step
         summary = {
             "num_timesteps": model.num_timesteps // self.per_step,
             # A resumed run's wall time includes the time to its checkpoint (a run trained on with -i: its own).
