@@ -1,7 +1,8 @@
 """The runs of a comparison study as a resumable grid: one :class:`Job` per (algorithm, seed, env setting),
 its folders, the ``train.py`` / ``evaluate.py`` commands it needs, and running them ``--n-jobs`` at a time as
-subprocesses (``processes.py``) that an interrupt stops cleanly. Free of torch. rl_zoo3 has no
-multi-run grid (its ``scripts/`` run one experiment each); ``compare.py`` is the command line over this module.
+subprocesses (``processes.py``) that an interrupt stops cleanly; the runs import torch, this module does not
+(``study_results.py`` does, through ``pemaddpg_zoo.episodes``). rl_zoo3 has no multi-run grid (its ``scripts/``
+run one experiment each); ``compare.py`` is the command line over this module.
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ BUDGET_FILE = "compare_budget.json"
 
 
 #: A run folder's complete checkpoints (``runs.CHECKPOINT_DIR`` and ``sb3_pemaddpg.common.checkpoints``' layout,
-#: written here so that this module stays free of torch).
+#: written here so that this module imports no torch itself).
 CHECKPOINT_GLOB = "checkpoints/checkpoint_*/progress.json"
 
 
