@@ -122,7 +122,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="training seeds")
     parser.add_argument("-n", "--n-timesteps", type=_positive(int), default=30_000, help="env steps per training run")
     parser.add_argument("--n-jobs", type=_positive(int), default=1, help="runs at a time (one torch thread each)")
-    parser.add_argument("--output-dir", default="results/compare", help="where runs, tables and figures go")
+    parser.add_argument(
+        "--output-dir", default="logs/compare", help="where runs, tables and figures go (default logs/compare)"
+    )
     parser.add_argument(
         "--env",
         default=study_grid.ENV_ID,

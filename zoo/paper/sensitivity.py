@@ -185,7 +185,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--metric", type=str, default="reward", choices=optuna_objective.METRICS, help="the result of a run"
     )
-    parser.add_argument("--output", type=str, default="results/sensitivity", help="report, table and figures")
+    parser.add_argument(
+        "--output", type=str, default="logs/sensitivity", help="report, table and figures (default logs/sensitivity)"
+    )
     parser.add_argument("-f", "--log-folder", type=str, default="logs", help="where the default SQLite study lives")
     optuna_storage.add_storage_arguments(parser)
     parser.add_argument("--study-name", type=str, default=None, help="default sensitivity_<algo>_<env>")

@@ -2,7 +2,7 @@
 are ``seeds.py``'s, re-exported here), in rl_zoo3's layout and numbering (``get_latest_run_id``), with the zoo's
 files beside rl_zoo3's.
 
-Run folder (``zoo/train.py`` writes it, ``zoo/evaluate.py`` and ``zoo/compare.py`` read it)::
+Run folder (``zoo/train.py`` writes it, ``zoo/evaluate.py`` and ``zoo/paper/compare.py`` read it)::
 
     <log-folder>/<algo>/<env_name>_<exp_id>/
         <env_name>.zip            final model (also written on Ctrl-C)
