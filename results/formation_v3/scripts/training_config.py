@@ -52,6 +52,8 @@ def snapshot(model) -> dict:
         "policy": copy.deepcopy(model.policy.state_dict()),
         "optimizers": [copy.deepcopy(o.state_dict()) for o in optimizers(model)],
         "n_updates": model._n_updates,
+        # An update rewrites the sampled transitions' priorities: the same state includes the replay buffer.
+        "buffer": copy.deepcopy(model.replay_buffer),
     }
 
 
@@ -60,10 +62,12 @@ def restore(model, state: dict) -> None:
     for optimizer, saved in zip(optimizers(model), state["optimizers"], strict=True):
         optimizer.load_state_dict(saved)
     model._n_updates = state["n_updates"]
+    model.replay_buffer = copy.deepcopy(state["buffer"])
 
 
 def optimizers(model) -> list:
-    return [m.optimizer for m in (model.actor, model.critic, model.critic_twin) if m is not None]
+    # The twin critic, when there is one, shares the critic's optimizer.
+    return [m.optimizer for m in (model.actor, model.critic)]
 
 
 def one_update(model, seed: int) -> dict:
