@@ -33,7 +33,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from pemaddpg_zoo import commandline, episodes, registry, runs, snapshots, warm_start
 from pemaddpg_zoo.callbacks import CsvWriter, EpisodeLogCallback, MetricsEvalCallback, SnapshotCallback
 from pemaddpg_zoo.commandline import DEFAULT_EVAL_FREQ, EXIT_INTERRUPTED, redact_credentials
-from pemaddpg_zoo.hyperparams import create_model, resolve_hyperparams
+from pemaddpg_zoo.hyperparams import budget_of, create_model, resolve_hyperparams
 from pemaddpg_zoo.optimize import SearchSettings, load_trial_hyperparams
 from pemaddpg_zoo.optuna_storage import storage_url
 from pemaddpg_zoo.runs import VALIDATION_SEED
@@ -333,10 +333,8 @@ class ZooExperimentManager(ExperimentManager):
         self.n_envs = int(hyperparams.get("n_envs", 1))
         if self.previous_config is not None:
             self.n_timesteps = int(self.previous_config["n_timesteps"])
-        elif self.n_timesteps <= 0:
-            self.n_timesteps = int(hyperparams.get("n_timesteps", 0))
-        if self.n_timesteps <= 0:
-            raise ValueError(f"No n_timesteps in {self.source}; pass -n.")
+        else:
+            self.n_timesteps = budget_of(hyperparams, self.n_timesteps, self.source)
         self.seed = runs.training_seed(self.seed, self.n_envs)
         if self.eval_freq > 0:
             runs.validation_seeds(self.n_eval_episodes)  # a count the validation seeds cannot hold fails now
@@ -645,9 +643,7 @@ class ZooExperimentManager(ExperimentManager):
             commandline.set_num_threads(self.num_threads)
         search = self.search
         hyperparams, _ = self.read_hyperparameters()
-        n_timesteps = self.n_timesteps if self.n_timesteps > 0 else int(hyperparams.get("n_timesteps", 0))
-        if n_timesteps <= 0:
-            raise ValueError(f"No n_timesteps in {self.source}; pass -n.")
+        n_timesteps = budget_of(hyperparams, self.n_timesteps, self.source)
         task = ZooTask.of_hyperparams(self.algo, self.env_id, hyperparams, n_timesteps, self.device_name)
         n_evaluations = search.evaluations(task.n_timesteps)
         search.check(self.n_eval_episodes)

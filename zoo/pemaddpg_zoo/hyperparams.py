@@ -209,6 +209,21 @@ def parse_kwargs(key: str, value: Any) -> dict[str, Any]:
     return value
 
 
+def budget_of(hyperparams: dict[str, Any], requested: int, source: str) -> int:
+    """
+    The environment steps to train: ``-n`` when given (``> 0``), else the hyperparameters' ``n_timesteps``.
+
+    :param hyperparams: the resolved hyperparameters
+    :param requested: ``-n`` (``<= 0``: not given)
+    :param source: where the hyperparameters came from, for the error
+    :raises ValueError: neither gives a positive budget
+    """
+    n_timesteps = requested if requested > 0 else int(hyperparams.get("n_timesteps", 0))
+    if n_timesteps <= 0:
+        raise ValueError(f"No n_timesteps in {source}; pass -n.")
+    return n_timesteps
+
+
 def resolve_hyperparams(
     algo: str,
     env_id: str,

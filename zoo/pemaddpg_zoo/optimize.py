@@ -15,7 +15,7 @@ from typing import Any
 import optuna
 
 from pemaddpg_zoo import hyperparams_opt, optuna_objective, optuna_study, registry, seeds
-from pemaddpg_zoo.hyperparams import check_hyperparams, create_model, parse_kwargs, resolve_hyperparams
+from pemaddpg_zoo.hyperparams import budget_of, check_hyperparams, create_model, parse_kwargs, resolve_hyperparams
 from pemaddpg_zoo.optuna_storage import StorageSettings, add_storage_arguments, storage_url
 
 
@@ -133,10 +133,7 @@ class ZooTask:
         hyperparams, source = resolve_hyperparams(algo, env_id, conf_file, overrides, env_kwargs)
         if n_envs is not None:
             hyperparams["n_envs"] = n_envs
-        n_timesteps = n_timesteps if n_timesteps > 0 else int(hyperparams.get("n_timesteps", 0))
-        if n_timesteps <= 0:
-            raise ValueError(f"No n_timesteps in {source}; pass -n.")
-        return cls.of_hyperparams(algo, env_id, hyperparams, n_timesteps, device)
+        return cls.of_hyperparams(algo, env_id, hyperparams, budget_of(hyperparams, n_timesteps, source), device)
 
     @classmethod
     def of_hyperparams(
