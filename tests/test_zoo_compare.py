@@ -548,6 +548,25 @@ def test_load_best_evaluates_the_best_models_of_the_same_runs_and_reports_apart(
     assert scripted.eval_dir.name == "eval"  # the planner has no best model: its one evaluation serves both
 
 
+def test_the_test_split_evaluates_the_same_runs_once_on_the_test_seeds_and_reports_apart(tmp_path):
+    argv = _argv(tmp_path, "--algos", "maddpg", "--seeds", "0", "--scripted")
+    never = FakeRunner()
+    with pytest.raises(SystemExit, match="have not finished training"):
+        main([*argv, "--eval-split", "test"], runner=never)  # not before every run is trained
+    assert never.calls == []
+    assert main(argv, runner=FakeRunner()) == 0
+    test = FakeRunner()
+    assert main([*argv, "--eval-split", "test"], runner=test) == 0
+    # training is shared: the trained run and the planner are evaluated again, on the test seeds, into eval_test/
+    assert sorted(Path(c[1]).name for c in test.calls) == ["evaluate.py", "evaluate.py"]
+    for cmd in test.calls:
+        assert _flag(cmd, "--split") == "test" and Path(_flag(cmd, "--output-dir")).name == "eval_test"
+    assert "test seeds" in (tmp_path / "test" / "comparison.md").read_text()
+    assert "test seeds" not in (tmp_path / "comparison.md").read_text()
+    again = FakeRunner()
+    assert main([*argv, "--eval-split", "test"], runner=again) == 0 and again.calls == []  # looked at once
+
+
 def test_select_checkpoint_trains_with_snapshots_and_evaluates_the_selected_ones_apart(tmp_path):
     argv = _argv(
         tmp_path,
@@ -583,7 +602,17 @@ def test_the_evaluated_model_is_one_choice_with_its_folders_and_flags():
     assert [m.eval_dir_name for m in (final, best, selected)] == ["eval", "eval_best", "eval_select_MCR"]
     assert [m.report_subdir for m in (final, best, selected)] == ["", "best_model", "selected_MCR"]
     flags = [m.evaluate_flags() for m in (final, best, selected)]
-    assert flags == [[], ["--load-best"], ["--select-checkpoint", "MCR"]]
+    assert flags == [
+        ["--split", "dev"],
+        ["--load-best", "--split", "dev"],
+        ["--select-checkpoint", "MCR", "--split", "dev"],
+    ]
+    best_test = EvaluatedModel.from_flags(True, None, "test")
+    assert (best_test.eval_dir_name, best_test.report_subdir) == ("eval_best_test", "test/best_model")
+    assert best_test.evaluate_flags() == ["--load-best", "--split", "test"]
+    assert best_test.of_planner() == EvaluatedModel(split="test") and "test seeds" in best_test.label()
+    with pytest.raises(ValueError, match="split must be one of"):
+        EvaluatedModel(split="train")
     assert [m.needs_snapshots for m in (final, best, selected)] == [False, False, True]
     with pytest.raises(ValueError, match="two ways"):
         EvaluatedModel.from_flags(True, "MCR")

@@ -48,6 +48,7 @@ from pathlib import Path
 import study_grid
 from pemaddpg_zoo.commandline import EXIT_INTERRUPTED, stop_on_sigterm
 from pemaddpg_zoo.registry import ENVS
+from pemaddpg_zoo.seeds import DEFAULT_EVALUATION_SPLIT, EVALUATION_SPLITS
 from pemaddpg_zoo.snapshots import SELECTION_METRICS
 from report import write_report
 from study_results import BASELINE, Budget, EvaluatedModel, RunResult, Study, display_name, load_run
@@ -179,6 +180,14 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         "evaluation (train.py --save-freq), the evaluations go to eval_select_<METRIC>/ beside eval/, the\n"
         "report to <output-dir>/selected_<METRIC>/",
     )
+    parser.add_argument(
+        "--eval-split",
+        default=DEFAULT_EVALUATION_SPLIT,
+        choices=EVALUATION_SPLITS,
+        help="the episode seeds of every evaluation (evaluate.py --split; default dev): test is the final test of a\n"
+        "pre-registered study, each use logged; another split than dev goes to eval_<split>/ beside eval/ and\n"
+        "the report to <output-dir>/<split>/",
+    )
     parser.add_argument("--report-only", action="store_true", help="rebuild tables and figures; run nothing")
     args = parser.parse_args(argv)
     for option in ("algos", "scalability_algos"):
@@ -207,7 +216,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     except ValueError as err:
         parser.error(str(err))
     try:
-        args.evaluated_model = EvaluatedModel.from_flags(args.load_best, args.select_checkpoint)
+        args.evaluated_model = EvaluatedModel.from_flags(args.load_best, args.select_checkpoint, args.eval_split)
     except ValueError as err:
         parser.error(str(err))
     for flag, given in (("--load-best", args.load_best), ("--select-checkpoint", args.select_checkpoint)):
@@ -226,6 +235,13 @@ def main(argv: Sequence[str] | None = None, runner: study_grid.Runner | None = N
     args = parse_args(argv)
     grid = study_grid.build_grid(args)
     study_grid.check_budgets(grid.jobs, args)
+    untrained = [j for j in grid.jobs if j.trained and j.run_dir() is None]
+    if args.eval_split == "test" and untrained and not args.report_only:
+        # The test seeds are looked at once, at the end of a study: never while some of its runs could still change.
+        raise SystemExit(
+            f"--eval-split test: {len(untrained)} of the study's runs have not finished training (first: "
+            f"{untrained[0].describe()}); finish them with the same command without --eval-split test"
+        )
     failed: list[study_grid.Outcome] = []
     if not args.report_only:
         todo = sum(not j.is_complete() for j in grid.jobs)

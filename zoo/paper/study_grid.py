@@ -101,7 +101,7 @@ class Job:
     @property
     def evaluated(self) -> EvaluatedModel:
         """The model its evaluation plays: :attr:`model` for a trained run; the planner has only itself."""
-        return self.model if self.trained else EvaluatedModel()
+        return self.model if self.trained else self.model.of_planner()
 
     @property
     def trained(self) -> bool:

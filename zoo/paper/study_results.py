@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from pemaddpg_zoo.episodes import METRIC_KEYS
+from pemaddpg_zoo.seeds import DEFAULT_EVALUATION_SPLIT, EVALUATION_SPLITS
 
 #: The paper's six evaluation metrics, in its column order (the zoo's :data:`~pemaddpg_zoo.episodes.METRIC_KEYS`).
 METRICS = METRIC_KEYS
@@ -66,6 +67,14 @@ def display_name(algo: str, ablation: bool = False) -> str:
 
 #: :attr:`EvaluatedModel.kind` values: the final model, ``best_model.zip``, a snapshot selected on a metric.
 MODEL_KINDS = ("final", "best", "selected")
+#: The budget line's sentence on the evaluation seeds (``EvaluatedModel.split``).
+SPLIT_LABELS = {
+    "dev": "",
+    "validation": " Every run is evaluated on the **validation seeds** (those of its learning curves), not the dev "
+    "seeds.",
+    "test": " Every run is evaluated on the **test seeds** (the block kept for the final test; each use is logged in "
+    "the run's `test_split_uses.jsonl`), not the dev seeds.",
+}
 
 
 @dataclass(frozen=True)
@@ -76,36 +85,56 @@ class EvaluatedModel:
         validation mean reward: ``--load-best``) or ``"selected"`` (the snapshot at the best validation value
         of ``metric``: ``--select-checkpoint``).
     :param metric: the selection metric, for ``"selected"`` only (e.g. ``"MCR"``).
+    :param split: the episode seeds it is evaluated on (``evaluate.py --split``): ``"dev"``, ``"validation"`` or
+        ``"test"`` (each use logged by ``evaluate.py``); another split than dev has its own folders.
     """
 
     kind: str = "final"
     metric: str | None = None
+    split: str = DEFAULT_EVALUATION_SPLIT
 
     def __post_init__(self) -> None:
         if self.kind not in MODEL_KINDS:
             raise ValueError(f"kind must be one of {MODEL_KINDS}, got {self.kind!r}")
+        if self.split not in EVALUATION_SPLITS:
+            raise ValueError(f"split must be one of {EVALUATION_SPLITS}, got {self.split!r}")
         if (self.kind == "selected") != (self.metric is not None):
             raise ValueError(f"a metric goes with kind 'selected' and only with it, got {self.kind!r}, {self.metric!r}")
 
     @classmethod
-    def from_flags(cls, load_best: bool, select_checkpoint: str | None) -> EvaluatedModel:
-        """From ``--load-best`` and ``--select-checkpoint METRIC`` (at most one of them)."""
+    def from_flags(
+        cls, load_best: bool, select_checkpoint: str | None, split: str = DEFAULT_EVALUATION_SPLIT
+    ) -> EvaluatedModel:
+        """From ``--load-best`` and ``--select-checkpoint METRIC`` (at most one of them) and ``--eval-split``."""
         if load_best and select_checkpoint:
             raise ValueError("--load-best and --select-checkpoint choose the model two ways: pass one of them")
         if load_best:
-            return cls("best")
-        return cls("selected", select_checkpoint) if select_checkpoint else cls()
+            return cls("best", split=split)
+        return cls("selected", select_checkpoint, split) if select_checkpoint else cls(split=split)
+
+    def of_planner(self) -> EvaluatedModel:
+        """What the untrained planner plays instead: itself, on the same seeds."""
+        return EvaluatedModel(split=self.split)
+
+    @property
+    def _split_suffix(self) -> str:
+        return "" if self.split == DEFAULT_EVALUATION_SPLIT else f"_{self.split}"
 
     @property
     def eval_dir_name(self) -> str:
-        """The run's evaluation folder: ``eval``, ``eval_best`` or ``eval_select_<metric>``."""
-        return {"final": "eval", "best": "eval_best"}.get(self.kind, f"eval_select_{self.metric}")
+        """The run's evaluation folder: ``eval``, ``eval_best`` or ``eval_select_<metric>``, then ``_<split>`` for
+        another split than dev (``eval_test``)."""
+        name = {"final": "eval", "best": "eval_best"}.get(self.kind, f"eval_select_{self.metric}")
+        return name + self._split_suffix
 
     @property
     def report_subdir(self) -> str:
         """Where the study's report goes under its output folder: ``""`` (the top), ``best_model`` or
-        ``selected_<metric>``."""
-        return {"final": "", "best": "best_model"}.get(self.kind, f"selected_{self.metric}")
+        ``selected_<metric>``; under ``<split>/`` for another split than dev (``test``, ``test/best_model``)."""
+        subdir = {"final": "", "best": "best_model"}.get(self.kind, f"selected_{self.metric}")
+        if self.split == DEFAULT_EVALUATION_SPLIT:
+            return subdir
+        return f"{self.split}/{subdir}" if subdir else self.split
 
     @property
     def needs_snapshots(self) -> bool:
@@ -113,13 +142,17 @@ class EvaluatedModel:
         return self.kind == "selected"
 
     def evaluate_flags(self) -> list[str]:
-        """The ``evaluate.py`` flags that load this model."""
+        """The ``evaluate.py`` flags that load this model and pick its seeds."""
+        split = ["--split", self.split]
         if self.kind == "best":
-            return ["--load-best"]
-        return ["--select-checkpoint", str(self.metric)] if self.kind == "selected" else []
+            return ["--load-best", *split]
+        return ["--select-checkpoint", str(self.metric), *split] if self.kind == "selected" else split
 
     def label(self) -> str:
-        """The budget line's sentence on it (``""`` for the final model)."""
+        """The budget line's sentences on it (``""`` for the final model on the dev seeds)."""
+        return self._model_label() + SPLIT_LABELS[self.split]
+
+    def _model_label(self) -> str:
         if self.kind == "best":
             return (
                 " Each trained run is evaluated on its **best validation model** (`best_model.zip`: the highest "
