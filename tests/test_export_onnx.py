@@ -314,18 +314,13 @@ def test_zoo_export_and_evaluate_onnx_without_a_torch_model(urban_attention, tmp
     run_dir.mkdir(parents=True)
     model.save(run_dir / "urban_inspection_v1.zip")
     (run_dir / "config.yml").write_text(yaml.safe_dump({"env_kwargs": URBAN_KWARGS, "seed": 0}))
-    joint_path = export.main(
-        [
-            "--algo",
-            "pemaddpg",
-            "--env",
-            "urban_inspection_v1",
-            "-f",
-            str(tmp_path / "logs"),
-            "-o",
-            str(tmp_path / "joint.onnx"),
-        ]
-    )
+    monkeypatch.chdir(tmp_path)
+    capsys.readouterr()
+    # A bare file name: under the run folder it came from, never in the current folder.
+    run_args = ["--algo", "pemaddpg", "--env", "urban_inspection_v1", "-f", str(tmp_path / "logs")]
+    joint_path = export.main([*run_args, "-o", "joint.onnx"])
+    assert joint_path == run_dir / "export" / "joint.onnx" and not (tmp_path / "joint.onnx").exists()
+    assert f"wrote {joint_path}\n" in capsys.readouterr().out
     joint = OnnxPolicy(joint_path)
     assert joint.is_joint and joint.metadata["extra"]["env_kwargs"] == URBAN_KWARGS
     assert joint.metadata["extra"]["algo"] == "pemaddpg" and joint.metadata["extra"]["run_dir"] == str(run_dir)
@@ -335,7 +330,15 @@ def test_zoo_export_and_evaluate_onnx_without_a_torch_model(urban_attention, tmp
     # A policy-only zip of zoo/export_policy.py, one agent.
     info = {"algo": "pemaddpg", "env": "urban_inspection_v1", "env_kwargs": URBAN_KWARGS}
     policy_zip = export_policy.export_policy(model, tmp_path / "policy.zip", info)
-    leader = OnnxPolicy(export.main(["--model", str(policy_zip), "--agent", "leader", "-o", str(tmp_path / "leader")]))
+    # --model: a bare name under the log folder's export/ (.onnx added); said so when it overwrites.
+    for how in ("wrote", "overwrote"):
+        leader_path = export.main(["--model", str(policy_zip), "--agent", "leader", "-o", "leader"])
+        assert leader_path == Path("logs") / "export" / "leader.onnx"
+        assert f"{how} {leader_path}\n" in capsys.readouterr().out
+    # A path with a folder is written as given, ./ included.
+    assert export.main(["--model", str(policy_zip), "--agent", "leader", "-o", "./here.onnx"]) == Path("here.onnx")
+    assert (tmp_path / "here.onnx").is_file() and "wrote here.onnx\n" in capsys.readouterr().out
+    leader = OnnxPolicy(tmp_path / leader_path)
     assert leader.agent == "leader" and leader.path.suffix == ".onnx"
     assert_actions_close(leader.predict(obs[:, 0])[0], model.predict(obs, deterministic=True)[0][:, 0], low[0], high[0])
     capsys.readouterr()
@@ -350,7 +353,6 @@ def test_zoo_export_and_evaluate_onnx_without_a_torch_model(urban_attention, tmp
     monkeypatch.setattr(runs, "load_model", no_torch_model)
     monkeypatch.setattr(runs, "load_model_file", no_torch_model)
     monkeypatch.setattr(PEMADDPG, "load", no_torch_model)
-    monkeypatch.chdir(tmp_path)
     onnx_result = evaluate.main(["--onnx", str(joint_path), "-n", "2"])  # algo, env and settings from the file
     out = capsys.readouterr().out
     # Under logs/, not ./joint/ beside the file (nor in the current folder).
@@ -365,6 +367,15 @@ def test_zoo_export_and_evaluate_onnx_without_a_torch_model(urban_attention, tmp
         assert flown["team_reward"] == pytest.approx(reference["team_reward"], rel=1e-4, abs=1e-4)
     with pytest.raises(ValueError, match="joint file"):
         evaluate.main(["--onnx", str(leader.path), "-n", "1"])
+
+
+def test_the_output_path_of_export(tmp_path):
+    run_dir = tmp_path / "logs" / "pemaddpg" / "urban_inspection_v1_1"
+    assert export.output_path("team.onnx", run_dir) == run_dir / "export" / "team.onnx"
+    assert export.output_path("team", Path("logs")) == Path("logs/export/team.onnx")
+    assert export.output_path("logs/x.onnx", run_dir) == Path("logs/x.onnx")
+    assert export.output_path("./x", run_dir) == Path("x.onnx")  # the current folder, when asked for
+    assert export.output_path(str(tmp_path / "x.onnx"), run_dir) == tmp_path / "x.onnx"
 
 
 def test_a_policy_file_is_refused_by_the_onnx_export_with_the_way_that_works(tmp_path):

@@ -1,5 +1,6 @@
 """How the zoo's scripts run from a command line: the ``--num-threads`` flag, the command line as it is recorded
-(credentials redacted), and stopping on Ctrl-C or SIGTERM with exit status 130. Free of torch at import time
+(credentials redacted), how a written file is reported (``wrote``/``overwrote <path>``), and stopping on Ctrl-C
+or SIGTERM with exit status 130. Free of torch at import time
 (``compare.py`` imports it). rl_zoo3 has none of these (it records its arguments, a storage password included,
 in ``args.yml``).
 """
@@ -12,6 +13,7 @@ import signal
 import sys
 import threading
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 #: The exit status of a script stopped by Ctrl-C or SIGTERM (a shell's 128 + SIGINT).
@@ -71,6 +73,17 @@ def redact_credentials(text: str) -> str:
     for anything that is recorded: reports, study attributes, ``config.yml``, logs, printed commands.
     """
     return _URL_PASSWORD.sub(r"\g<head>:***@", text)
+
+
+def written_how(path: str | Path) -> str:
+    """
+    How a script reports a file it is about to write, on its own line as ``<how> <path>``: every file written is
+    printed, and none is overwritten without saying so. Call it before writing.
+
+    :param path: the file about to be written
+    :return: ``"overwrote"`` when the file exists, else ``"wrote"``
+    """
+    return "overwrote" if Path(path).exists() else "wrote"
 
 
 def command_line() -> str:

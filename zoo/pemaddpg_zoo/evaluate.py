@@ -167,9 +167,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         stem = output_dir / f"episode_{index:03d}_seed_{record['seed']}"
         for ext, save in ((".png", save_trajectory_png), *([(".gif", save_trajectory_gif)] if args.gif else [])):
             path = stem.with_suffix(ext)
-            existed = path.exists()
+            written.append((path, commandline.written_how(path)))
             save(history, path)
-            written.append((path, "overwrote" if existed else "wrote"))
 
     if model_file is not None:
         model_name = str(model_file)
@@ -212,7 +211,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         "paired": paired,
     }
     for path in (metrics_path, episodes_path):
-        written.append((path, "overwrote" if path.exists() else "wrote"))
+        written.append((path, commandline.written_how(path)))
     metrics_path.write_text(json.dumps(json_safe(result), indent=2) + "\n")
     with open(episodes_path, "w", newline="") as file:
         writer = csv.DictWriter(file, fieldnames=["split", *records[0]])

@@ -3,15 +3,20 @@ onto a UAV, or one joint file of every agent's actor for simulation and evaluati
 
 Usage::
 
-    python zoo/export.py --algo pemaddpg --env urban_inspection_v1 -f logs -o results/pemaddpg.onnx   # all agents
+    python zoo/export.py --algo pemaddpg --env urban_inspection_v1 -f logs -o team.onnx   # all agents: <run>/export/
     python zoo/export.py --algo pemaddpg --env urban_inspection_v1 -f logs --exp-id 2 --agent leader -o leader.onnx
-    python zoo/export.py --model results/pemaddpg.zip --agent follower_0 -o follower_0.onnx  # a policy-only zip
-    python zoo/evaluate.py --onnx results/pemaddpg.onnx -n 100      # fly the joint file, no torch model
+    python zoo/export.py --model results/pemaddpg.zip --agent follower_0 -o follower_0.onnx  # logs/export/
+    python zoo/export.py --algo pemaddpg -f logs -o logs/team.onnx       # a path with a folder: as given
+    python zoo/evaluate.py --onnx logs/team.onnx -n 100                  # fly the joint file, no torch model
 
 The run is found as ``zoo/evaluate.py`` finds it (latest run, or ``--exp-id`` / ``--run-dir``; ``--load-best``).
-The file records the algo, env and env settings (``extra`` of its ``sb3_pemaddpg`` metadata), so that
-``evaluate.py --onnx`` flies the task it was trained on. A run's ``vecnormalize.pkl`` (rl-zoo's layout: in the
-run folder or its ``<env>/`` subfolder), if any, is baked in. Needs the ``[deploy]`` extra.
+``-o`` with a folder in it (``logs/team.onnx``, ``./team.onnx``, an absolute path) is written as given; a bare
+file name goes under ``<run>/export/`` (the run it came from) or, for ``--model``, ``<folder>/export/``
+(``<folder>``: ``-f``, default ``logs``), never into the current folder; ``.onnx`` is added when missing. The
+file written is printed (``wrote <path>``, ``overwrote <path>`` when it existed). The file records the algo, env
+and env settings (``extra`` of its ``sb3_pemaddpg`` metadata), so that ``evaluate.py --onnx`` flies the task it
+was trained on. A run's ``vecnormalize.pkl`` (rl-zoo's layout: in the run folder or its ``<env>/`` subfolder),
+if any, is baked in. Needs the ``[deploy]`` extra.
 """
 
 from __future__ import annotations
@@ -20,10 +25,13 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from pemaddpg_zoo import registry, runs
+from pemaddpg_zoo import commandline, registry, runs
 from pemaddpg_zoo.registry import env_name, get_algo
 from sb3_pemaddpg import PEMADDPG, export_onnx
 from sb3_pemaddpg.common.policy_files import LoadedPolicy
+
+#: Where an ``-o`` file name without a folder goes: ``<run>/export/``, or ``<folder>/export/`` for ``--model``.
+EXPORT_DIR = "export"
 
 
 def _vec_normalize_file(run_dir: Path | None, env_id: str) -> Path | None:
@@ -40,6 +48,20 @@ def _vec_normalize_file(run_dir: Path | None, env_id: str) -> Path | None:
     return None
 
 
+def output_path(output: str | Path, base: Path) -> Path:
+    """
+    The file that ``-o`` names: as given when it has a folder in it, else under ``base/export/``.
+
+    :param output: the ``-o`` value (``team.onnx``, ``logs/team.onnx``, ``./team.onnx``, an absolute path)
+    :param base: the run folder, or the log folder (``-f``) for ``--model``
+    :return: the ``.onnx`` file to write (``.onnx`` added when missing, as ``export_onnx`` does)
+    """
+    path = Path(output)
+    if path.name == str(output):  # a bare file name: never into the current folder
+        path = base / EXPORT_DIR / path
+    return path if path.suffix == ".onnx" else path.with_name(path.name + ".onnx")
+
+
 def main(argv: list[str] | None = None) -> Path:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", type=str, default="pemaddpg", help="a stacked algorithm: pemaddpg, maddpg*")
@@ -51,7 +73,14 @@ def main(argv: list[str] | None = None) -> Path:
         help="a model .zip itself (e.g. a policy-only zip of zoo/export_policy.py) instead of a run",
     )
     parser.add_argument("--agent", type=str, default=None, help="export this agent's actor alone (default: all agents)")
-    parser.add_argument("-o", "--output", type=str, required=True, help="the .onnx file to write")
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=str,
+        required=True,
+        help=f"the .onnx file to write: a path with a folder as given, a bare file name under <run>/{EXPORT_DIR}/ "
+        f"(--model: <folder>/{EXPORT_DIR}/)",
+    )
     args = parser.parse_args(argv)
 
     run_dir, env_kwargs, source = None, {}, {}
@@ -85,8 +114,11 @@ def main(argv: list[str] | None = None) -> Path:
         }
     extra: dict[str, Any] = {"algo": args.algo, "env": args.env, "env_kwargs": env_kwargs, **source}
     vec_normalize = _vec_normalize_file(run_dir, args.env)
-    path = export_onnx(model, args.output, agent=args.agent, vec_normalize=vec_normalize, metadata=extra)
+    output = output_path(args.output, run_dir if run_dir is not None else Path(args.folder))
+    how = commandline.written_how(output)
+    path = export_onnx(model, output, agent=args.agent, vec_normalize=vec_normalize, metadata=extra)
     what = f"agent {args.agent!r}'s actor" if args.agent else f"the actors of {model.agent_ids}"
     normalized = f", observation normalization of {vec_normalize} baked in" if vec_normalize else ""
-    print(f"Wrote {path} ({path.stat().st_size / 1e3:.1f} kB): {what}{normalized}")
+    print(f"Exported {what} ({path.stat().st_size / 1e3:.1f} kB){normalized}")
+    print(f"{how} {path}")
     return path
