@@ -1,5 +1,5 @@
 """The callbacks that write a training run's per-episode (``episodes.csv``) and per-evaluation
-(``eval_metrics.csv``) metrics, and its model snapshots named in environment steps.
+(``eval_metrics.csv``) metrics, its model snapshots named in environment steps, and its progress bar.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback, ProgressBarCallback
 from stable_baselines3.common.vec_env import VecEnv
 
 from pemaddpg_zoo.episodes import EPISODE_COLUMNS, EVAL_METRICS_COLUMNS, METRIC_KEYS, summarize_episodes
@@ -230,3 +230,28 @@ class SnapshotCallback(CheckpointCallback):
     def _checkpoint_path(self, checkpoint_type: str = "", extension: str = "") -> str:
         steps = self.num_timesteps // self.agents_per_step
         return os.path.join(self.save_path, f"{self.name_prefix}_{checkpoint_type}{steps}_steps.{extension}")
+
+
+class RunProgressBarCallback(ProgressBarCallback):
+    """
+    SB3's progress bar over the run's whole budget in environment steps: a resumed run's bar starts at its
+    checkpoint's step. SB3's counts this ``learn()`` call's steps from 0 (a resumed run's shows the steps left,
+    not where the run is) and, for agents-as-envs VecEnvs, counts agent transitions.
+
+    :param agents_per_step: SB3 timesteps per environment step (``n_agents`` for agents-as-envs, else 1)
+    """
+
+    def __init__(self, agents_per_step: int = 1):
+        super().__init__()
+        self.agents_per_step = agents_per_step
+
+    def _on_training_start(self) -> None:
+        from tqdm.rich import tqdm  # SB3's bar (ProgressBarCallback's __init__ checked that it imports)
+
+        # ``total_timesteps`` of learn() has the steps done added when the step counter continues.
+        n = self.agents_per_step
+        self.pbar = tqdm(total=self.locals["total_timesteps"] // n, initial=self.model.num_timesteps // n)
+
+    def _on_step(self) -> bool:
+        self.pbar.update(self.training_env.num_envs // self.agents_per_step)
+        return True

@@ -27,11 +27,17 @@ import optuna
 import yaml
 from rl_zoo3.exp_manager import ExperimentManager
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, ProgressBarCallback
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from pemaddpg_zoo import commandline, episodes, registry, runs, snapshots, warm_start
-from pemaddpg_zoo.callbacks import CsvWriter, EpisodeLogCallback, MetricsEvalCallback, SnapshotCallback
+from pemaddpg_zoo.callbacks import (
+    CsvWriter,
+    EpisodeLogCallback,
+    MetricsEvalCallback,
+    RunProgressBarCallback,
+    SnapshotCallback,
+)
 from pemaddpg_zoo.commandline import DEFAULT_EVAL_FREQ, EXIT_INTERRUPTED, redact_credentials
 from pemaddpg_zoo.hyperparams import budget_of, create_model, resolve_hyperparams
 from pemaddpg_zoo.optimize import SearchSettings, load_trial_hyperparams
@@ -531,7 +537,7 @@ class ZooExperimentManager(ExperimentManager):
             for callback in callbacks:
                 callback.n_calls = self.initial_calls
         if self.show_progress:
-            callbacks.append(ProgressBarCallback())
+            callbacks.append(RunProgressBarCallback(self.per_step))
         self.callbacks = callbacks
 
     def learn(self, model: BaseAlgorithm) -> None:
