@@ -90,3 +90,39 @@ def test_the_quick_start_flies_the_committed_policy(tmp_path):
     assert "MCR (mission completion rate, %)" in done.stdout
     out = tmp_path / argv[-1]
     assert (out / "eval_metrics.json").is_file() and list(out.glob("*.gif")), sorted(out.iterdir())
+
+
+def _readme_python_commands(prefix: str) -> list[list[str]]:
+    """The ``python zoo/...`` commands of the README's bash lines that contain ``prefix``, split at ``&&``."""
+    import shlex
+
+    commands = []
+    for line in README.splitlines():
+        if prefix in line and not line.startswith("`"):
+            for part in line.split("&&"):
+                argv = shlex.split(part)
+                if argv[:1] == ["python"] and argv[1].startswith("zoo/"):
+                    commands.append(argv)
+    return commands
+
+
+@pytest.mark.slow
+def test_the_quick_start_trains_exports_and_flies_the_onnx_file(tmp_path):
+    """The quick start's training, ONNX export and ONNX evaluation, as written in the README, in an empty folder;
+    only the training budget is cut (4 000 steps are minutes)."""
+    import subprocess
+    import sys
+
+    (train,) = _readme_python_commands("python zoo/train.py --algo pemaddpg --env urban_inspection_v2 -n 4000")
+    export, fly = _readme_python_commands('pip install -e ".[deploy]" && python zoo/export.py')
+    train[train.index("-n") + 1] = "300"
+    train[train.index("learning_starts:1000")] = "learning_starts:100"
+    outputs = []
+    for argv in (train, export, fly):
+        argv[1] = str(ROOT / argv[1])
+        done = subprocess.run([sys.executable, *argv[1:]], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, " ".join(argv) + "\n" + done.stdout + done.stderr
+        outputs.append(done.stdout)
+    written = export[export.index("-o") + 1]
+    assert (tmp_path / written).is_file() and f"wrote {written}" in outputs[1], outputs[1]
+    assert "MCR (mission completion rate, %)" in outputs[2] and "5 episodes" in outputs[2], outputs[2]
