@@ -19,7 +19,7 @@ from stable_baselines3 import DDPG
 from stable_baselines3.common.vec_env import VecNormalize
 
 import sb3_pemaddpg
-from pemaddpg_zoo import evaluate, export, export_policy, runs
+from pemaddpg_zoo import commandline, evaluate, export, export_policy, runs
 from sb3_pemaddpg import MADDPG, PEMADDPG, OnnxPolicy, ParallelEnvToGymEnv, export_onnx, make_stacked_vec_env
 from sb3_pemaddpg.common.probe_envs import TargetActionProbe
 from sb3_pemaddpg.mappo import MAPPO
@@ -371,11 +371,14 @@ def test_zoo_export_and_evaluate_onnx_without_a_torch_model(urban_attention, tmp
 
 def test_the_output_path_of_export(tmp_path):
     run_dir = tmp_path / "logs" / "pemaddpg" / "urban_inspection_v1_1"
-    assert export.output_path("team.onnx", run_dir) == run_dir / "export" / "team.onnx"
-    assert export.output_path("team", Path("logs")) == Path("logs/export/team.onnx")
-    assert export.output_path("logs/x.onnx", run_dir) == Path("logs/x.onnx")
-    assert export.output_path("./x", run_dir) == Path("x.onnx")  # the current folder, when asked for
-    assert export.output_path(str(tmp_path / "x.onnx"), run_dir) == tmp_path / "x.onnx"
+    output_path = commandline.output_path  # export.py's and export_policy.py's -o
+    assert output_path("team.onnx", run_dir, ".onnx") == run_dir / "export" / "team.onnx"
+    assert output_path("team", Path("logs"), ".onnx") == Path("logs/export/team.onnx")
+    assert output_path("logs/x.onnx", run_dir, ".onnx") == Path("logs/x.onnx")
+    assert output_path("./x", run_dir, ".onnx") == Path("x.onnx")  # the current folder, when asked for
+    assert output_path(str(tmp_path / "x.onnx"), run_dir, ".onnx") == tmp_path / "x.onnx"
+    assert output_path("p.policy", run_dir, ".zip") == run_dir / "export" / "p.policy.zip"
+    assert output_path("p.policy.zip", run_dir, ".zip") == run_dir / "export" / "p.policy.zip"
 
 
 def test_a_policy_file_is_refused_by_the_onnx_export_with_the_way_that_works(tmp_path):

@@ -231,13 +231,19 @@ def test_export_policy_writes_a_file_that_evaluate_flies(tmp_path, capsys):
     config = yaml.safe_load(config_path.read_text())
     config_path.write_text(yaml.safe_dump({**config, "git_commit": "c0ffee"}))  # the code that trained it
     out = tmp_path / "m.policy.zip"
+    capsys.readouterr()
     path = export_policy.main(["--algo", "maddpg", "--run-dir", str(run.run_dir), "-o", str(out), "--label", "x"])
+    assert f"wrote {out}\n" in capsys.readouterr().out
     record = model_files.read_model_file_info(path)
     assert path == out and record["env"] == "urban_inspection_v2" and record["env_kwargs"] == {"max_steps": 30}
     assert record["algo"] == "maddpg" and record["steps"] == 60 and record["seed"] == 0 and record["label"] == "x"
     assert record["source"]["trained_as"]["env"] == "urban_inspection_v1"
     assert record["commit"] == "c0ffee" and record["saved_with"]["commit"] != "c0ffee"
     assert isinstance(runs.load_model_file(path, None), policy_files.LoadedPolicy)
+    # A bare file name goes under the run's export/ folder, never into the current folder; ".zip" is added.
+    for how in ("wrote", "overwrote"):
+        bare = export_policy.main(["--algo", "maddpg", "--run-dir", str(run.run_dir), "-o", "m.policy"])
+        assert bare == run.run_dir / "export" / "m.policy.zip" and f"{how} {bare}\n" in capsys.readouterr().out
     with pytest.raises(ValueError, match="holds a MADDPG policy, not --algo pemaddpg's"):
         runs.load_model_file(path, "pemaddpg")
     flown = evaluate.main(["--model", str(path), "-n", "2", "--output-dir", str(tmp_path / "file")])

@@ -1,6 +1,6 @@
 """How the zoo's scripts run from a command line: the ``--num-threads`` flag, the command line as it is recorded
-(credentials redacted), how a written file is reported (``wrote``/``overwrote <path>``), and stopping on Ctrl-C
-or SIGTERM with exit status 130. Free of torch at import time
+(credentials redacted), where an ``-o`` file goes and how a written file is reported (``wrote``/``overwrote
+<path>``), and stopping on Ctrl-C or SIGTERM with exit status 130. Free of torch at import time
 (``compare.py`` imports it). rl_zoo3 has none of these (it records its arguments, a storage password included,
 in ``args.yml``).
 """
@@ -73,6 +73,27 @@ def redact_credentials(text: str) -> str:
     for anything that is recorded: reports, study attributes, ``config.yml``, logs, printed commands.
     """
     return _URL_PASSWORD.sub(r"\g<head>:***@", text)
+
+
+#: Where an ``-o`` file name without a folder goes (``export.py``, ``export_policy.py``): ``<run>/export/``, or
+#: ``<folder>/export/`` for ``export.py --model``.
+EXPORT_DIR = "export"
+
+
+def output_path(output: str | Path, base: Path, suffix: str) -> Path:
+    """
+    The file that an export's ``-o`` names: as given when it has a folder in it, else under ``base/export/``
+    (never into the current folder).
+
+    :param output: the ``-o`` value (``team.onnx``, ``logs/team.onnx``, ``./team.onnx``, an absolute path)
+    :param base: the run folder, or the log folder (``-f``) for a model file
+    :param suffix: the file's suffix (``.onnx``, ``.zip``), added when missing as the writers do
+    :return: the file to write
+    """
+    path = Path(output)
+    if path.name == str(output):  # a bare file name
+        path = base / EXPORT_DIR / path
+    return path if path.suffix == suffix else path.with_name(path.name + suffix)
 
 
 def written_how(path: str | Path) -> str:

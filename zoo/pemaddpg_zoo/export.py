@@ -30,9 +30,6 @@ from pemaddpg_zoo.registry import env_name, get_algo
 from sb3_pemaddpg import PEMADDPG, export_onnx
 from sb3_pemaddpg.common.policy_files import LoadedPolicy
 
-#: Where an ``-o`` file name without a folder goes: ``<run>/export/``, or ``<folder>/export/`` for ``--model``.
-EXPORT_DIR = "export"
-
 
 def _vec_normalize_file(run_dir: Path | None, env_id: str) -> Path | None:
     """The run's saved ``VecNormalize`` statistics (rl-zoo's file names), or ``None``."""
@@ -46,20 +43,6 @@ def _vec_normalize_file(run_dir: Path | None, env_id: str) -> Path | None:
         if candidate.is_file():
             return candidate
     return None
-
-
-def output_path(output: str | Path, base: Path) -> Path:
-    """
-    The file that ``-o`` names: as given when it has a folder in it, else under ``base/export/``.
-
-    :param output: the ``-o`` value (``team.onnx``, ``logs/team.onnx``, ``./team.onnx``, an absolute path)
-    :param base: the run folder, or the log folder (``-f``) for ``--model``
-    :return: the ``.onnx`` file to write (``.onnx`` added when missing, as ``export_onnx`` does)
-    """
-    path = Path(output)
-    if path.name == str(output):  # a bare file name: never into the current folder
-        path = base / EXPORT_DIR / path
-    return path if path.suffix == ".onnx" else path.with_name(path.name + ".onnx")
 
 
 def main(argv: list[str] | None = None) -> Path:
@@ -78,8 +61,8 @@ def main(argv: list[str] | None = None) -> Path:
         "--output",
         type=str,
         required=True,
-        help=f"the .onnx file to write: a path with a folder as given, a bare file name under <run>/{EXPORT_DIR}/ "
-        f"(--model: <folder>/{EXPORT_DIR}/)",
+        help=f"the .onnx file to write: a path with a folder as given, a bare file name under "
+        f"<run>/{commandline.EXPORT_DIR}/ (--model: <folder>/{commandline.EXPORT_DIR}/)",
     )
     args = parser.parse_args(argv)
 
@@ -114,7 +97,7 @@ def main(argv: list[str] | None = None) -> Path:
         }
     extra: dict[str, Any] = {"algo": args.algo, "env": args.env, "env_kwargs": env_kwargs, **source}
     vec_normalize = _vec_normalize_file(run_dir, args.env)
-    output = output_path(args.output, run_dir if run_dir is not None else Path(args.folder))
+    output = commandline.output_path(args.output, run_dir if run_dir is not None else Path(args.folder), ".onnx")
     how = commandline.written_how(output)
     path = export_onnx(model, output, agent=args.agent, vec_normalize=vec_normalize, metadata=extra)
     what = f"agent {args.agent!r}'s actor" if args.agent else f"the actors of {model.agent_ids}"

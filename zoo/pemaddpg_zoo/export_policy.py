@@ -4,8 +4,14 @@ evaluating it without training.
 
 Usage::
 
-    python zoo/export_policy.py --algo pemaddpg -f logs --exp-id 1 -o results/pemaddpg.policy.zip
-    python zoo/evaluate.py --model results/pemaddpg.policy.zip -n 100     # algo, env and env settings from the file
+    python zoo/export_policy.py --algo pemaddpg -f logs --exp-id 1 -o pemaddpg.policy.zip   # <run>/export/
+    python zoo/export_policy.py --algo pemaddpg -f logs -o logs/pemaddpg.policy.zip   # a path with a folder: as given
+    python zoo/evaluate.py --model logs/pemaddpg.policy.zip -n 100    # algo, env and env settings from the file
+
+``-o`` with a folder in it (``logs/p.policy.zip``, ``./p.policy.zip``, an absolute path) is written as given; a
+bare file name goes under ``<run>/export/`` (the run it came from), never into the current folder, as for
+``zoo/export.py``; ``.zip`` is added when missing. The file written is printed (``wrote <path>``, ``overwrote
+<path>`` when it existed).
 
 The record holds the algo, the task (a v1 run with task v2's settings is recorded as ``urban_inspection_v2``:
 :func:`pemaddpg_zoo.model_files.canonical_task`), the env settings, seed, environment steps, the run's commit, the
@@ -29,7 +35,7 @@ from typing import Any
 
 import torch as th
 
-from pemaddpg_zoo import registry, runs, snapshots
+from pemaddpg_zoo import commandline, registry, runs, snapshots
 from pemaddpg_zoo.export import _vec_normalize_file
 from pemaddpg_zoo.model_files import canonical_task, network_name, target_network_names
 from pemaddpg_zoo.registry import get_algo
@@ -118,12 +124,22 @@ def main(argv: list[str] | None = None) -> Path:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", type=str, default="pemaddpg", help=f"one of {sorted(registry.ALGOS)}")
     runs.add_run_arguments(parser, default_env=registry.DEFAULT_ENV)
-    parser.add_argument("-o", "--output", type=str, required=True, help="the policy file to write (.policy.zip)")
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=str,
+        required=True,
+        help="the policy file to write (.policy.zip): a path with a folder as given, a bare file name under "
+        f"<run>/{commandline.EXPORT_DIR}/",
+    )
     parser.add_argument("--label", type=str, default="", help="recorded in the file, e.g. 'best of 3 seeds'")
     args = parser.parse_args(argv)
     get_algo(args.algo)
     trained = runs.load_trained_run(args, "cpu")
-    path = export_policy_file(trained, args.algo, args.env, args.output, args.label)
+    output = commandline.output_path(args.output, trained.run_dir, ".zip")
+    how = commandline.written_how(output)
+    path = export_policy_file(trained, args.algo, args.env, output, args.label)
     full_size = (trained.run_dir / trained.model_name).stat().st_size
-    print(f"Wrote {path} ({path.stat().st_size / 1e6:.2f} MB; the full model {full_size / 1e6:.2f} MB)")
+    print(f"Exported the policy ({path.stat().st_size / 1e6:.2f} MB; the full model {full_size / 1e6:.2f} MB)")
+    print(f"{how} {path}")
     return path
