@@ -204,7 +204,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "-conf", "--conf-file", type=str, default=None, help="hyperparameter YAML (default: hyperparams/<algo>.yml)"
     )
-    parser.add_argument("-P", "--progress", action="store_true", help="show a progress bar (tqdm, rich)")
+    parser.add_argument(
+        "-P",
+        "--progress",
+        action="store_true",
+        help="show a progress bar (tqdm, rich) of the run's environment steps over its whole budget (-n); a "
+        "resumed run's starts at its checkpoint's step",
+    )
     parser.add_argument("--verbose", type=int, default=1, help="0: quiet, 1: info, 2: debug")
     optimize.add_optuna_arguments(parser)
     return parser.parse_args(argv)
