@@ -236,17 +236,9 @@ def requeue_failed(study: optuna.Study, points: Sequence[str], seeds: Sequence[i
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = parse_args(argv)
     commandline.set_num_threads(args.num_threads)
-    task_args = argparse.Namespace(
-        algo=args.algo,
-        env=args.env,
-        conf_file=args.conf_file,
-        hyperparams=args.hyperparams,
-        env_kwargs=args.env_kwargs,
-        n_envs=None,
-        n_timesteps=args.n_timesteps,
-        device=args.device,
+    task = optimize.ZooTask.resolve(
+        args.algo, args.env, args.conf_file, args.hyperparams, args.env_kwargs, args.n_timesteps, device=args.device
     )
-    task = optimize.ZooTask.from_args(task_args)
     grids = {param: DEFAULT_GRIDS[param] for param in args.params}
     for param, values in parse_values(args.values).items():
         if param not in grids:

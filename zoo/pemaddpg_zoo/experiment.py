@@ -25,6 +25,7 @@ from typing import Any
 
 import optuna
 import yaml
+from optuna.samplers import BaseSampler, GridSampler, QMCSampler
 from rl_zoo3.exp_manager import ExperimentManager
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
@@ -668,14 +669,12 @@ class ZooExperimentManager(ExperimentManager):
             "sampler": search.sampler,
             "grid": grid,
         }
-        study = optuna_study.open_study(
-            search.storage,
-            self.log_folder,
-            study_name,
-            settings,
-            optuna_study.make_sampler(search.sampler, seed, search.n_startup_trials, grid),
-            optuna_study.make_pruner(search.pruner, search.n_startup_trials, n_evaluations),
-        )
+        # What rl_zoo3's factories read of the manager: the sampler's seed (None: unseeded), TPE's random trials
+        # and the median rule's warm-up (a third of the evaluations, after n_startup_trials trials).
+        self.seed = seed  # type: ignore[assignment]
+        self.n_startup_trials, self.n_evaluations = search.n_startup_trials, n_evaluations
+        sampler, pruner = self._create_sampler(search.sampler), self._create_pruner(search.pruner)
+        study = optuna_study.open_study(search.storage, self.log_folder, study_name, settings, sampler, pruner)
         if self.verbose:
             url = storage_url(search.storage.url, self.log_folder)
             print(
@@ -706,6 +705,17 @@ class ZooExperimentManager(ExperimentManager):
         if interrupted:  # after the report of the finished trials: train.py exits with 130
             raise KeyboardInterrupt
         return study
+
+    def _create_sampler(self, sampler_method: str) -> BaseSampler:
+        """rl_zoo3's samplers (``tpe``: multivariate TPE, whose default constant liar keeps parallel workers apart;
+        ``random``), plus scrambled quasi-Monte Carlo (``qmc``) and the grid of ``--grid`` (``grid``)."""
+        if sampler_method == "qmc":
+            return QMCSampler(seed=self.seed, scramble=True, warn_independent_sampling=False)
+        if sampler_method == "grid":
+            if not self.search.grid:
+                raise ValueError("--sampler grid needs the grid: --grid KEY=V1,V2 [KEY=V1,V2 ...].")
+            return GridSampler(dict(self.search.grid), seed=self.seed)
+        return super()._create_sampler(sampler_method)
 
     def objective(self, trial: optuna.Trial) -> float:
         """One trial of :meth:`hyperparameters_optimization`: its value (an error fails it, never prunes it)."""

@@ -145,20 +145,6 @@ class ZooTask:
             hyperparams["policy_kwargs"] = parse_kwargs("policy_kwargs", hyperparams["policy_kwargs"])
         return cls(algo, env_id, hyperparams, n_timesteps, int(hyperparams.get("n_envs", 1)), device)
 
-    @classmethod
-    def from_args(cls, args: argparse.Namespace) -> ZooTask:
-        """:meth:`resolve` of ``--algo --env -n -params --env-kwargs -conf --n-envs --device`` (a script's CLI)."""
-        return cls.resolve(
-            args.algo,
-            args.env,
-            args.conf_file,
-            args.hyperparams,
-            args.env_kwargs,
-            args.n_timesteps,
-            args.n_envs,
-            args.device,
-        )
-
     def check(self, hyperparams: dict[str, Any], source: str) -> None:
         """Fail now, not in every trial, on keys the algo does not take (``check_hyperparams``)."""
         check_hyperparams(self.algo, {k: v for k, v in hyperparams.items() if k != "policy_kwargs"}, source)

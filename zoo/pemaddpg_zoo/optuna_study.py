@@ -1,25 +1,24 @@
-"""Running an Optuna study: samplers and pruners (rl_zoo3's factories, plus QMC and grid), this worker's
-trials with rl-zoo's ``--n-trials`` / ``--max-total-trials`` semantics, the settings a study is tied to,
-and its report (``trials.csv``, ``best_hyperparams.yml``, Optuna's plots, ``report.md``). Optuna is the
-scheduler: every worker process (on one machine or many) runs ``study.optimize`` on one shared storage.
+"""Running an Optuna study: the names of ``--sampler`` and ``--pruner`` (rl_zoo3's factories, plus QMC and grid:
+:meth:`pemaddpg_zoo.experiment.ZooExperimentManager._create_sampler`), this worker's trials with rl-zoo's
+``--n-trials`` / ``--max-total-trials`` semantics, the settings a study is tied to, and its report
+(``trials.csv``: Optuna's ``trials_dataframe``; ``best_hyperparams.yml``, Optuna's plots, ``report.md``). Optuna
+is the scheduler: every worker process (on one machine or many) runs ``study.optimize`` on one shared storage.
 """
 
 from __future__ import annotations
 
-import csv
 import os
 import warnings
+from collections import Counter
 from collections.abc import Callable, Sequence
-from types import SimpleNamespace
 from typing import Any
 
 import optuna
 import yaml
 from optuna.pruners import BasePruner
-from optuna.samplers import BaseSampler, GridSampler, QMCSampler
+from optuna.samplers import BaseSampler
 from optuna.study import MaxTrialsCallback
 from optuna.trial import FrozenTrial, TrialState
-from rl_zoo3.exp_manager import ExperimentManager
 
 from pemaddpg_zoo.commandline import command_line, redact_credentials
 from pemaddpg_zoo.optuna_storage import StorageSettings
@@ -33,46 +32,6 @@ PRUNERS = ("median", "halving", "none")
 #: Trial states that count towards ``--max-total-trials`` (running ones too, as rl-zoo does, so that
 #: workers do not overshoot by one trial each).
 COUNTED_STATES = (TrialState.COMPLETE, TrialState.RUNNING, TrialState.PRUNED)
-
-
-def make_sampler(
-    name: str, seed: int | None = None, n_startup_trials: int = 10, grid: dict[str, Sequence[Any]] | None = None
-) -> BaseSampler:
-    """
-    :param name: one of :data:`SAMPLERS`: ``tpe`` and ``random`` are rl_zoo3's (its ``ExperimentManager``
-        factory: multivariate TPE, whose default constant liar keeps parallel workers apart), ``qmc`` and
-        ``grid`` this zoo's additions
-    :param seed: the sampler's seed
-    :param n_startup_trials: random trials before TPE models the space
-    :param grid: the search space of ``"grid"``: parameter -> values
-    :return: the sampler
-    """
-    if name == "qmc":
-        return QMCSampler(seed=seed, scramble=True, warn_independent_sampling=False)
-    if name == "grid":
-        if not grid:
-            raise ValueError("--sampler grid needs the grid: --grid KEY=V1,V2 [KEY=V1,V2 ...].")
-        return GridSampler(dict(grid), seed=seed)
-    if name not in SAMPLERS:
-        raise ValueError(f"Unknown sampler {name!r}; choose from {', '.join(SAMPLERS)}.")
-    settings = SimpleNamespace(seed=seed, n_startup_trials=n_startup_trials)  # what the factory reads of its self
-    return ExperimentManager._create_sampler(settings, name)  # type: ignore[arg-type]
-
-
-def make_pruner(name: str, n_startup_trials: int = 5, n_evaluations: int = 2) -> BasePruner:
-    """
-    rl_zoo3's pruners (its ``ExperimentManager`` factory): the median rule after ``n_startup_trials`` trials
-    and a third of the evaluations, successive halving, or none.
-
-    :param name: one of :data:`PRUNERS`
-    :param n_startup_trials: trials that are never pruned (median)
-    :param n_evaluations: evaluations per trial
-    :return: the pruner
-    """
-    if name not in PRUNERS:
-        raise ValueError(f"Unknown pruner {name!r}; choose from {', '.join(PRUNERS)}.")
-    settings = SimpleNamespace(n_startup_trials=n_startup_trials, n_evaluations=n_evaluations)
-    return ExperimentManager._create_pruner(settings, name)  # type: ignore[arg-type]
 
 
 def parse_grid(items: Sequence[str] | None) -> dict[str, list[Any]]:
@@ -186,26 +145,9 @@ def run_study(
     return False
 
 
-def write_trials_csv(study: optuna.Study, path: str) -> None:
-    """One row per trial: number, state, value, duration, params, user attributes (no pandas needed)."""
-    trials = study.get_trials(deepcopy=False)
-    params = sorted({name for t in trials for name in t.params})
-    attrs = sorted({name for t in trials for name in t.user_attrs if name != "hyperparams"})
-    with open(path, "w", newline="") as file:
-        writer = csv.writer(file)
-        writer.writerow(["number", "state", "value", "duration_s", *params, *(f"user_{a}" for a in attrs)])
-        for t in trials:
-            duration = t.duration.total_seconds() if t.duration is not None else ""
-            row = [t.number, t.state.name, "" if t.value is None else t.value, duration]
-            writer.writerow(row + [t.params.get(p, "") for p in params] + [t.user_attrs.get(a, "") for a in attrs])
-
-
 def state_counts(study: optuna.Study) -> dict[str, int]:
     """How many trials are in each state."""
-    counts: dict[str, int] = {}
-    for t in study.get_trials(deepcopy=False):
-        counts[t.state.name] = counts.get(t.state.name, 0) + 1
-    return counts
+    return dict(Counter(t.state.name for t in study.get_trials(deepcopy=False)))
 
 
 def plot_study(study: optuna.Study, folder: str) -> list[str]:
@@ -253,7 +195,10 @@ def write_report(study: optuna.Study, folder: str, title: str, plots: bool = Tru
     :return: the report's path
     """
     os.makedirs(folder, exist_ok=True)
-    write_trials_csv(study, os.path.join(folder, "trials.csv"))
+    # One row per trial (Optuna's table): its number, value, times, state, params and user attributes but the
+    # full hyperparameters, which best_hyperparams.yml holds for the best trial.
+    trials = study.trials_dataframe().drop(columns="user_attrs_hyperparams", errors="ignore")
+    trials.to_csv(os.path.join(folder, "trials.csv"), index=False)
     counts = state_counts(study)
     summary = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
     lines = [f"# {title}", "", f"Study `{study.study_name}`: {summary}", ""]
