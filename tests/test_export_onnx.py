@@ -21,9 +21,10 @@ from stable_baselines3.common.vec_env import VecNormalize
 import sb3_pemaddpg
 from pemaddpg_zoo import commandline, evaluate, export, export_policy, runs
 from sb3_pemaddpg import MADDPG, PEMADDPG, OnnxPolicy, ParallelEnvToGymEnv, export_onnx, make_stacked_vec_env
+from sb3_pemaddpg.common.policy_files import load_policy_file, save_policy_file
 from sb3_pemaddpg.common.probe_envs import TargetActionProbe
 from sb3_pemaddpg.mappo import MAPPO
-from urban_uav import urban_inspection_v1
+from urban_uav import urban_inspection_v1, urban_inspection_v2
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = dict(buffer_size=100, seed=0, policy_kwargs=dict(net_arch=[16, 16]))
@@ -204,6 +205,13 @@ def test_padded_shared_actor_with_observation_normalization_baked_in(tmp_path):
     assert_actions_close(other.predict(raw[:, 1])[0], expected[:, 1], low[1], high[1])
     with pytest.raises(ValueError, match="another env"):
         export_onnx(model, tmp_path / "x.onnx", vec_normalize=VecNormalize(make_stacked_vec_env(TargetActionProbe)))
+    # The model's policy file: its actors and its recorded normalization give the same graph's actions.
+    loaded = load_policy_file(save_policy_file(model, tmp_path / "p.policy.zip", {"env": "probe", "commit": "x"}))
+    from_file = OnnxPolicy(export_onnx(loaded, tmp_path / "from_file.onnx"))
+    assert from_file.metadata["algorithm"] == "MADDPG" and from_file.metadata["observation_normalization"]
+    assert_actions_close(from_file.predict(raw)[0], expected, low, high)
+    with pytest.raises(ValueError, match="carries its own observation normalization"):
+        export_onnx(loaded, tmp_path / "x.onnx", vec_normalize=tmp_path / "vecnormalize.pkl")
 
 
 def test_seeded_urban_episodes_replayed_through_the_files(urban_attention):
@@ -381,8 +389,19 @@ def test_the_output_path_of_export(tmp_path):
     assert output_path("p.policy.zip", run_dir, ".zip") == run_dir / "export" / "p.policy.zip"
 
 
-def test_a_policy_file_is_refused_by_the_onnx_export_with_the_way_that_works(tmp_path):
+def test_a_committed_policy_file_exports_to_the_actions_it_flies(tmp_path, capsys):
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     policy_file = os.path.join(root, "results/learning_v1/policies/pemaddpg_v2_from_scratch_best_of_3_seeds.policy.zip")
-    with pytest.raises(ValueError, match="policy file cannot be exported to ONNX yet; export from its run"):
-        export.main(["--model", policy_file, "-o", str(tmp_path / "x.onnx")])
+    path = export.main(["--model", policy_file, "-o", str(tmp_path / "team.onnx")])
+    assert f"wrote {path}" in capsys.readouterr().out
+    onnx_policy, loaded = OnnxPolicy(path), load_policy_file(policy_file)
+    assert onnx_policy.metadata["extra"]["env"] == "urban_inspection_v2"
+    env = make_stacked_vec_env(urban_inspection_v2.parallel_env)
+    obs, observations = env.reset(), []
+    for _ in range(50):  # states the policy flies into, not only the start
+        actions, _ = loaded.predict(obs, deterministic=True)
+        observations.append(obs[0])
+        obs, _, _, _ = env.step(actions)
+    batch = np.stack(observations)
+    low, high = loaded.action_space.low, loaded.action_space.high
+    assert_actions_close(onnx_policy.predict(batch)[0], loaded.predict(batch, deterministic=True)[0], low, high)

@@ -393,6 +393,15 @@ class LoadedPolicy:
     def __repr__(self) -> str:
         return f"LoadedPolicy({self.record['algorithm']} {type(self.policy).__name__} on {self.record.get('env')})"
 
+    def normalization_arrays(self) -> tuple[np.ndarray | None, np.ndarray | None, float]:
+        """
+        The recorded observation normalization as arrays: the mean, ``sqrt(var + epsilon)`` and the clip, each
+        of the observations' shape (``None, None, 0.0`` when none was recorded).
+        """
+        if self._obs_mean is None or self._obs_var is None:
+            return None, None, 0.0
+        return self._obs_mean, np.sqrt(self._obs_var + self._epsilon), self._clip_obs
+
     def normalize_obs(self, observation: np.ndarray) -> np.ndarray:
         """
         The recorded ``VecNormalize`` statistics applied as ``VecNormalize.normalize_obs`` applies them (the
@@ -401,10 +410,10 @@ class LoadedPolicy:
         :param observation: raw observations, shape ``(..., *observation_space.shape)``
         :return: the observations the actors read (float32 when normalized)
         """
-        if self._obs_mean is None or self._obs_var is None:
+        mean, std, clip_obs = self.normalization_arrays()
+        if mean is None or std is None:
             return observation
-        normalized = (observation - self._obs_mean) / np.sqrt(self._obs_var + self._epsilon)
-        return np.clip(normalized, -self._clip_obs, self._clip_obs).astype(np.float32)
+        return np.clip((observation - mean) / std, -clip_obs, clip_obs).astype(np.float32)
 
     def predict(
         self,

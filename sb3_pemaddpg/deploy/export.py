@@ -20,10 +20,12 @@ from typing import Any, cast
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecNormalize
 from torch import nn
 
 import sb3_pemaddpg
+from sb3_pemaddpg.common.policy_files import LoadedPolicy
 from sb3_pemaddpg.deploy.onnx_policy import INPUT_NAME, METADATA_KEY, OUTPUT_NAME, deploy_extra_error
 from sb3_pemaddpg.pemaddpg.pemaddpg import PEMADDPG
 from sb3_pemaddpg.pemaddpg.policies import EnsembleLinear, MultiAgentActor
@@ -170,8 +172,29 @@ def _observation_normalization(
     return vec_normalize
 
 
+def _normalization_arrays(
+    model: PEMADDPG | LoadedPolicy, vec_normalize: VecNormalize | str | pathlib.Path | None
+) -> tuple[np.ndarray | None, np.ndarray | None, float]:
+    """The observation mean, standard deviation and clip the graph bakes in (``None, None, 0.0``: none)."""
+    if isinstance(model, LoadedPolicy):
+        if vec_normalize is not None:
+            raise ValueError(
+                "A policy file carries its own observation normalization (its record): pass no vec_normalize."
+            )
+        return model.normalization_arrays()
+    normalizer = _observation_normalization(model, vec_normalize)
+    if normalizer is None:
+        return None, None, 0.0
+    assert not isinstance(normalizer.obs_rms, dict)  # refused by `_observation_normalization`
+    return (
+        normalizer.obs_rms.mean,
+        np.sqrt(normalizer.obs_rms.var + normalizer.epsilon),
+        float(normalizer.clip_obs),
+    )
+
+
 def export_onnx(
-    model: PEMADDPG,
+    model: PEMADDPG | LoadedPolicy,
     path: str | pathlib.Path,
     agent: str | None = None,
     vec_normalize: VecNormalize | str | pathlib.Path | None = None,
@@ -192,7 +215,8 @@ def export_onnx(
     entry ``"sb3_pemaddpg"`` (JSON) records the agent ids, the spaces, the agents' own sizes, the
     normalization and the package version; :class:`~sb3_pemaddpg.deploy.onnx_policy.OnnxPolicy` reads it.
 
-    :param model: a trained ``PEMADDPG`` or ``MADDPG`` model
+    :param model: a trained ``PEMADDPG`` or ``MADDPG`` model, or one's policy file
+        (:func:`~sb3_pemaddpg.common.policy_files.load_policy_file`: its actors and its recorded normalization)
     :param path: the ``.onnx`` file to write (``.onnx`` added when missing)
     :param agent: an agent id of ``model.agent_ids`` (``None``: all agents in one graph)
     :param vec_normalize: the ``VecNormalize`` the model was trained with (or the path of its saved
@@ -203,11 +227,17 @@ def export_onnx(
     :raises ValueError: for an unknown agent, or a ``VecNormalize`` of other observations
     :raises ImportError: when the ``[deploy]`` extra (onnx, onnxscript) is not installed
     """
-    if not isinstance(model, PEMADDPG):
-        raise TypeError(
-            f"export_onnx exports the decentralized actors of PEMADDPG and MADDPG models, got {type(model).__name__}"
-            " (MAPPO's and the DDPG baseline's shared policies are not supported)."
+    actor = getattr(model, "actor", None)
+    if not isinstance(actor, MultiAgentActor):  # MAPPO's and DDPG's models, or policy files of theirs
+        what = (
+            f"a policy file of {model.record['algorithm']}" if isinstance(model, LoadedPolicy) else type(model).__name__
         )
+        raise TypeError(
+            f"export_onnx exports the decentralized actors of PEMADDPG and MADDPG models, got {what} (MAPPO's and "
+            "the DDPG baseline's shared policies are not supported; PEMADDPG's and MADDPG's policy files are)."
+        )
+    obs_box, act_box = model.observation_space, model.action_space
+    assert isinstance(obs_box, spaces.Box) and isinstance(act_box, spaces.Box) and model.agent_ids is not None
     if agent is not None and agent not in model.agent_ids:
         raise ValueError(f"Unknown agent {agent!r}; the model's agents are {model.agent_ids}.")
     try:
@@ -215,30 +245,24 @@ def export_onnx(
         import onnxscript  # noqa: F401 (torch's ONNX exporter needs it)
     except ImportError as error:
         raise deploy_extra_error("Exporting to ONNX", error) from error
-    normalizer = _observation_normalization(model, vec_normalize)
+    mean, std, clip_obs = _normalization_arrays(model, vec_normalize)
     path = pathlib.Path(path)
     path = path if path.suffix == ".onnx" else path.with_name(path.name + ".onnx")
 
-    n_agents, obs_dim = model.observation_space.shape
-    act_dim = model.action_space.shape[1]
-    low, high = model.action_space.low, model.action_space.high
-    obs_low, obs_high = model.observation_space.low, model.observation_space.high
+    n_agents, obs_dim = obs_box.shape
+    act_dim = act_box.shape[1]
+    low, high = act_box.low, act_box.high
+    obs_low, obs_high = obs_box.low, obs_box.high
     obs_sizes = {a: int(model.agent_observation_sizes.get(a, obs_dim)) for a in model.agent_ids}
     act_sizes = {a: int(model.agent_action_sizes.get(a, act_dim)) for a in model.agent_ids}
-    mean = std = None
-    clip_obs = 0.0
-    if normalizer is not None:
-        assert not isinstance(normalizer.obs_rms, dict)  # refused by `_observation_normalization`
-        mean, std = normalizer.obs_rms.mean, np.sqrt(normalizer.obs_rms.var + normalizer.epsilon)
-        clip_obs = float(normalizer.clip_obs)
     if agent is None:
-        module = _ExportedActor(model.actor, low, high, mean, std, clip_obs)
+        module = _ExportedActor(actor, low, high, mean, std, clip_obs)
         example = th.zeros(2, n_agents, obs_dim)
         obs_space, act_space = _space_json(obs_low, obs_high), _space_json(low, high)
     else:
         i, own_obs, own_act = model.agent_ids.index(agent), obs_sizes[agent], act_sizes[agent]
         module = _ExportedActor(
-            model.actor,
+            actor,
             low[i, :own_act],
             high[i, :own_act],
             None if mean is None else mean[i],
@@ -263,8 +287,8 @@ def export_onnx(
         "agent_observation_sizes": obs_sizes,
         "agent_action_sizes": act_sizes,
         "padded": any(size != obs_dim for size in obs_sizes.values()) or any(s != act_dim for s in act_sizes.values()),
-        "observation_normalization": None if normalizer is None else "VecNormalize (baked in)",
-        "algorithm": type(model).__name__,
+        "observation_normalization": None if mean is None else "VecNormalize (baked in)",
+        "algorithm": model.record["algorithm"] if isinstance(model, LoadedPolicy) else type(model).__name__,
         "policy": type(model.policy).__name__,
         "num_timesteps": int(model.num_timesteps),
         "package_version": sb3_pemaddpg.__version__,

@@ -28,7 +28,6 @@ from typing import Any
 from pemaddpg_zoo import commandline, registry, runs
 from pemaddpg_zoo.registry import env_name, get_algo
 from sb3_pemaddpg import PEMADDPG, export_onnx
-from sb3_pemaddpg.common.policy_files import LoadedPolicy
 
 
 def _vec_normalize_file(run_dir: Path | None, env_id: str) -> Path | None:
@@ -80,11 +79,6 @@ def main(argv: list[str] | None = None) -> Path:
         )
     if args.model:
         model = runs.load_model_file(args.model, args.algo, device="cpu")
-        if isinstance(model, LoadedPolicy):  # a policy file (``*.policy.zip``): the actors without the model
-            raise ValueError(
-                f"--model {args.model}: a policy file cannot be exported to ONNX yet; export from its run "
-                "(--run-dir, -f/--exp-id), a full model zip or an older policy-only zip."
-            )
     else:
         trained = runs.load_trained_run(args, "cpu")
         run_dir, model, config = trained.run_dir, trained.model, trained.config
