@@ -107,9 +107,10 @@ def _readme_python_commands(prefix: str) -> list[list[str]]:
 
 
 @pytest.mark.slow
-def test_the_quick_start_trains_exports_and_flies_the_onnx_file(tmp_path):
-    """The quick start's training, ONNX export and ONNX evaluation, as written in the README, in an empty folder;
-    only the training budget is cut (4 000 steps are minutes)."""
+def test_the_quick_start_trains_and_exports_the_committed_policy_to_onnx(tmp_path):
+    """The quick start's training (its budget cut: 4 000 steps are minutes), then its ONNX export of the committed
+    policy and the ONNX flight, as written in the README, in an empty folder."""
+    import json
     import subprocess
     import sys
 
@@ -117,12 +118,17 @@ def test_the_quick_start_trains_exports_and_flies_the_onnx_file(tmp_path):
     export, fly = _readme_python_commands('pip install -e ".[deploy]" && python zoo/export.py')
     train[train.index("-n") + 1] = "300"
     train[train.index("learning_starts:1000")] = "learning_starts:100"
+    export[export.index("--model") + 1] = str(ROOT / export[export.index("--model") + 1])
     outputs = []
     for argv in (train, export, fly):
         argv[1] = str(ROOT / argv[1])
         done = subprocess.run([sys.executable, *argv[1:]], cwd=tmp_path, capture_output=True, text=True, timeout=600)
         assert done.returncode == 0, " ".join(argv) + "\n" + done.stdout + done.stderr
         outputs.append(done.stdout)
+    assert list((tmp_path / "logs" / "pemaddpg").glob("urban_inspection_v2_1/urban_inspection_v2.zip"))
     written = export[export.index("-o") + 1]
     assert (tmp_path / written).is_file() and f"wrote {written}" in outputs[1], outputs[1]
-    assert "MCR (mission completion rate, %)" in outputs[2] and "5 episodes" in outputs[2], outputs[2]
+    (metrics_file,) = (tmp_path / "logs" / "evaluations").glob("*/eval_metrics.json")
+    metrics = json.loads(metrics_file.read_text())
+    # The committed policy flies its missions through ONNX as through torch (5 of 5 in the README's text).
+    assert metrics["aggregate"]["MCR"] >= 80, outputs[2]
