@@ -58,3 +58,10 @@ git_dirty: false
 command: python zoo/train.py --algo pemaddpg --env urban_inspection_v3 -n 150000 --seed
   0 --eval-freq 10000 --eval-episodes 20 --num-threads 1 -f logs --env-kwargs leader_formation_weight:1.0
   leader_velocity_term:False
+resumes:
+- checkpoint: checkpoint_112290
+  num_timesteps: 112290
+  git_commit: fc2a7fd65003123908f1348bf48912187fdc01f5
+  git_dirty: false
+  command: /work/venv/bin/python zoo/train.py --algo pemaddpg --env urban_inspection_v3
+    --resume logs/pemaddpg/urban_inspection_v3_1 -f logs --num-threads 1

@@ -65,3 +65,10 @@ command: 'python zoo/train.py --algo pemaddpg --env urban_inspection_v3 -n 10000
   --seed 0 --eval-freq 10000 --eval-episodes 20 --num-threads 1 -f logs_b --env-kwargs
   leader_formation_weight:3.0 leader_velocity_term:False formation_error_observation:True
   reward_weights:{''failure_penalty'': 130.0}'
+resumes:
+- checkpoint: checkpoint_69475
+  num_timesteps: 69475
+  git_commit: 27d62f7422619d6a9a82c5ac4d0a0aed9f6a34c1
+  git_dirty: false
+  command: /work/venv/bin/python zoo/train.py --algo pemaddpg --env urban_inspection_v3
+    --resume logs_b/pemaddpg/urban_inspection_v3_1 -f logs_b --num-threads 1
