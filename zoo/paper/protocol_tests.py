@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from study_results import BASELINE
+
 #: (algorithm, metric) against MADDPG, in the protocol's order: the primary pair, then the ablation's modules.
 COMPARISONS: tuple[tuple[str, str], ...] = (
     ("pemaddpg", "MCR"),
@@ -31,7 +33,6 @@ COMPARISONS: tuple[tuple[str, str], ...] = (
     ("maddpg_noise", "MCR"),
     ("maddpg_attention", "MCR"),
 )
-BASELINE = "maddpg"
 BOOTSTRAP_RESAMPLES = 10_000
 ALPHA = 0.05
 
