@@ -9,6 +9,7 @@ source /work/venv/bin/activate
 export MPLBACKEND=Agg OMP_NUM_THREADS=1
 dest=results/formation_v3/pilots/C${k}_v3B_${algo}_seed${seed}
 test -f "$run/training_complete.json" || { echo "$run has not finished training" >&2; exit 1; }
+grep -qx "seed: $seed" "$run/config.yml" || { echo "$run did not train seed $seed" >&2; exit 1; }
 test ! -e "$dest/read.log" || { echo "$dest/read.log exists: each final model is read once" >&2; exit 1; }
 mkdir -p "$dest"
 uptime > "$dest/read.log"
