@@ -62,3 +62,12 @@ def test_the_command_writes_the_table_beside_the_summary(tmp_path, capsys):
     out = main([str(summary)])
     assert out == tmp_path / "protocol_tests.md" and "| pemaddpg | MCR |" in out.read_text()
     assert f"wrote {out}" in capsys.readouterr().out
+
+
+def test_the_command_refuses_a_study_with_one_seed_per_arm(tmp_path, capsys):
+    summary = tmp_path / "summary.json"
+    summary.write_text(json.dumps({"runs": [run for run in _runs(STUDY) if run["seed"] == 100]}))
+    with pytest.raises(SystemExit):
+        main([str(summary)])
+    assert "needs at least 2 seeds per arm, the summary has 1 and 1" in capsys.readouterr().err
+    assert not (tmp_path / "protocol_tests.md").exists()

@@ -103,7 +103,10 @@ def compare(runs: Sequence[Mapping], comparisons: Sequence[tuple[str, str]] = CO
     for algo, metric in comparisons:
         values, baseline = per_seed_values(runs, algo, metric), per_seed_values(runs, BASELINE, metric)
         if min(len(values), len(baseline)) < 2:
-            raise ValueError(f"{algo} against {BASELINE} on {metric}: Welch's test needs at least 2 seeds per arm")
+            raise ValueError(
+                f"{algo} against {BASELINE} on {metric}: Welch's test needs at least 2 seeds per arm, the summary "
+                f"has {len(values)} and {len(baseline)}: train more seeds (compare.py --seeds)"
+            )
         p = float(stats.ttest_ind(values, baseline, equal_var=False).pvalue)
         difference = float(np.mean(values) - np.mean(baseline))
         interval = bootstrap_interval(values, baseline, BOOTSTRAP_RESAMPLES)
@@ -137,7 +140,10 @@ def main(argv: Sequence[str] | None = None) -> Path:
     parser.add_argument("summary", type=Path, help="the study's summary.json (compare.py's report)")
     args = parser.parse_args(argv)
     runs = json.loads(args.summary.read_text())["runs"]
-    table = to_markdown(compare(runs))
+    try:
+        table = to_markdown(compare(runs))
+    except ValueError as error:  # an incomplete study: say what is missing, without a traceback
+        parser.error(str(error))
     print(table)
     out = args.summary.parent / "protocol_tests.md"
     print(f"{'overwrote' if out.exists() else 'wrote'} {out}")
