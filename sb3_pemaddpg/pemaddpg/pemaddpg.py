@@ -171,7 +171,8 @@ class PEMADDPG(WarmStartMixin, OffPolicyAlgorithm):
         layer, the TD targets and errors, the priorities, IS weights, losses' reductions, optimizer state
         and soft updates stay fp32); warns where the device has no fast bf16 path
     :param compile_losses: ``torch.compile`` the critic and actor losses (a cold compile takes minutes; needs
-        a C++ compiler on the CPU)
+        a C++ compiler on the CPU). The compiled critic loss draws the target policy smoothing noise from
+        inductor's generator, so a compiled run is not bit-identical to an eager run of the same seed
     :param n_episodes: the episode budget of ``learn()`` called without ``total_timesteps`` (the paper: 500)
     :param policy_kwargs: keyword arguments of the policy (``net_arch``, ``embed_dim``, ``n_heads``,
         ``share_actor_parameters``, ``share_critic_heads``, ``weights_init_std``, ...)

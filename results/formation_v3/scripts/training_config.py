@@ -60,7 +60,9 @@ def snapshot(model) -> dict:
 def restore(model, state: dict) -> None:
     model.policy.load_state_dict(state["policy"])
     for optimizer, saved in zip(optimizers(model), state["optimizers"], strict=True):
-        optimizer.load_state_dict(saved)
+        # load_state_dict keeps the given moment tensors (same dtype and device: no copy) and Adam then updates
+        # them in place: without a copy, the saved state would move with every update made after a restore.
+        optimizer.load_state_dict(copy.deepcopy(saved))
     model._n_updates = state["n_updates"]
     model.replay_buffer = copy.deepcopy(state["buffer"])
 
