@@ -1,0 +1,58 @@
+"""The confirmation's validation curves (C1-C6, setting B): MCR and FKR against training steps, per algorithm.
+
+Each algorithm's three confirmation seeds (``pilots/C<k>_v3B_<algo>_seed<s>/eval_metrics.csv``, 20 validation
+seeds every 10 000 steps), beside the pilot of seed 0 that chose the setting (P7b, P8; dashed). Curves only: the
+task rule reads the final models on dev (``task_rule.py``). Runs not read yet are left out and named.
+
+    python results/formation_v3/scripts/confirmation_curves.py   # writes results/formation_v3/fig_confirmation_curves.png
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+from pilot_curves import HERE, read_curve
+from task_rule import CONFIRMATION, FKR_BAR
+
+SEED0_PILOT = {"pemaddpg": "P7b_v3lead3obs_pemaddpg_seed0", "maddpg": "P8_v3lead3obs_maddpg_seed0"}
+TITLES = {"pemaddpg": "PE-MADDPG", "maddpg": "MADDPG"}
+
+
+def main() -> None:
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    for column, algo in enumerate(SEED0_PILOT):
+        curves: dict[str, tuple[Path, dict]] = {
+            f"{SEED0_PILOT[algo].split('_')[0]} seed 0 (chose the setting)": (
+                HERE / "pilots" / SEED0_PILOT[algo] / "eval_metrics.csv",
+                {"color": "black", "linestyle": "--"},
+            )
+        }
+        for k, run_algo, seed in CONFIRMATION:
+            if run_algo == algo:
+                curves[f"C{k} seed {seed}"] = (HERE / "pilots" / f"C{k}_v3B_{algo}_seed{seed}" / "eval_metrics.csv", {})
+        for label, (path, style) in curves.items():
+            if not path.exists():
+                print(f"{label}: not read yet, left out")
+                continue
+            steps, mcr, fkr = read_curve(path)
+            axes[0, column].plot(steps, mcr, marker=".", label=label, **style)
+            axes[1, column].plot(steps, fkr, marker=".", label=label, **style)
+        axes[0, column].set_title(f"{TITLES[algo]}, setting B")
+        axes[0, column].set_ylabel("MCR (%), 20 validation seeds")
+        axes[1, column].set_ylabel("FKR (%), 20 validation seeds")
+        axes[1, column].axhline(FKR_BAR, color="grey", linewidth=0.8, linestyle=":", label="milestone 20 %")
+        axes[1, column].legend(fontsize=8)
+        axes[1, column].set_xlabel("environment steps")
+        axes[0, column].legend(fontsize=8)
+    fig.tight_layout()
+    out = HERE / "fig_confirmation_curves.png"
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
