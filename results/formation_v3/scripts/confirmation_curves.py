@@ -4,7 +4,7 @@ Each algorithm's three confirmation seeds (``pilots/C<k>_v3B_<algo>_seed<s>/eval
 seeds every 10 000 steps), beside the pilot of seed 0 that chose the setting (P7b, P8; dashed). Curves only: the
 task rule reads the final models on dev (``task_rule.py``). Runs not read yet are left out and named.
 
-    python results/formation_v3/scripts/confirmation_curves.py   # writes results/formation_v3/fig_confirmation_curves.png
+    python results/formation_v3/scripts/confirmation_curves.py  # writes fig_confirmation_curves.png
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
-from pilot_curves import HERE, read_curve
-from task_rule import CONFIRMATION, FKR_BAR
+from pilot_curves import HERE, label_column, read_curve, save
+from task_rule import CONFIRMATION
 
 SEED0_PILOT = {"pemaddpg": "P7b_v3lead3obs_pemaddpg_seed0", "maddpg": "P8_v3lead3obs_maddpg_seed0"}
 TITLES = {"pemaddpg": "PE-MADDPG", "maddpg": "MADDPG"}
@@ -41,17 +41,8 @@ def main() -> None:
             steps, mcr, fkr = read_curve(path)
             axes[0, column].plot(steps, mcr, marker=".", label=label, **style)
             axes[1, column].plot(steps, fkr, marker=".", label=label, **style)
-        axes[0, column].set_title(f"{TITLES[algo]}, setting B")
-        axes[0, column].set_ylabel("MCR (%), 20 validation seeds")
-        axes[1, column].set_ylabel("FKR (%), 20 validation seeds")
-        axes[1, column].axhline(FKR_BAR, color="grey", linewidth=0.8, linestyle=":", label="milestone 20 %")
-        axes[1, column].legend(fontsize=8)
-        axes[1, column].set_xlabel("environment steps")
-        axes[0, column].legend(fontsize=8)
-    fig.tight_layout()
-    out = HERE / "fig_confirmation_curves.png"
-    fig.savefig(out, dpi=110)
-    print(f"wrote {out}")
+        label_column(axes, column, f"{TITLES[algo]}, setting B")
+    save(fig, "fig_confirmation_curves.png")
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+from task_rule import FKR_BAR
 
 HERE = Path(__file__).resolve().parents[1]
 V2_RUNS = HERE.parent / "learning_v1" / "pilot_closing"
@@ -57,15 +58,24 @@ def main() -> None:
             style = {"color": "black", "linestyle": "--"} if label.startswith("v2") else {}
             axes[0, column].plot(steps, mcr, marker=".", label=label, **style)
             axes[1, column].plot(steps, fkr, marker=".", label=label, **style)
-        axes[0, column].set_title({"pemaddpg": "PE-MADDPG", "maddpg": "MADDPG"}[algo] + ", training seed 0")
-        axes[0, column].set_ylabel("MCR (%), 20 validation seeds")
-        axes[1, column].set_ylabel("FKR (%), 20 validation seeds")
-        axes[1, column].axhline(20, color="grey", linewidth=0.8, linestyle=":")
-        axes[1, column].text(0, 20.5, "milestone 20 %", color="grey", fontsize=8)
-        axes[1, column].set_xlabel("environment steps")
-        axes[0, column].legend(fontsize=8)
+        label_column(axes, column, {"pemaddpg": "PE-MADDPG", "maddpg": "MADDPG"}[algo] + ", training seed 0")
+    save(fig, "fig_pilot_curves.png")
+
+
+def label_column(axes, column: int, title: str) -> None:
+    """Title, axis labels, the milestone line and the legends of one algorithm's MCR (top) and FKR (bottom) panels."""
+    axes[0, column].set_title(title)
+    axes[0, column].set_ylabel("MCR (%), 20 validation seeds")
+    axes[1, column].set_ylabel("FKR (%), 20 validation seeds")
+    axes[1, column].axhline(FKR_BAR, color="grey", linewidth=0.8, linestyle=":", label="milestone 20 %")
+    axes[1, column].set_xlabel("environment steps")
+    axes[0, column].legend(fontsize=8)
+    axes[1, column].legend(fontsize=8)
+
+
+def save(fig, name: str) -> None:
     fig.tight_layout()
-    out = HERE / "fig_pilot_curves.png"
+    out = HERE / name
     fig.savefig(out, dpi=110)
     print(f"wrote {out}")
 
