@@ -16,7 +16,9 @@ for seed_dir in "$study"/runs/base/*/seed_*; do
   fi
   dest="$here/runs/$algo/$seed"
   mkdir -p "$dest"
-  for f in config.yml episodes.csv eval_metrics.csv evaluations.npz training_complete.json 0.monitor.csv; do
+  # test_split_uses.jsonl: the log of every read of the test seeds (PROTOCOL.md section 5), once it exists
+  for f in config.yml episodes.csv eval_metrics.csv evaluations.npz training_complete.json 0.monitor.csv \
+      test_split_uses.jsonl; do
     [ -f "$run/$f" ] && cp "$run/$f" "$dest/"
   done
   cp "$seed_dir"/*.log "$seed_dir/compare_budget.json" "$dest/" 2>/dev/null || true
