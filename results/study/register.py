@@ -16,6 +16,8 @@ import subprocess
 from datetime import datetime, timezone
 from pathlib import Path
 
+from sb3_pemaddpg.common.checkpoints import checkpoint_steps, list_checkpoints
+
 
 def _utc(path: Path) -> str:
     return datetime.fromtimestamp(path.stat().st_mtime, tz=timezone.utc).strftime("%Y-%m-%d %H:%M")
@@ -38,8 +40,8 @@ def _is_training(seed_dir: Path) -> bool:
 
 
 def _latest_checkpoint_steps(run: Path) -> int:
-    steps = [int(p.name.rsplit("_", 1)[1]) for p in run.glob("checkpoints/checkpoint_*") if (p / "model.zip").exists()]
-    return max(steps, default=0)
+    checkpoints = list_checkpoints(run / "checkpoints")
+    return checkpoint_steps(checkpoints[-1]) if checkpoints else 0
 
 
 def register_rows(study: Path) -> list[str]:
