@@ -66,8 +66,12 @@ def register_rows(study: Path) -> list[str]:
             status = "read on dev" if (seed_dir / "eval").is_dir() else "trained, not read"
         else:
             steps, ended = (_latest_checkpoint_steps(run) if run else 0), ""
-            state = "training" if _is_training(seed_dir) else "stopped (resumes from its checkpoint)"
-            status = f"{state}, last checkpoint {_steps(steps)}"
+            training = _is_training(seed_dir)
+            if run is not None and (run / "checkpoints").is_dir():
+                state = "training" if training else "stopped (resumes from its checkpoint)"
+                status = f"{state}, last checkpoint {_steps(steps)}"
+            else:  # on-policy runs (MAPPO) write no checkpoints: an interrupted one is retrained from zero
+                status = "training, no checkpoints" if training else "stopped, no checkpoints (retrained from zero)"
         start = _utc(budget_file)
         rows.append(f"| {number} | {algo} | {seed} | {commit} | {start} | {ended} | {_steps(steps)} | {status} |")
     return rows
