@@ -10,7 +10,7 @@ repo=$(cd "$here/../.." && pwd)
 python=${PYTHON:-python}
 for seed_dir in "$study"/runs/base/*/seed_*; do
   algo=$(basename "$(dirname "$seed_dir")"); seed=$(basename "$seed_dir")
-  run=$(find "$seed_dir/$algo" -mindepth 1 -maxdepth 1 -type d 2>/dev/null | sort | tail -1)
+  run=$(find "$seed_dir/$algo" -mindepth 1 -maxdepth 1 -type d 2>/dev/null | sort -V | tail -1)  # rl-zoo numbering: _10 after _9
   if [ -z "$run" ] || [ ! -f "$run/training_complete.json" ]; then
     echo "not finished: $algo $seed"; continue
   fi

@@ -16,6 +16,7 @@ import subprocess
 from datetime import datetime, timezone
 from pathlib import Path
 
+from pemaddpg_zoo.runs import find_run_dir
 from sb3_pemaddpg.common.checkpoints import checkpoint_steps, list_checkpoints
 
 
@@ -58,8 +59,10 @@ def register_rows(study: Path) -> list[str]:
     for number, budget_file in enumerate(started, 1):
         seed_dir = budget_file.parent
         algo, seed = seed_dir.parent.name, seed_dir.name.removeprefix("seed_")
-        runs = sorted(p for p in (seed_dir / algo).glob("*") if p.is_dir())
-        run = runs[-1] if runs else None
+        try:  # the latest run folder by rl-zoo numbering (the one compare.py trains or resumes)
+            run: Path | None = find_run_dir(str(seed_dir), algo, json.loads(budget_file.read_text())["env"])
+        except FileNotFoundError:
+            run = None
         complete = run / "training_complete.json" if run else None
         if complete is not None and complete.exists():
             steps, ended = json.loads(complete.read_text())["num_timesteps"], _utc(complete)
